@@ -1,0 +1,147 @@
+"""Plant / controller split.
+
+A :class:`Plant` is whatever turns actuator commands into motion: a simulated model here, a
+hardware driver on a robot PC.  A :class:`LocalController` sees the plant only through
+:meth:`Plant.read` and :meth:`Plant.apply`, so a driver can replace the simulation without
+touching the control law.
+
+One control tick of an agent (period Δt = 1/control_rate_hz)::
+
+    ps  = plant.read()                      # measured joint state
+    ts  = controller.task_state(ps)         # z, ż on the agent's task axes
+    tau_c = cooperative input (edges + leader), on the same axes
+    cmd = controller.command(ps, tau_c)     # actuator command
+    plant.apply(cmd); plant.step()          # simulated plant integrates Δt
+
+The controller renders the agent r-passive: η ṙ = τ_c − γ ż on its task axes
+(DESIGN §1.5, paper Theorems 2–4), r = ż + λ z.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class PlantState:
+    """Measured state: generalised coordinates q and velocities dq (plant-specific meaning)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+
+
+@dataclass
+class TaskState:
+    """Cooperative coordinates z [m] and velocities ż [m/s] on the agent's task axes."""
+
+    z: np.ndarray
+    zdot: np.ndarray
+
+
+class Plant(ABC):
+    """A system driven at a fixed period ``dt`` [s]."""
+
+    dt: float
+    #: counters of noteworthy events (e.g. ``joint_limit``, ``wheel_saturation``)
+    events: dict[str, int]
+
+    @abstractmethod
+    def read(self) -> PlantState:
+        """Current measured state."""
+
+    @abstractmethod
+    def apply(self, command: np.ndarray) -> None:
+        """Set the actuator command held during the next step."""
+
+    @abstractmethod
+    def step(self) -> None:
+        """Advance by ``dt`` (simulation) or return once the tick is done (hardware)."""
+
+    def true_state(self) -> PlantState:
+        """Noise-free state for logging/replay; defaults to :meth:`read`."""
+        return self.read()
+
+
+class LocalController(ABC):
+    """An r-passive local law for one agent."""
+
+    #: task axes in order, e.g. ("x", "y", "z")
+    axes: tuple[str, ...]
+    lam: float
+    eta: float
+    gamma: float
+    events: dict[str, int]
+
+    @abstractmethod
+    def task_state(self, ps: PlantState) -> TaskState:
+        """z and ż on :attr:`axes` from a plant state."""
+
+    @abstractmethod
+    def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
+        """Actuator command realising η ṙ = τ_c − γ ż on :attr:`axes`."""
+
+    def storage(self, ts: TaskState) -> float:
+        """V = ½ η |r|² + ½ λ γ |z|² (DESIGN §1.5)."""
+        r = ts.zdot + self.lam * ts.z
+        return 0.5 * self.eta * float(r @ r) + 0.5 * self.lam * self.gamma * float(ts.z @ ts.z)
+
+
+def desired_task_acceleration(
+    tau_c: np.ndarray, zdot: np.ndarray, lam: float, eta: float, gamma: float
+) -> np.ndarray:
+    """z̈ = (τ_c − γ ż)/η − λ ż, i.e. η ṙ = τ_c − γ ż (Theorem 4 with M_z⁻¹ = η⁻¹ I)."""
+    return (tau_c - gamma * zdot) / eta - lam * zdot
+
+
+@dataclass
+class PointMassPlant(Plant):
+    """m z̈ = u, semi-implicit Euler: v ← v + (u/m) Δt, z ← z + v Δt."""
+
+    mass: float
+    dt: float
+    z: np.ndarray
+    v: np.ndarray
+    u: np.ndarray = field(init=False)
+    events: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.z = np.asarray(self.z, dtype=float).copy()
+        self.v = np.asarray(self.v, dtype=float).copy()
+        self.u = np.zeros_like(self.z)
+
+    def read(self) -> PlantState:
+        # step() rebinds z and v to new arrays, so handing out references is safe
+        return PlantState(self.z, self.v)
+
+    def apply(self, command: np.ndarray) -> None:
+        self.u = command
+
+    def step(self) -> None:
+        self.v = self.v + self.u * (self.dt / self.mass)
+        self.z = self.z + self.v * self.dt
+
+
+@dataclass
+class PointMassController(LocalController):
+    """u = m z̈_des with z̈_des from :func:`desired_task_acceleration`, expanded as
+    u = (m/η) τ_c − m (γ/η + λ) ż with the constants folded once."""
+
+    axes: tuple[str, ...]
+    mass: float
+    lam: float
+    eta: float
+    gamma: float
+    events: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._c_tau = self.mass / self.eta
+        self._c_v = self.mass * (self.gamma / self.eta + self.lam)
+
+    def task_state(self, ps: PlantState) -> TaskState:
+        return TaskState(ps.q, ps.dq)
+
+    def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
+        return self._c_tau * tau_c - self._c_v * ps.dq

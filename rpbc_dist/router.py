@@ -1,0 +1,228 @@
+"""The run's Zenoh router: a Python session in router mode (no ``zenohd`` binary needed).
+
+Usage (``rpbc-dist router …`` or ``python -m rpbc_dist.router …``)::
+
+    rpbc-dist router [--listen ENDPOINT] [-o DIR] [--lease-ms MS] [-v]
+
+* ``--listen`` defaults to ``tcp/127.0.0.1:0``: loopback on a port chosen by the OS. The
+  endpoint actually listened on (read back from the router's admin space) is printed as the
+  **first and only line on stdout**, flushed, so a launcher can read it and pass it to clients.
+* ``-o DIR`` logs presence events (liveliness tokens under ``rpbc/**/alive/**`` joining and
+  leaving) to ``DIR/router.mcap``, topic ``/presence``.
+* SIGINT / SIGTERM end the router cleanly within a few seconds (session close has a watchdog).
+* Diagnostics go to stderr (warnings only, ``-v`` adds presence lines): a launcher should send
+  stderr to a file or ``DEVNULL`` rather than a pipe it never reads.
+
+Clients must connect in client mode (DESIGN §3: a router does not relay between peers that do
+not listen), e.g. with :func:`rpbc_dist.zenoh_util.client_config`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from rpbc_dist.keys import parse_alive_key
+from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.zenoh_util import DEFAULT_LEASE_MS, close_session, router_config, router_locators
+
+__all__ = ["DEFAULT_LISTEN", "PRESENCE_TOPIC", "main", "run_router"]
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+PRESENCE_TOPIC = "/presence"
+ALIVE_PATTERN = "rpbc/**/alive/**"
+
+_log = logging.getLogger("rpbc_dist.router")
+
+PRESENCE_SCHEMA: dict[str, Any] = {
+    "title": "rpbc.Presence",
+    "type": "object",
+    "properties": {
+        "event": {"type": "string", "description": "joined | left"},
+        "key": {"type": "string"},
+        "run": {"type": "string"},
+        "proc": {"type": "string"},
+        "alive": {"type": "integer", "description": "number of live tokens after the event"},
+    },
+}
+
+
+def _port_of(endpoint: str) -> str:
+    return endpoint.rsplit(":", 1)[-1].split("#", 1)[0]
+
+
+def _pick_endpoint(listen: str, locators: list[str]) -> str:
+    """The endpoint to announce: ``listen`` itself unless it asked for port 0."""
+    if _port_of(listen) != "0" or not locators:
+        return listen
+    proto = listen.split("/", 1)[0]
+    host = listen.split("/", 1)[-1].rsplit(":", 1)[0]
+    for loc in locators:
+        if loc.startswith(f"{proto}/{host}:"):
+            return loc
+    for loc in locators:
+        if loc.startswith(f"{proto}/"):
+            return loc
+    return locators[0]
+
+
+class _Presence:
+    """Set of live tokens (Zenoh may deliver duplicate PUTs: treat as a set)."""
+
+    def __init__(self, log: McapLog | None) -> None:
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._log = log
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        joined = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            if joined == (key in self._alive):
+                return  # duplicate PUT, or DELETE of an unknown token
+            if joined:
+                self._alive.add(key)
+            else:
+                self._alive.discard(key)
+            n = len(self._alive)
+        parsed = parse_alive_key(key)
+        run, proc = parsed if parsed is not None else ("", "")
+        event = "joined" if joined else "left"
+        _log.info("presence: %s %s (%d alive)", event, key, n)
+        if self._log is not None:
+            self._log.log(
+                PRESENCE_TOPIC,
+                {"event": event, "key": key, "run": run, "proc": proc, "alive": n},
+                time.time_ns(),
+            )
+
+    def snapshot(self) -> set[str]:
+        with self._lock:
+            return set(self._alive)
+
+
+def run_router(
+    listen: str,
+    log_path: Path | None,
+    stop_event: threading.Event,
+    *,
+    on_ready: Callable[[str], None] | None = None,
+    lease_ms: int = DEFAULT_LEASE_MS,
+    alive_pattern: str = ALIVE_PATTERN,
+) -> bool:
+    """Run a router-mode session on ``listen`` until ``stop_event`` is set.
+
+    Args:
+        listen: Zenoh endpoint to listen on (port 0 → chosen by the OS).
+        log_path: MCAP file for presence events, or ``None``.
+        stop_event: set it to stop the router.
+        on_ready: called once with the endpoint actually listened on.
+        lease_ms: announced lease, so clients detect a frozen router quickly.
+        alive_pattern: liveliness key expression to monitor.
+
+    Returns:
+        ``True`` if the session closed cleanly, ``False`` if ``close()`` timed out (the caller
+        should then leave with ``os._exit``).
+
+    Raises:
+        RuntimeError: the session could not be opened (e.g. the port is in use).
+    """
+    config = router_config(listen, lease_ms=lease_ms)
+    try:
+        session = zenoh.open(config)
+    except Exception as exc:
+        raise RuntimeError(f"cannot start the Zenoh router on {listen}: {exc}") from None
+    mlog: McapLog | None = None
+    closed = False
+    try:
+        endpoint = _pick_endpoint(listen, router_locators(session))
+        if log_path is not None:
+            mlog = McapLog(
+                log_path,
+                metadata={
+                    "router": {
+                        "listen": endpoint,
+                        "zid": str(session.zid()),
+                        "pid": str(os.getpid()),
+                        "lease_ms": str(lease_ms),
+                        "started_unix_ns": str(time.time_ns()),
+                    }
+                },
+            )
+            mlog.register(PRESENCE_TOPIC, PRESENCE_SCHEMA)
+        presence = _Presence(mlog)
+        sub = session.liveliness().declare_subscriber(alive_pattern, presence.on_sample,
+                                                      history=True)
+        if on_ready is not None:
+            on_ready(endpoint)
+        while not stop_event.wait(0.2):
+            pass
+        try:
+            sub.undeclare()
+        except Exception:  # pragma: no cover - best effort
+            pass
+    finally:
+        closed = close_session(session, timeout_s=3.0)
+        if mlog is not None:
+            mlog.close(timeout_s=5.0)
+    return closed
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="rpbc-dist router", description=__doc__.split("\n")[0])
+    p.add_argument("--listen", default=DEFAULT_LISTEN,
+                   help=f"Zenoh endpoint to listen on (default {DEFAULT_LISTEN}: free port)")
+    p.add_argument("-o", "--out", type=Path, default=None,
+                   help="directory for router.mcap (presence events)")
+    p.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS,
+                   help=f"announced lease in ms (default {DEFAULT_LEASE_MS})")
+    p.add_argument("-v", "--verbose", action="store_true", help="log presence events to stderr")
+    return p.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``rpbc-dist router`` (``argv`` without the ``router`` word)."""
+    args = _parse(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s router %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
+    stop = threading.Event()
+
+    def _on_signal(signum: int, _frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+    def _ready(endpoint: str) -> None:
+        sys.stdout.write(endpoint + "\n")
+        sys.stdout.flush()
+
+    log_path = args.out / "router.mcap" if args.out is not None else None
+    try:
+        clean = run_router(args.listen, log_path, stop, on_ready=_ready, lease_ms=args.lease_ms)
+    except RuntimeError as exc:
+        print(f"rpbc-dist router: {exc}", file=sys.stderr)
+        return 2
+    if not clean:
+        _log.warning("session close timed out; exiting hard")
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

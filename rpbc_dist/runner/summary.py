@@ -1,0 +1,135 @@
+"""``summary.json``: the run's figures, identical in field names for every runner.
+
+Computed from time-aligned samples at the network rate, so the in-process runner, the
+distributed launcher and post-hoc analysis produce the same fields.  Deterministic runs give
+byte-identical files: no wall-clock figures here (those go to ``timing.json``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rpbc_dist.schemas.scenario import Scenario
+
+CONVERGED_POS_M = 2e-3  #: formation and leader error bound over the last second [m]
+CONVERGED_SPEED = 1e-3  #: cooperative speed bound over the last second [m/s]
+SETTLING_M = 0.02  #: settling threshold on the largest formation error [m] (paper §5)
+VIOLATION_J = -1e-12  #: passivity margin below which a tick counts as a violation [J]
+
+
+@dataclass
+class ChannelStats:
+    sent: int = 0
+    delivered: int = 0
+    dropped: int = 0
+    duplicated: int = 0
+    stale: int = 0
+    reconstructed: int = 0
+    delays: list[float] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        d = np.asarray(self.delays)
+        return {
+            "sent": self.sent,
+            "delivered": self.delivered,
+            "dropped": self.dropped,
+            "duplicated": self.duplicated,
+            "stale": self.stale,
+            "reconstructed": self.reconstructed,
+            "delay_min_s": float(d.min()) if d.size else None,
+            "delay_mean_s": float(d.mean()) if d.size else None,
+            "delay_max_s": float(d.max()) if d.size else None,
+        }
+
+
+def formation_errors(
+    scenario: Scenario, z: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
+) -> dict[str, np.ndarray]:
+    """|z_j − z_i − z*_ij| over time for every undirected edge, keyed 'i-j'."""
+    out = {}
+    for i, j in scenario.edges():
+        ea = scenario.edge_axes(i, j)
+        zi = z[i][:, [axes[i].index(a) for a in ea]]
+        zj = z[j][:, [axes[j].index(a) for a in ea]]
+        out[f"{i}-{j}"] = np.linalg.norm(zj - zi - scenario.offset(i, j), axis=1)
+    return out
+
+
+def leader_errors(
+    scenario: Scenario, z: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
+) -> dict[int, np.ndarray]:
+    out = {}
+    for a in scenario.agents:
+        if a.leader:
+            cols = [axes[a.id].index(ax) for ax in a.leader]
+            ref = np.array([a.leader[ax].ref for ax in a.leader])
+            out[a.id] = np.linalg.norm(z[a.id][:, cols] - ref, axis=1)
+    return out
+
+
+def coop_speeds(
+    scenario: Scenario, zdot: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
+) -> dict[int, np.ndarray]:
+    out = {}
+    for a in scenario.agents:
+        cols = [axes[a.id].index(ax) for ax in a.cooperative_axes]
+        out[a.id] = np.linalg.norm(zdot[a.id][:, cols], axis=1)
+    return out
+
+
+def build_summary(
+    scenario: Scenario,
+    t: np.ndarray,
+    z: dict[int, np.ndarray],
+    zdot: dict[int, np.ndarray],
+    axes: dict[int, tuple[str, ...]],
+    margins: dict[str, np.ndarray],
+    network: dict[str, ChannelStats],
+    events: dict[int, dict[str, int]] | None = None,
+    extra: dict | None = None,
+) -> dict:
+    """The summary dict (field order fixed)."""
+    form = formation_errors(scenario, z, axes)
+    lead = leader_errors(scenario, z, axes)
+    speed = coop_speeds(scenario, zdot, axes)
+    n = len(t)
+    fmax = np.max(np.vstack(list(form.values())), axis=0) if form else np.zeros(n)
+    lmax = np.max(np.vstack(list(lead.values())), axis=0) if lead else np.zeros(n)
+    smax = np.max(np.vstack(list(speed.values())), axis=0)
+    last = t >= t[-1] - 1.0 - 1e-9
+    converged = bool(
+        np.all(fmax[last] < CONVERGED_POS_M)
+        and np.all(lmax[last] < CONVERGED_POS_M)
+        and np.all(smax[last] < CONVERGED_SPEED)
+    )
+    above = np.nonzero(fmax > SETTLING_M)[0]
+    settling = float(t[above[-1]]) if above.size else 0.0
+    if above.size and above[-1] == n - 1:
+        settling = None  # never settled within the run
+    mins = [float(np.min(m)) for m in margins.values() if len(m)]
+    violations = int(sum(int(np.sum(m < VIOLATION_J)) for m in margins.values()))
+    out = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "duration_s": float(t[-1]),
+        "converged": converged,
+        "settling_time_s": settling,
+        "final_formation_error_m": float(fmax[-1]),
+        "final_leader_error_m": float(lmax[-1]),
+        "final_coop_speed_max": float(smax[-1]),
+        "final_positions": {str(i): [float(v) for v in z[i][-1]] for i in z},
+        "passivity": {"min_margin_j": min(mins) if mins else 0.0, "violations": violations},
+        "network": {k: v.as_dict() for k, v in sorted(network.items())},
+        "events": {str(i): dict(sorted(e.items())) for i, e in (events or {}).items()},
+    }
+    if extra:
+        out.update(extra)
+    return out
+
+
+def write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")

@@ -1,0 +1,148 @@
+"""Robustness study (paper Fig. 6): settling time against delay bounds and against loss.
+
+Two families of in-process runs of one scenario, in parallel over the cores:
+
+* delay: random-walk delays in [d, d + 0.2] s (slope limit of the scenario's default delay, or
+  0.5), no loss, for every d of the grid;
+* loss: Bernoulli loss p for every p of the grid, delays in [0.2, 0.4] s.
+
+Writes ``sweep.csv`` (one row per run) and ``sweep.png`` (settling time against both).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from rpbc_dist.netem.config import BernoulliLoss, NoLoss, RandomWalkDelay
+from rpbc_dist.schemas.scenario import Scenario
+
+
+def parse_grid(text: str) -> list[float]:
+    """'a:b:step' (inclusive of b within rounding) or 'a,b,c'."""
+    try:
+        if ":" in text:
+            a, b, step = (float(x) for x in text.split(":"))
+            if step <= 0:
+                raise ValueError
+            n = int(np.floor((b - a) / step + 1e-9)) + 1
+            return [round(a + k * step, 10) for k in range(max(n, 0))]
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"bad grid {text!r}: use START:STOP:STEP or a,b,c") from None
+
+
+def _variant(base: Scenario, family: str, value: float, dmin: float, dmax: float) -> Scenario:
+    s = base.model_copy(deep=True)
+    s._source = base._source
+    slope = 0.5
+    if isinstance(base.network.default.delay, RandomWalkDelay):
+        slope = base.network.default.delay.max_slope
+    s.network.channels = {}
+    if family == "delay":
+        s.network.default.delay = RandomWalkDelay(min_s=value, max_s=value + 0.2, max_slope=slope)
+        s.network.default.loss = NoLoss()
+    else:
+        s.network.default.delay = RandomWalkDelay(min_s=dmin, max_s=dmax, max_slope=slope)
+        s.network.default.loss = BernoulliLoss(p=value) if value > 0 else NoLoss()
+    return s
+
+
+def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
+    from rpbc_dist.runner.sim import simulate
+    from rpbc_dist.schemas.scenario import Scenario
+
+    family, value, data, duration = args
+    s = Scenario.model_validate(data)
+    res = simulate(s, duration)
+    sm = res.summary
+    delivered = sum(c["delivered"] for c in sm["network"].values())
+    sent = sum(c["sent"] for c in sm["network"].values())
+    return {
+        "family": family,
+        "value": value,
+        "converged": sm["converged"],
+        "settling_time_s": sm["settling_time_s"],
+        "final_formation_error_m": sm["final_formation_error_m"],
+        "final_leader_error_m": sm["final_leader_error_m"],
+        "passivity_violations": sm["passivity"]["violations"],
+        "delivered_fraction": delivered / sent if sent else 0.0,
+        "wall_s": res.wall_s,
+    }
+
+
+def run_sweep(
+    base: Scenario,
+    out_dir: Path,
+    delays: list[float],
+    losses: list[float],
+    duration_s: float | None = None,
+    jobs: int | None = None,
+    base_delay: tuple[float, float] = (0.2, 0.4),
+) -> list[dict]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tasks = []
+    for fam, grid in (("delay", delays), ("loss", losses)):
+        for v in grid:
+            s = _variant(base, fam, v, *base_delay)
+            tasks.append((fam, v, s.model_dump(by_alias=True), duration_s))
+    jobs = jobs or os.cpu_count() or 1
+    rows: list[dict] = []
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futs = [pool.submit(_run_one, t) for t in tasks]
+        for n, f in enumerate(as_completed(futs), 1):
+            row = f.result()
+            rows.append(row)
+            st = row["settling_time_s"]
+            print(
+                f"[{n}/{len(tasks)}] {row['family']}={row['value']:g}: "
+                f"converged={row['converged']} settling="
+                f"{'never' if st is None else f'{st:.2f} s'} "
+                f"violations={row['passivity_violations']}",
+                file=sys.stderr,
+                flush=True,
+            )
+    rows.sort(key=lambda r: (r["family"], r["value"]))
+    with open(out_dir / "sweep.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["family"])
+        w.writeheader()
+        w.writerows(rows)
+    plot_sweep(rows, out_dir / "sweep.png", base.name, duration_s or base.duration_s)
+    print(f"wrote {out_dir / 'sweep.csv'} and {out_dir / 'sweep.png'}")
+    return rows
+
+
+def plot_sweep(rows: list[dict], path: Path, name: str, duration: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fams = [f for f in ("delay", "loss") if any(r["family"] == f for r in rows)]
+    fig, axs = plt.subplots(1, max(len(fams), 1), figsize=(5.5 * max(len(fams), 1), 4))
+    axs = np.atleast_1d(axs)
+    for ax, fam in zip(axs, fams):
+        rr = [r for r in rows if r["family"] == fam]
+        x = np.array([r["value"] for r in rr]) * (100 if fam == "loss" else 1)
+        y = np.array([r["settling_time_s"] if r["settling_time_s"] is not None else np.nan
+                      for r in rr], dtype=float)
+        ok = np.array([r["converged"] for r in rr])
+        ax.plot(x, y, "-", color="0.6", zorder=1)
+        ax.scatter(x[ok], y[ok], color="tab:blue", label="converged", zorder=2)
+        ax.scatter(x[~ok], np.where(np.isnan(y[~ok]), duration, y[~ok]), marker="x",
+                   color="tab:red", label="not converged (x at run length: never settled)",
+                   zorder=3)
+        ax.set_xlabel("minimum delay [s] (window 0.2 s, no loss)" if fam == "delay"
+                      else "packet loss [%] (delay 0.2–0.4 s)")
+        ax.set_ylabel("settling time [s]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{name}: robustness (settling = last time max formation error > 0.02 m)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,104 @@
+"""Communication Management Module of one agent: all its edge sides plus the leader term.
+
+Per control tick the cooperative input is τ_c = Σ_j τ_ij + τ*_i (paper eq. 25).
+
+Fast path (quadratic coupling): during a network period every held wave s_in is constant, so
+each edge's τ_ij and s_out are affine in r_i (:meth:`QuadraticCoupling.affine`), and so is the
+leader term.  At each network tick the CMM folds them into τ_c = g ∘ r + h and accumulates only
+Σ r and Σ r² per period; the edges' Σ s_out and Σ s_out² follow exactly from those sums.  A
+nonlinear coupling goes through :meth:`EdgeSide.control_tick` per edge instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rpbc_dist.wvm.coupling import Coupling, QuadraticCoupling
+from rpbc_dist.wvm.edge import EdgeSide, OutPacket
+
+
+class Cmm:
+    def __init__(
+        self,
+        dim: int,
+        edges: dict[int, EdgeSide],
+        leader_idx: np.ndarray,
+        leader_ref: np.ndarray,
+        leader_gain: np.ndarray,
+        lam: float,
+        coupling: Coupling,
+    ) -> None:
+        self.dim = dim
+        self.edges = edges
+        self.lam = lam
+        self.leader_idx = np.asarray(leader_idx, dtype=int)
+        self._g_lead = np.zeros(dim)
+        self._h_lead = np.zeros(dim)
+        # τ* = K*(λ z* − r): g = −K*, h = K* λ z*   (eq. 24)
+        self._g_lead[self.leader_idx] = -np.asarray(leader_gain, dtype=float)
+        self._h_lead[self.leader_idx] = np.asarray(leader_gain) * lam * np.asarray(leader_ref)
+        self.fast = isinstance(coupling, QuadraticCoupling)
+        self._g = self._g_lead.copy()
+        self._h = self._h_lead.copy()
+        self._coef: dict[int, tuple[float, np.ndarray, float, np.ndarray]] = {}
+        self._r_sum = np.zeros(dim)
+        self._r_sq = np.zeros(dim)
+        self._m = 0
+        self._refold()
+
+    # ------------------------------------------------------------------ network tick
+    def finish_period(self, period: int) -> dict[int, OutPacket]:
+        """Close the period: one packet per edge (keyed by neighbour id)."""
+        if self.fast and self._m:
+            m = self._m
+            for j, e in self.edges.items():
+                G, H, P, Q = self._coef[j]
+                S1 = self._r_sum[e.idx]
+                S2 = self._r_sq[e.idx]
+                # X = r + r̂ on the edge axes; s_out = P X + Q
+                sx = S1 + m * e.r_hat
+                sxx = S2 + 2.0 * e.r_hat * S1 + m * e.r_hat * e.r_hat
+                e.accumulate(P * sx + m * Q, P * P * sxx + 2.0 * P * Q * sx + m * Q * Q, m)
+            self._r_sum = np.zeros(self.dim)
+            self._r_sq = np.zeros(self.dim)
+            self._m = 0
+        out = {}
+        for j, e in self.edges.items():
+            pkt = e.finish_period(period)
+            if pkt is not None:
+                out[j] = pkt
+        return out
+
+    def consume(self, t: float) -> dict[int, int | None]:
+        """Network tick: every edge takes its newest packet (or reconstructs)."""
+        used = {j: e.consume(t) for j, e in self.edges.items()}
+        if self.fast:
+            self._refold()
+        return used
+
+    def _refold(self) -> None:
+        g = self._g_lead.copy()
+        h = self._h_lead.copy()
+        for j, e in self.edges.items():
+            if e.started:
+                G, H, P, Q = QuadraticCoupling.affine(e.s_in, e.sigma, e.b, e.K)
+            else:  # start-up: τ = 0, s_out = σ√(b/2) X
+                G, H = 0.0, np.zeros(e.dim)
+                P, Q = e.sigma * np.sqrt(0.5 * e.b), np.zeros(e.dim)
+            self._coef[j] = (G, H, P, Q)
+            g[e.idx] += G
+            h[e.idx] += G * e.r_hat + H
+        self._g, self._h = g, h
+
+    # ------------------------------------------------------------------ control tick
+    def control_tick(self, r: np.ndarray) -> np.ndarray:
+        """τ_c for the agent's output r (on all its task axes)."""
+        if self.fast:
+            self._r_sum += r
+            self._r_sq += r * r
+            self._m += 1
+            return self._g * r + self._h
+        tau = self._g_lead * r + self._h_lead
+        for e in self.edges.values():
+            tau[e.idx] += e.control_tick(r[e.idx])
+        return tau

@@ -1,0 +1,31 @@
+"""Reconstruction of a missing wave when no packet arrived in a network period (DESIGN §1.4).
+
+Each policy maps (last received wave, local outgoing wave) to a candidate wave; the CMM then
+applies the receiver's energy-reservoir bound, so no policy can create energy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def zero(s_last: np.ndarray, s_out: np.ndarray) -> np.ndarray:
+    """s = 0."""
+    return np.zeros_like(s_last)
+
+
+def hold(s_last: np.ndarray, s_out: np.ndarray) -> np.ndarray:
+    """s = s_last (zero-order hold of the last received wave)."""
+    return s_last.copy()
+
+
+def wvm(s_last: np.ndarray, s_out: np.ndarray) -> np.ndarray:
+    """Wave-variable modulation: s_last's signs, |s| = min(|s_last|, |s_out|) per component."""
+    return np.sign(s_last) * np.minimum(np.abs(s_last), np.abs(s_out))
+
+
+POLICIES: dict[str, Policy] = {"zero": zero, "hold": hold, "wvm": wvm}

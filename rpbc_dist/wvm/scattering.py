@@ -1,0 +1,64 @@
+"""Scattering transformation (wave variables) with the σ convention of DESIGN §1.3.
+
+σ = +1 at the side of the lower agent id, −1 at the higher.  With impedance b > 0 [N s/m],
+incoming wave s_in and coupling input τ at one side of an edge::
+
+    r^s   = (−σ √(2b) s_in − τ) / b          wave reference            (paper eq. 6)
+    s_out =  σ (b r^s − τ) / √(2b)            outgoing wave             (paper eq. 5)
+
+Power into the channel at that side: ½|s_out|² − ½|s_in|² = −τᵀ r^s  [W].
+Waves have units √W; a packet carrying s over one network period T_N has energy ½|s|² T_N [J].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def side_sign(i: int, j: int) -> float:
+    """σ at agent i's side of edge i–j: +1 if i < j else −1."""
+    return 1.0 if i < j else -1.0
+
+
+def wave_reference(s_in: np.ndarray, tau: np.ndarray, b: float, sigma: float) -> np.ndarray:
+    """r^s = (−σ √(2b) s_in − τ) / b   (eq. 6, DESIGN §1.3)."""
+    return (-sigma * math.sqrt(2.0 * b) * s_in - tau) / b
+
+
+def wave_out(r_s: np.ndarray, tau: np.ndarray, b: float, sigma: float) -> np.ndarray:
+    """s_out = σ (b r^s − τ) / √(2b)   (eq. 5, DESIGN §1.3)."""
+    return sigma * (b * r_s - tau) / math.sqrt(2.0 * b)
+
+
+def wave_in_from(r_s: np.ndarray, tau: np.ndarray, b: float, sigma: float) -> np.ndarray:
+    """The s_in consistent with (r^s, τ): inverse of :func:`wave_reference`."""
+    return -sigma * (b * r_s + tau) / math.sqrt(2.0 * b)
+
+
+def startup_wave(x: np.ndarray, b: float, sigma: float) -> np.ndarray:
+    """Wave sent before the first packet arrived: r^s = x (= r_i + r̂*), τ = 0 (DESIGN §1.4)."""
+    return sigma * math.sqrt(0.5 * b) * x
+
+
+def compress(s_out: np.ndarray) -> np.ndarray:
+    """Energy-preserving compression of one network period's outgoing waves (DESIGN §1.4).
+
+    ``s_out`` has shape (M, dim): the waves of the M control ticks.  Returns
+    s_send = sign(Σ_k s_out[k]) ∘ √(mean_k s_out[k]²) (per component), so that
+    ½|s_send|² T_N = Σ_k ½|s_out[k]|² Δt with T_N = M Δt (up to the sign(0) = 0 case,
+    which only dissipates).
+    """
+    s_out = np.asarray(s_out, dtype=float)
+    return np.sign(s_out.sum(axis=0)) * np.sqrt(np.mean(s_out * s_out, axis=0))
+
+
+def compress_sums(s_sum: np.ndarray, s_sq_sum: np.ndarray, m: int) -> np.ndarray:
+    """:func:`compress` from running sums Σ s_out and Σ s_out² over m ticks."""
+    return np.sign(s_sum) * np.sqrt(np.maximum(s_sq_sum, 0.0) / m)
+
+
+def packet_energy(s: np.ndarray, period_s: float) -> float:
+    """e = ½ |s|² T_N [J]."""
+    return 0.5 * float(np.dot(s, s)) * period_s

@@ -309,7 +309,10 @@ def _flatten(node: Any, defs: Mapping[str, Any], stack: tuple[str, ...]) -> dict
         if items["type"] == "array" or "contentEncoding" in items or "oneOf" in items:
             return None
     if "default" in node:
-        node["default"] = _sanitize(node["default"])
+        try:
+            json.dumps(node["default"], allow_nan=False)
+        except (TypeError, ValueError):
+            del node["default"]  # e.g. default=math.inf: JSON cannot carry it
     return node
 
 
@@ -325,7 +328,7 @@ def flatten_schema(schema: Mapping[str, Any]) -> dict[str, Any]:
     * ``prefixItems`` (tuples) → ``items`` of the common type (int ∪ float → number);
     * properties Foxglove cannot represent (``Any``, nested arrays, arrays of bytes, null-only)
       are dropped — the data is still in the messages, only the schema omits them;
-    * non-finite ``default`` values become ``null``.
+    * ``default`` values JSON cannot carry (±inf, NaN) are removed.
 
     Raises:
         SchemaError: the root is not an object schema, or a ``$ref`` cannot be resolved.
@@ -630,6 +633,9 @@ class McapLog:
                     warned = False
                 if not depth:
                     time.sleep(self._poll_interval_s)
+                    depth = len(q)
+                    if depth > self.max_queue_depth:
+                        self.max_queue_depth = depth
                 n = 0
                 while q:
                     topic, obj, t_log, t_pub, seq = q.popleft()
@@ -659,6 +665,9 @@ class McapLog:
                                          exc)
                     n += 1
                     if n % 128 == 0:
+                        depth = len(q)
+                        if depth > self.max_queue_depth:
+                            self.max_queue_depth = depth
                         time.sleep(0)  # let a real-time thread take the GIL
                         if time.monotonic() - last_flush >= self._flush_interval_s:
                             break

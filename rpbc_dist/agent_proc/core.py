@@ -62,6 +62,8 @@ class AgentCore:
         self.plant, self.controller = dynamics or build_dynamics(scenario, agent_id)
         self.axes = self.controller.axes
         self.lam = scenario.lambda_
+        # common output origin: r = ż + λ (z − z_o)
+        self.z_o = np.array([scenario.origin["xyz".index(a)] for a in self.axes])
         self.M = scenario.control_ticks_per_network_tick(agent_id)
         self.dt = 1.0 / self.cfg.control_rate_hz
         self.period_s = 1.0 / scenario.network.rate_hz
@@ -86,7 +88,10 @@ class AgentCore:
             )
         lead_axes = [a for a in self.axes if a in self.cfg.leader]
         self.leader_idx = np.array([self.axes.index(a) for a in lead_axes], dtype=int)
-        self.leader_ref = np.array([self.cfg.leader[a].ref for a in lead_axes])
+        # the leader term K*(λ z* − r) in shifted outputs: z* − z_o
+        self.leader_ref = np.array(
+            [self.cfg.leader[a].ref - scenario.origin["xyz".index(a)] for a in lead_axes]
+        )
         self.cmm = Cmm(
             dim=len(self.axes),
             edges=edges,
@@ -125,7 +130,7 @@ class AgentCore:
     def control_tick(self) -> TickRecord:
         ps = self.plant.read()
         ts = self.controller.task_state(ps)
-        r = ts.zdot + self.lam * ts.z
+        r = ts.zdot + self.lam * (ts.z - self.z_o)
         tau_c = self.cmm.control_tick(r)
         cmd = self.controller.command(ps, tau_c)
         self.plant.apply(cmd)

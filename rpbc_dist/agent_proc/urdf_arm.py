@@ -138,7 +138,7 @@ class ArmModel:
     urdf_path: Path
 
     @property
-    def R_base(self) -> np.ndarray:  # noqa: N802 - matrix name
+    def R_base(self) -> np.ndarray:
         return np.array(self.base.rotation)
 
     @property
@@ -175,7 +175,7 @@ def load_arm_model(
         and model.existFrame("panda_hand")
     ):
         # Older panda URDFs lack the TCP frame: add it as an operational frame 0.1034 m along
-        # the hand's z axis from ``panda_hand`` (Franka's documented flange → TCP transform).
+        # the hand's z axis from ``panda_hand`` (the hand → TCP transform of franka_description).
         hand_id = model.getFrameId("panda_hand")
         hand = model.frames[hand_id]
         offset = pin.SE3(np.eye(3), np.array([0.0, 0.0, PANDA_TCP_OFFSET_M]))

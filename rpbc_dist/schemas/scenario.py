@@ -200,6 +200,11 @@ class Scenario(_Strict):
     lambda_: float = Field(
         1.0, alias="lambda", gt=0.0, description="output gain λ in r = ż + λz [1/s], > 0"
     )
+    origin: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0),
+        description="common origin z_o of the outputs r = ż + λ(z − z_o) [m]; waves carry r, "
+        "so placing z_o near the formation keeps wave energies (and loss effects) small",
+    )
     network: Network = Field(default_factory=Network)
     cmm: Cmm = Field(default_factory=Cmm)
     coupling: Coupling = Field(default_factory=Coupling)

@@ -1,0 +1,357 @@
+"""The agent process: one agent's plant, controller and CMM in wall-clock time over Zenoh.
+
+``rpbc-dist agent SCENARIO --id N --connect ENDPOINT --run RUN_ID [-o DIR]``
+
+A thin shell around :class:`rpbc_dist.agent_proc.core.AgentCore` (the same object the
+in-process runner uses):
+
+* Zenoh callback thread: validate every received packet (:func:`rpbc_dist.schemas.packet.decode`);
+  an invalid one is counted by reason, logged and dropped; a valid one is queued.
+* Control loop (main thread, absolute deadlines t_n = t_0 + n Δt): at every network tick it
+  publishes one packet per edge, drains the queue into the CMM and takes the newest wave; every
+  tick it runs the control law.  Lateness (start − deadline) is recorded per tick; a *miss* is a
+  tick whose work ended after the next deadline.
+* MCAP (``DIR/agent-N.mcap``) written by a background thread: every packet sent and received
+  (raw bytes), what each network tick consumed, the state of every control tick, the energy
+  ledger, loop timing and events.
+
+Clocks: the run clock is this process's monotonic clock since the start command (plus an
+optional fixed offset, for tests); packets carry it as the send time.  Nothing assumes that
+clocks of different processes agree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from rpbc_dist import keys
+from rpbc_dist.agent_proc.core import AgentCore
+from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.schemas.packet import PacketError, RejectCounter, WavePacket, decode, encode, run_tag
+from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
+from rpbc_dist.zenoh_util import client_config, close_session, open_session
+
+MAX_WAVE = 1e3  #: plausible bound on a wave component [√W]
+STATUS_EVERY_S = 0.5
+
+
+def proc_name(agent_id: int) -> str:
+    return f"agent-{agent_id}"
+
+
+def scenario_metadata(scenario: Scenario, run: str, proc: str, extra: dict | None = None) -> dict:
+    return {
+        "scenario": {
+            "name": scenario.name,
+            "seed": str(scenario.seed),
+            "json": scenario.model_dump_json(by_alias=True),
+        },
+        "run": {"run_id": run, "process": proc, "pid": str(os.getpid()), **(extra or {})},
+    }
+
+
+class AgentProcess:
+    def __init__(
+        self,
+        scenario: Scenario,
+        agent_id: int,
+        connect: str,
+        run: str,
+        out_dir: Path,
+        clock_offset_s: float = 0.0,
+        duration_s: float | None = None,
+        log_states: bool = True,
+    ) -> None:
+        self.s = scenario
+        self.id = agent_id
+        self.run = keys.check_run_id(run)
+        self.name = proc_name(agent_id)
+        self.core = AgentCore(scenario, agent_id)
+        self.duration = scenario.duration_s if duration_s is None else duration_s
+        self.offset_ns = int(round(clock_offset_s * 1e9))
+        self.tag = run_tag(run)
+        self.period_s = self.core.period_s
+        self.dims = {j: e.dim for j, e in self.core.edges.items()}
+        self.inbox: deque = deque()
+        self.rejects = RejectCounter()
+        self.stop_event = threading.Event()
+        self.start_event = threading.Event()
+        self.t0_ns = 0
+        self.log_states = log_states
+        self.log = McapLog(
+            out_dir / f"{self.name}.mcap",
+            metadata=scenario_metadata(
+                scenario, run, self.name, {"agent_id": str(agent_id),
+                                           "clock_offset_s": str(clock_offset_s)}
+            ),
+        )
+        self.lateness_ns: list[int] = []
+        self.misses = 0
+        self.status: dict = {"state": "starting"}
+        self.session = open_session(client_config(connect), deadline_s=30.0)
+        self._declare()
+
+    # ------------------------------------------------------------------ clock
+    def now_ns(self) -> int:
+        """Run clock [ns] (local monotonic since start, plus the configured offset)."""
+        return time.monotonic_ns() - self.t0_ns + self.offset_ns
+
+    # ------------------------------------------------------------------ zenoh
+    def _declare(self) -> None:
+        z = self.session
+        emulate = self.s.network.emulate
+        self.pubs = {
+            j: z.declare_publisher(
+                keys.out_key(self.run, self.id, j) if emulate else keys.in_key(self.run, j, self.id)
+            )
+            for j in self.core.edges
+        }
+        self.sub = z.declare_subscriber(keys.in_wildcard(self.run, self.id), self._on_packet)
+        self.ctrl = z.declare_subscriber(keys.control_key(self.run), self._on_control)
+        self.queryable = z.declare_queryable(keys.status_key(self.run, self.name), self._on_query)
+        self.token = z.liveliness().declare_token(keys.alive_key(self.run, self.name))
+
+    def _on_packet(self, sample) -> None:
+        t_recv = self.now_ns()
+        try:
+            raw = sample.payload.to_bytes()
+        except Exception:  # pragma: no cover - zenoh always gives bytes
+            raw = b""
+        parsed = keys.parse_in_key(str(sample.key_expr))
+        try:
+            if parsed is None or parsed[0] != self.run or parsed[1] != self.id:
+                raise PacketError("key", f"unexpected key {sample.key_expr}")
+            src = parsed[2]
+            if src not in self.dims:
+                raise PacketError("src", f"agent {src} is not a neighbour of {self.id}")
+            pkt = decode(raw, run_tag=self.tag, src=src, dst=self.id, dim=self.dims[src],
+                         max_abs=MAX_WAVE, period_s=self.period_s)
+        except PacketError as err:
+            self.rejects.add(err)
+            self.log.log_bytes("/net/rejected", raw, t_recv,
+                               fields={"key": str(sample.key_expr), "reason": err.reason,
+                                       "detail": err.detail[:200]})
+            return
+        self.rejects.accept()
+        self.inbox.append((t_recv, pkt, raw))
+
+    def _on_control(self, sample) -> None:
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+            cmd = msg.get("cmd")
+        except Exception:
+            return
+        if cmd == "start":
+            self.start_event.set()
+        elif cmd == "stop":
+            self.stop_event.set()
+            self.start_event.set()
+
+    def _on_query(self, query) -> None:
+        try:
+            query.reply(query.key_expr, json.dumps(self.status))
+        except Exception:  # pragma: no cover - a vanished querier
+            pass
+
+    # ------------------------------------------------------------------ loop
+    def run_loop(self, start_timeout_s: float = 120.0) -> int:
+        self.status = {"state": "waiting", "id": self.id}
+        self.log.log("/events", {"event": "ready"}, time.monotonic_ns())
+        if not self.start_event.wait(start_timeout_s):
+            self.log.log("/events", {"event": "no_start"}, time.monotonic_ns())
+            return 1
+        if self.stop_event.is_set():
+            return 0
+        self.t0_ns = time.monotonic_ns()
+        core = self.core
+        dt_ns = int(round(core.dt * 1e9))
+        n_total = int(round(self.duration / core.dt))
+        M = core.M
+        log = self.log
+        self.log.log("/events", {"event": "started", "t0_monotonic_ns": self.t0_ns}, self.t0_ns)
+        last_status = 0.0
+        n = 0
+        while n <= n_total and not self.stop_event.is_set():
+            deadline = n * dt_ns
+            now = self.now_ns() - self.offset_ns
+            if deadline > now:
+                time.sleep((deadline - now) * 1e-9)
+                now = self.now_ns() - self.offset_ns
+            late = now - deadline
+            self.lateness_ns.append(late)
+            t_run = self.now_ns()
+            if n % M == 0:
+                self._network_tick(t_run)
+            if n == n_total:
+                break
+            rec = core.control_tick()
+            if self.log_states:
+                ps = core.plant.true_state()
+                log.log("/agent/state", {
+                    "tick": n, "t": n * core.dt, "q": ps.q.tolist(), "dq": ps.dq.tolist(),
+                    "z": rec.z.tolist(), "zdot": rec.zdot.tolist(), "r": rec.r.tolist(),
+                    "tau_c": rec.tau_c.tolist(), "command": rec.command.tolist(),
+                }, t_run, sequence=n)
+            n += 1
+            end = self.now_ns() - self.offset_ns
+            if end > deadline + dt_ns:
+                self.misses += 1
+            if t_run * 1e-9 - last_status > STATUS_EVERY_S:
+                last_status = t_run * 1e-9
+                self._update_status(n, t_run)
+        self._update_status(n, self.now_ns(), state="finished")
+        return 0
+
+    def _network_tick(self, t_run_ns: int) -> None:
+        core, log = self.core, self.log
+        k = core.period
+        for j, pkt in core.finish_period().items():
+            wp = WavePacket(self.tag, self.id, j, pkt.seq, t_run_ns, max(pkt.period, 0),
+                            tuple(pkt.wave.tolist()), pkt.energy, tuple(pkt.prev_wave.tolist()))
+            raw = encode(wp)
+            self.pubs[j].put(raw)
+            log.log_bytes("/net/tx", raw, t_run_ns, t_run_ns, pkt.seq, fields={
+                "dst": j, "seq": pkt.seq, "period": k, "energy": pkt.energy,
+                "e_sent": core.edges[j].ledger.sent_j,
+            })
+        drained = []
+        while self.inbox:
+            t_recv, pkt, raw = self.inbox.popleft()
+            status = core.receive(pkt.src, pkt.seq, np.array(pkt.wave), pkt.t_send_ns * 1e-9,
+                                  t_recv * 1e-9, np.array(pkt.prev_wave))
+            drained.append({"src": pkt.src, "seq": pkt.seq})
+            log.log_bytes("/net/rx", raw, t_recv, pkt.t_send_ns, pkt.seq, fields={
+                "src": pkt.src, "seq": pkt.seq, "t_recv_ns": t_recv, "drained_period": k,
+                "status": status,
+            })
+        consumed = core.consume(t_run_ns * 1e-9)
+        ts = core.task_state()
+        log.log("/agent/tick", {
+            "period": k,
+            "t": k * self.period_s,
+            "z": ts.z.tolist(),
+            "zdot": ts.zdot.tolist(),
+            "consumed": {str(j): v for j, v in consumed.items()},
+            "drained": drained,
+            "ledger": {str(j): {"sent": e.ledger.sent_j, "arrived": e.ledger.arrived_j,
+                                "used": e.ledger.used_j, "highest_seq": e.highest_seq,
+                                "stale": e.ledger.stale, "duplicate": e.ledger.duplicate,
+                                "reconstructed": e.ledger.reconstructed,
+                                "recovered": e.ledger.recovered}
+                       for j, e in core.edges.items()},
+            "events": core.events(),
+        }, t_run_ns, sequence=k)
+
+    def _update_status(self, n: int, t_run_ns: int, state: str = "running") -> None:
+        lat = np.asarray(self.lateness_ns[-2000:], dtype=float)
+        ts = self.core.task_state()
+        self.status = {
+            "state": state,
+            "id": self.id,
+            "t": t_run_ns * 1e-9,
+            "ticks": n,
+            "rate_hz": n / max(t_run_ns * 1e-9, 1e-9) if state == "running" else None,
+            "misses": self.misses,
+            "lateness_p99_us": float(np.percentile(lat, 99)) / 1e3 if lat.size else None,
+            "z": ts.z.tolist(),
+            "edges_active": sum(1 for e in self.core.edges.values() if e.started),
+            "packets_rejected": self.rejects.snapshot(),
+            "events": self.core.events(),
+        }
+
+    # ------------------------------------------------------------------ shutdown
+    def finish(self) -> bool:
+        lat = np.asarray(self.lateness_ns, dtype=float)
+        ticks = len(self.lateness_ns)
+        summary = {
+            "event": "finished",
+            "ticks": ticks,
+            "misses": self.misses,
+            "miss_fraction": self.misses / ticks if ticks else 0.0,
+            "lateness_p50_us": float(np.percentile(lat, 50)) / 1e3 if ticks else None,
+            "lateness_p99_us": float(np.percentile(lat, 99)) / 1e3 if ticks else None,
+            "lateness_max_us": float(lat.max()) / 1e3 if ticks else None,
+            "packets_rejected": self.rejects.snapshot(),
+            "ledger": {str(j): e.ledger.as_dict() for j, e in self.core.edges.items()},
+            "events": self.core.events(),
+        }
+        self.log.log("/loop/summary", summary, time.monotonic_ns())
+        for obj in (self.token,):
+            try:
+                obj.undeclare()
+            except Exception:
+                pass
+        self.log.close()
+        return close_session(self.session, timeout_s=2.0)
+
+
+def run_agent_main(args: argparse.Namespace) -> int:
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as err:
+        for line in err.problems:
+            print(f"{args.scenario}: {line}", file=sys.stderr)
+        return 2
+    if args.id not in scenario.ids:
+        print(f"--id: agent {args.id} is not in {args.scenario} (ids: {scenario.ids})",
+              file=sys.stderr)
+        return 2
+    out = Path(args.output or ".")
+    proc = AgentProcess(scenario, args.id, args.connect, args.run, out,
+                        clock_offset_s=args.clock_offset, duration_s=args.duration,
+                        log_states=not args.no_state_log)
+
+    def _stop(signum, frame):  # noqa: ARG001
+        proc.stop_event.set()
+        proc.start_event.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    print(f"{proc.name} ready run={args.run}", flush=True)
+    rc = 1
+    try:
+        rc = proc.run_loop(start_timeout_s=args.start_timeout)
+    finally:
+        clean = proc.finish()
+    if not clean:
+        os._exit(rc)
+    return rc
+
+
+def add_agent_parser(sub) -> None:
+    a = sub.add_parser("agent", help="run one agent process (Zenoh client)")
+    a.add_argument("scenario")
+    a.add_argument("--id", type=int, required=True)
+    a.add_argument("--connect", required=True, help="router endpoint, e.g. tcp/127.0.0.1:7447")
+    a.add_argument("--run", required=True, help="run id (shared by all processes of a run)")
+    a.add_argument("-o", "--output", help="folder of the MCAP log (default .)")
+    a.add_argument("--duration", type=float, help="override duration_s [s]")
+    a.add_argument("--clock-offset", type=float, default=0.0,
+                   help="add a fixed offset to this process's clock [s] (tests)")
+    a.add_argument("--start-timeout", type=float, default=120.0,
+                   help="give up if no start command comes within this time [s]")
+    a.add_argument("--no-state-log", action="store_true",
+                   help="do not log the per-control-tick state (benchmarks)")
+    a.set_defaults(func=run_agent_main)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="rpbc-dist")
+    sub = p.add_subparsers(dest="command", required=True)
+    add_agent_parser(sub)
+    args = p.parse_args(["agent", *(argv if argv is not None else sys.argv[1:])])
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

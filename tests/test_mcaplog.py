@@ -1,0 +1,297 @@
+"""Asynchronous MCAP log: read-back, indexed reader after close, crash recovery, flat schemas."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from enum import Enum
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from pydantic import BaseModel
+
+from rpbc_dist.mcaplog import (
+    McapLog,
+    SchemaError,
+    b64_field,
+    check_flat,
+    flatten_schema,
+    infer_schema,
+    read_metadata,
+    read_records,
+    recover,
+)
+
+
+def _no_nan_json(data: bytes) -> Any:
+    def bad(tok: str) -> None:
+        raise AssertionError(f"non-standard JSON constant {tok}")
+
+    return json.loads(data, parse_constant=bad)
+
+
+def _indexed(path: Path) -> tuple[Any, list[tuple[str, int, Any]]]:
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        msgs = [(ch.topic, m.log_time, _no_nan_json(m.data))
+                for _s, ch, m in reader.iter_messages()]
+    return summary, msgs
+
+
+def test_fast_loop_roundtrip(tmp_path: Path) -> None:
+    path = tmp_path / "a.mcap"
+    meta = {"scenario": {"name": "unit", "agents": 3}, "run": {"id": "r1"}}
+    log = McapLog(path, metadata=meta)
+    n = 5000
+    t0 = time.time_ns()
+    for i in range(n):
+        log.log(
+            "/agent/state",
+            {"k": i, "z": np.array([0.1 * i, math.nan, -1.0]), "e": math.inf if i == 3 else 1.5,
+             "nested": {"ok": True, "v": np.float64(2.0)}, "tag": "x"},
+            t0 + i * 1000,
+            sequence=i,
+        )
+        if i % 10 == 0:
+            log.log_bytes("/agent/rx", bytes([i % 256, 1, 2, 3]), t0 + i * 1000,
+                          fields={"src": 2})
+    assert log.close()
+    assert log.close()  # idempotent
+    st = log.stats()
+    assert st["written"] == n + n // 10 and st["dropped"] == 0 and st["errors"] == 0
+    assert st["max_queue_depth"] >= 1
+
+    summary, msgs = _indexed(path)  # the indexed reader opens a closed file
+    assert summary.statistics.message_count == n + n // 10
+    state = [m for m in msgs if m[0] == "/agent/state"]
+    assert [m[2]["k"] for m in state] == list(range(n))
+    assert state[5][2]["z"] == [0.5, None, -1.0]
+    assert state[3][2]["e"] is None and state[4][2]["e"] == 1.5
+    assert state[0][2]["nested"] == {"ok": True, "v": 2.0}
+    rx = [m for m in msgs if m[0] == "/agent/rx"]
+    assert b64_field(rx[7][2]["data"]) == bytes([70, 1, 2, 3]) and rx[7][2]["len"] == 4
+    assert rx[0][2]["src"] == 2
+
+    # schemas in the file are flat; bytes are declared base64
+    schemas = {s.name: json.loads(s.data) for s in summary.schemas.values()}
+    for s in summary.schemas.values():
+        assert s.encoding == "jsonschema"
+        check_flat(json.loads(s.data))
+        assert b"$ref" not in s.data and b"anyOf" not in s.data and b"prefixItems" not in s.data
+    assert schemas["/agent/rx"]["properties"]["data"] == {
+        "type": "string", "contentEncoding": "base64"}
+    assert schemas["/agent/state"]["properties"]["z"] == {
+        "type": "array", "items": {"type": "number"}}
+    assert all(ch.message_encoding == "json" for ch in summary.channels.values())
+
+    # metadata, and the stream reader agrees with the indexed one
+    assert read_metadata(path) == {"scenario": {"name": "unit", "agents": "3"},
+                                   "run": {"id": "r1"}}
+    streamed = list(read_records(path))
+    assert len(streamed) == len(msgs)
+    topic, t_log, t_pub, seq, obj = streamed[0]
+    assert (topic, t_log, t_pub, seq) == ("/agent/state", t0, t0, 0)
+    assert obj["k"] == 0
+
+
+class Mode(str, Enum):
+    A = "a"
+    B = "b"
+
+
+class Inner(BaseModel):
+    x: float
+    y: float | None = None
+
+
+class Node(BaseModel):
+    name: str
+    children: list[Node] = []
+
+
+class Rec(BaseModel):
+    t: int
+    inner: Inner
+    opt_inner: Inner | None = None
+    tup: tuple[float, float, float]
+    mixed: tuple[int, str]
+    items: list[Inner]
+    mode: Mode
+    lit: Literal["x", "y"]
+    maybe: float | None
+    num: int | float
+    mat: list[list[float]]
+    anything: Any
+    d: dict[str, float]
+    tree: Node
+    inf_default: float = math.inf
+
+
+def test_flatten_pydantic_schema() -> None:
+    raw = Rec.model_json_schema()
+    with pytest.raises(SchemaError):
+        check_flat(raw)
+    flat = flatten_schema(raw)
+    check_flat(flat)
+    text = json.dumps(flat, allow_nan=False)
+    for bad in ("$ref", "$defs", "anyOf", "allOf", "prefixItems", "Infinity", "NaN"):
+        assert bad not in text
+    p = flat["properties"]
+    assert p["inner"]["properties"]["y"]["type"] == "number"
+    assert p["opt_inner"]["type"] == "object"
+    assert p["tup"]["items"] == {"type": "number"}
+    assert p["items"]["items"]["properties"]["x"]["type"] == "number"
+    assert p["mode"]["type"] == "string" and p["mode"]["enum"] == ["a", "b"]
+    assert p["maybe"]["type"] == "number" and p["num"]["type"] == "number"
+    assert p["d"] == {"title": "D", "type": "object", "properties": {}}
+    assert "children" not in p["tree"]["properties"]  # recursion cut
+    for dropped in ("mixed", "mat", "anything"):  # not representable for Foxglove
+        assert dropped not in p
+    assert "default" not in p["inf_default"]
+    assert flatten_schema(flat) == flat  # idempotent
+
+
+def test_check_flat_rejects() -> None:
+    for bad in (
+        {"type": "array", "items": {"type": "number"}},
+        {"type": "object"},
+        {"type": "object", "properties": {"a": {"type": ["number", "null"]}}},
+        {"type": "object", "properties": {"a": {}}},
+        {"type": "object", "properties": {"a": {"type": "array",
+                                                "items": {"type": "array"}}}},
+    ):
+        with pytest.raises(SchemaError):
+            check_flat(bad)
+
+
+def test_register_and_infer(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    with McapLog(path) as log:
+        log.register("/rec", Rec.model_json_schema())
+        log.log("/rec", {"t": 1}, 10)
+        log.log("/free", {"a": 1, "b": None, "c": [[1.0]], "d": [1, 2.5], "e": b"\x00"}, 11)
+    summary, _ = _indexed(path)
+    schemas = {s.name: json.loads(s.data) for s in summary.schemas.values()}
+    assert schemas["Rec"]["properties"]["t"] == {"title": "T", "type": "integer"}
+    free = schemas["/free"]["properties"]
+    assert set(free) == {"a", "d", "e"} and free["d"]["items"] == {"type": "number"}
+    assert infer_schema({"x": 1.0}, title="T") == {
+        "title": "T", "type": "object", "properties": {"x": {"type": "number"}}}
+
+
+def test_bounded_queue_drops_and_closed_log(tmp_path: Path) -> None:
+    log = McapLog(tmp_path / "b.mcap", max_queue=50)
+    n = 50_000
+    accepted = sum(log.log("/x", {"i": i}, i) for i in range(n))
+    assert log.close()
+    assert log.dropped == n - accepted > 0
+    assert log.records_written == accepted
+    assert log.log("/x", {"i": 0}, 0) is False and log.dropped == n - accepted + 1
+
+
+def test_unserialisable_record_is_counted_not_fatal(tmp_path: Path) -> None:
+    path = tmp_path / "e.mcap"
+    with McapLog(path) as log:
+        log.log("/x", {"bad": object()}, 1)
+        log.log("/x", {"good": 1}, 2)
+    assert log.errors == 1 and log.records_written == 1
+    assert [r[4] for r in read_records(path)] == [{"good": 1}]
+
+
+def test_flush_makes_records_visible_while_open(tmp_path: Path) -> None:
+    path = tmp_path / "f.mcap"
+    log = McapLog(path, flush_interval_s=60.0)
+    try:
+        for i in range(100):
+            log.log("/x", {"i": i}, i)
+        assert log.flush(timeout_s=10)
+        assert [r[4]["i"] for r in read_records(path)] == list(range(100))
+    finally:
+        log.close()
+
+
+_CHILD = textwrap.dedent(
+    """
+    import sys, time
+    from rpbc_dist.mcaplog import McapLog
+    log = McapLog(sys.argv[1], metadata={"run": {"id": "killed"}})
+    i = 0
+    last = 0
+    nxt = time.monotonic()
+    while True:
+        t = time.time_ns()
+        log.log("/loop", {"i": i, "z": [0.001 * i, float("nan")], "pad": "x" * 40}, t,
+                sequence=i)
+        i += 1
+        if t - last > 50_000_000:
+            print(t, flush=True)
+            last = t
+        nxt += 0.001
+        d = nxt - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+        else:
+            nxt = time.monotonic()
+    """
+)
+
+
+@pytest.mark.timeout(60)
+def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    script = tmp_path / "child.py"
+    script.write_text(_CHILD)
+    proc = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE,
+                            text=True)
+    reported: list[int] = []
+
+    def reader() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            reported.append(int(line))
+
+    th = threading.Thread(target=reader, daemon=True)
+    th.start()
+    try:
+        t_wait = time.monotonic() + 30
+        while not reported and time.monotonic() < t_wait:
+            time.sleep(0.05)
+        assert reported, "writer child did not start"
+        time.sleep(2.0)
+        last_reported = reported[-1]  # the child had logged a record at this time
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    th.join(5)
+
+    with pytest.raises(Exception):  # noqa: B017 - the indexed reader cannot open a torn file
+        with open(path, "rb") as f:
+            list(make_reader(f).iter_messages())
+
+    recs = list(read_records(path))
+    assert len(recs) > 500
+    seqs = [r[3] for r in recs]
+    assert seqs == list(range(len(recs)))  # complete chunks only, nothing garbled
+    print(f"SIGKILL gap {(last_reported - recs[-1][1]) / 1e9:.3f} s, {len(recs)} records")
+    assert recs[-1][1] >= last_reported - 1_000_000_000, (
+        f"lost {(last_reported - recs[-1][1]) / 1e9:.2f} s of log")
+    assert all(r[4]["z"][1] is None for r in recs[:10])
+    assert read_metadata(path) == {"run": {"id": "killed"}}
+
+    fixed = tmp_path / "fixed.mcap"
+    assert recover(path, fixed) == len(recs)
+    summary, msgs = _indexed(fixed)
+    assert summary.statistics.message_count == len(recs)
+    assert [m[2]["i"] for m in msgs] == seqs
+    with open(fixed, "rb") as f:
+        assert dict(make_reader(f).get_summary().metadata_indexes[0].__dict__)["name"] == "run"

@@ -136,6 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "router":  # the router has its own parser
+        from rpbc_dist import router
+
+        return router.main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -77,8 +77,7 @@ def out_key(run: str, src: int, dst: int) -> str:
 def in_key(run: str, dst: int, src: int) -> str:
     """Key on which agent ``dst`` receives the packets of ``src``."""
     return (
-        f"{PREFIX}/{check_run_id(run)}/in/{check_agent_id(dst, 'dst')}/"
-        f"{check_agent_id(src, 'src')}"
+        f"{PREFIX}/{check_run_id(run)}/in/{check_agent_id(dst, 'dst')}/{check_agent_id(src, 'src')}"
     )
 
 

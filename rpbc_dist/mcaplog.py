@@ -251,8 +251,10 @@ def _flatten(node: Any, defs: Mapping[str, Any], stack: tuple[str, ...]) -> dict
         non_null = [t for t in typ if t != "null"]
         if not non_null:
             return None
-        typ = "number" if set(non_null) <= {"integer", "number"} and "number" in non_null else (
-            non_null[0]
+        typ = (
+            "number"
+            if set(non_null) <= {"integer", "number"} and "number" in non_null
+            else (non_null[0])
         )
         node["type"] = typ
     if typ is None:
@@ -528,8 +530,9 @@ class McapLog:
         first record. Registering an already used topic has no effect.
         """
         flat = flatten_schema(schema)
-        self._q.append((_CTRL, ("schema", topic, name or str(schema.get("title") or topic), flat),
-                        0, None, 0))
+        self._q.append(
+            (_CTRL, ("schema", topic, name or str(schema.get("title") or topic), flat), 0, None, 0)
+        )
 
     def flush(self, timeout_s: float = 10.0) -> bool:
         """Wait until everything queued so far is written and flushed to the OS."""
@@ -626,8 +629,9 @@ class McapLog:
                 if depth > self.max_queue_depth:
                     self.max_queue_depth = depth
                 if depth > self._high_water and not warned:
-                    _log.warning("%s: log queue depth %d above %d", self.path, depth,
-                                 self._high_water)
+                    _log.warning(
+                        "%s: log queue depth %d above %d", self.path, depth, self._high_water
+                    )
                     warned = True
                 elif warned and depth < self._high_water // 2:
                     warned = False
@@ -661,8 +665,7 @@ class McapLog:
                     except Exception as exc:  # never let one bad record kill the writer
                         self.errors += 1
                         if self.errors <= 5:
-                            _log.warning("%s: cannot log a record on %r: %s", self.path, topic,
-                                         exc)
+                            _log.warning("%s: cannot log a record on %r: %s", self.path, topic, exc)
                     n += 1
                     if n % 128 == 0:
                         depth = len(q)
@@ -774,14 +777,21 @@ def recover(src: str | Path, dst: str | Path, compression: str = "zstd") -> int:
                 schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
             elif isinstance(rec, Channel):
                 channel_ids[rec.id] = w.register_channel(
-                    rec.topic, rec.message_encoding, schema_ids.get(rec.schema_id, 0),
+                    rec.topic,
+                    rec.message_encoding,
+                    schema_ids.get(rec.schema_id, 0),
                     dict(rec.metadata),
                 )
             elif isinstance(rec, Metadata):
                 w.add_metadata(rec.name, dict(rec.metadata))
             elif isinstance(rec, Message) and rec.channel_id in channel_ids:
-                w.add_message(channel_ids[rec.channel_id], rec.log_time, rec.data,
-                              rec.publish_time, rec.sequence)
+                w.add_message(
+                    channel_ids[rec.channel_id],
+                    rec.log_time,
+                    rec.data,
+                    rec.publish_time,
+                    rec.sequence,
+                )
                 n += 1
         w.finish()
     return n

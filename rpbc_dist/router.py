@@ -161,8 +161,9 @@ def run_router(
             )
             mlog.register(PRESENCE_TOPIC, PRESENCE_SCHEMA)
         presence = _Presence(mlog)
-        sub = session.liveliness().declare_subscriber(alive_pattern, presence.on_sample,
-                                                      history=True)
+        sub = session.liveliness().declare_subscriber(
+            alive_pattern, presence.on_sample, history=True
+        )
         if on_ready is not None:
             on_ready(endpoint)
         while not stop_event.wait(0.2):
@@ -180,12 +181,20 @@ def run_router(
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="rpbc-dist router", description=__doc__.split("\n")[0])
-    p.add_argument("--listen", default=DEFAULT_LISTEN,
-                   help=f"Zenoh endpoint to listen on (default {DEFAULT_LISTEN}: free port)")
-    p.add_argument("-o", "--out", type=Path, default=None,
-                   help="directory for router.mcap (presence events)")
-    p.add_argument("--lease-ms", type=int, default=DEFAULT_LEASE_MS,
-                   help=f"announced lease in ms (default {DEFAULT_LEASE_MS})")
+    p.add_argument(
+        "--listen",
+        default=DEFAULT_LISTEN,
+        help=f"Zenoh endpoint to listen on (default {DEFAULT_LISTEN}: free port)",
+    )
+    p.add_argument(
+        "-o", "--out", type=Path, default=None, help="directory for router.mcap (presence events)"
+    )
+    p.add_argument(
+        "--lease-ms",
+        type=int,
+        default=DEFAULT_LEASE_MS,
+        help=f"announced lease in ms (default {DEFAULT_LEASE_MS})",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log presence events to stderr")
     return p.parse_args(argv)
 

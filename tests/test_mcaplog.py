@@ -43,8 +43,9 @@ def _indexed(path: Path) -> tuple[Any, list[tuple[str, int, Any]]]:
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        msgs = [(ch.topic, m.log_time, _no_nan_json(m.data))
-                for _s, ch, m in reader.iter_messages()]
+        msgs = [
+            (ch.topic, m.log_time, _no_nan_json(m.data)) for _s, ch, m in reader.iter_messages()
+        ]
     return summary, msgs
 
 
@@ -57,14 +58,18 @@ def test_fast_loop_roundtrip(tmp_path: Path) -> None:
     for i in range(n):
         log.log(
             "/agent/state",
-            {"k": i, "z": np.array([0.1 * i, math.nan, -1.0]), "e": math.inf if i == 3 else 1.5,
-             "nested": {"ok": True, "v": np.float64(2.0)}, "tag": "x"},
+            {
+                "k": i,
+                "z": np.array([0.1 * i, math.nan, -1.0]),
+                "e": math.inf if i == 3 else 1.5,
+                "nested": {"ok": True, "v": np.float64(2.0)},
+                "tag": "x",
+            },
             t0 + i * 1000,
             sequence=i,
         )
         if i % 10 == 0:
-            log.log_bytes("/agent/rx", bytes([i % 256, 1, 2, 3]), t0 + i * 1000,
-                          fields={"src": 2})
+            log.log_bytes("/agent/rx", bytes([i % 256, 1, 2, 3]), t0 + i * 1000, fields={"src": 2})
     assert log.close()
     assert log.close()  # idempotent
     st = log.stats()
@@ -89,14 +94,17 @@ def test_fast_loop_roundtrip(tmp_path: Path) -> None:
         check_flat(json.loads(s.data))
         assert b"$ref" not in s.data and b"anyOf" not in s.data and b"prefixItems" not in s.data
     assert schemas["/agent/rx"]["properties"]["data"] == {
-        "type": "string", "contentEncoding": "base64"}
+        "type": "string",
+        "contentEncoding": "base64",
+    }
     assert schemas["/agent/state"]["properties"]["z"] == {
-        "type": "array", "items": {"type": "number"}}
+        "type": "array",
+        "items": {"type": "number"},
+    }
     assert all(ch.message_encoding == "json" for ch in summary.channels.values())
 
     # metadata, and the stream reader agrees with the indexed one
-    assert read_metadata(path) == {"scenario": {"name": "unit", "agents": "3"},
-                                   "run": {"id": "r1"}}
+    assert read_metadata(path) == {"scenario": {"name": "unit", "agents": "3"}, "run": {"id": "r1"}}
     streamed = list(read_records(path))
     assert len(streamed) == len(msgs)
     topic, t_log, t_pub, seq, obj = streamed[0]
@@ -167,8 +175,7 @@ def test_check_flat_rejects() -> None:
         {"type": "object"},
         {"type": "object", "properties": {"a": {"type": ["number", "null"]}}},
         {"type": "object", "properties": {"a": {}}},
-        {"type": "object", "properties": {"a": {"type": "array",
-                                                "items": {"type": "array"}}}},
+        {"type": "object", "properties": {"a": {"type": "array", "items": {"type": "array"}}}},
     ):
         with pytest.raises(SchemaError):
             check_flat(bad)
@@ -186,7 +193,10 @@ def test_register_and_infer(tmp_path: Path) -> None:
     free = schemas["/free"]["properties"]
     assert set(free) == {"a", "d", "e"} and free["d"]["items"] == {"type": "number"}
     assert infer_schema({"x": 1.0}, title="T") == {
-        "title": "T", "type": "object", "properties": {"x": {"type": "number"}}}
+        "title": "T",
+        "type": "object",
+        "properties": {"x": {"type": "number"}},
+    }
 
 
 def test_bounded_queue_drops_and_closed_log(tmp_path: Path) -> None:
@@ -251,8 +261,9 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
     script = tmp_path / "child.py"
     script.write_text(_CHILD)
-    proc = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(path)], stdout=subprocess.PIPE, text=True
+    )
     reported: list[int] = []
 
     def reader() -> None:
@@ -284,7 +295,8 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
     assert seqs == list(range(len(recs)))  # complete chunks only, nothing garbled
     print(f"SIGKILL gap {(last_reported - recs[-1][1]) / 1e9:.3f} s, {len(recs)} records")
     assert recs[-1][1] >= last_reported - 1_000_000_000, (
-        f"lost {(last_reported - recs[-1][1]) / 1e9:.2f} s of log")
+        f"lost {(last_reported - recs[-1][1]) / 1e9:.2f} s of log"
+    )
     assert all(r[4]["z"][1] is None for r in recs[:10])
     assert read_metadata(path) == {"run": {"id": "killed"}}
 

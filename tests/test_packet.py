@@ -30,7 +30,13 @@ T_N = 0.01
 
 def make(wave: tuple[float, ...] = (0.1, -0.2, 0.3), **kw: object) -> WavePacket:
     fields: dict[str, object] = dict(
-        run_tag=TAG, src=1, dst=2, seq=7, t_send_ns=-123_456_789, period=42, wave=wave,
+        run_tag=TAG,
+        src=1,
+        dst=2,
+        seq=7,
+        t_send_ns=-123_456_789,
+        period=42,
+        wave=wave,
         energy=packet_energy(wave, T_N),
     )
     fields.update(kw)
@@ -49,13 +55,24 @@ def test_run_tag_is_crc32() -> None:
 
 
 def test_layout_and_size() -> None:
-    p = make()
+    p = make(prev_wave=(1.0, 2.0, 3.0))
     buf = encode(p)
-    assert len(buf) == packet_size(3) == HEADER_SIZE + 3 * 8 + 8 == 58
+    assert len(buf) == packet_size(3) == HEADER_SIZE + 2 * 3 * 8 + 8 == 82
     assert buf[0] == 1  # version first
     assert struct.unpack_from("<I", buf, 1)[0] == TAG
     assert struct.unpack_from("<HH", buf, 5) == (1, 2)
     assert buf[25] == 3  # dim
+    assert struct.unpack_from("<3d", buf, HEADER_SIZE) == p.wave
+    assert struct.unpack_from("<3d", buf, HEADER_SIZE + 24) == (1.0, 2.0, 3.0)  # prev_wave
+    assert struct.unpack_from("<d", buf, HEADER_SIZE + 48)[0] == p.energy
+
+
+def test_prev_wave_defaults_to_zeros_and_is_validated() -> None:
+    assert make().prev_wave == (0.0, 0.0, 0.0)
+    assert _reason(encode(make(prev_wave=(0.0, math.nan, 0.0)))) == "nonfinite"
+    assert _reason(encode(make(prev_wave=(0.0, 1e9, 0.0)))) == "magnitude"
+    with pytest.raises(ValueError):
+        encode(make(prev_wave=(1.0,)))
 
 
 @settings(max_examples=200, deadline=None)

@@ -83,8 +83,9 @@ def test_two_clients_exchange_through_router_and_sigterm(tmp_path: Path) -> None
             def on_sample(s: zenoh.Sample) -> None:
                 parsed = keys.parse_in_key(s.key_expr)
                 assert parsed == (run, 2, 1)
-                got.append(decode(s.payload.to_bytes(), run_tag=tag, src=1, dst=2, dim=2,
-                                  period_s=0.01))
+                got.append(
+                    decode(s.payload.to_bytes(), run_tag=tag, src=1, dst=2, dim=2, period_s=0.01)
+                )
 
             def on_alive(s: zenoh.Sample) -> None:
                 if s.kind == zenoh.SampleKind.PUT:
@@ -93,8 +94,9 @@ def test_two_clients_exchange_through_router_and_sigterm(tmp_path: Path) -> None
                     alive.discard(str(s.key_expr))
 
             sub = b.declare_subscriber(keys.in_wildcard(run, 2), on_sample)
-            lsub = b.liveliness().declare_subscriber(keys.alive_wildcard(run), on_alive,
-                                                     history=True)
+            lsub = b.liveliness().declare_subscriber(
+                keys.alive_wildcard(run), on_alive, history=True
+            )
             pub = a.declare_publisher(keys.in_key(run, 2, 1), express=True)
             token = a.liveliness().declare_token(keys.alive_key(run, "agent1"))
 
@@ -103,8 +105,20 @@ def test_two_clients_exchange_through_router_and_sigterm(tmp_path: Path) -> None
             def send() -> bool:
                 nonlocal seq
                 wave = (0.5, -0.25)
-                pub.put(encode(WavePacket(tag, 1, 2, seq, time.monotonic_ns(), seq, wave,
-                                          packet_energy(wave, 0.01))))
+                pub.put(
+                    encode(
+                        WavePacket(
+                            tag,
+                            1,
+                            2,
+                            seq,
+                            time.monotonic_ns(),
+                            seq,
+                            wave,
+                            packet_energy(wave, 0.01),
+                        )
+                    )
+                )
                 seq += 1
                 return bool(got)
 
@@ -131,8 +145,9 @@ def test_two_clients_exchange_through_router_and_sigterm(tmp_path: Path) -> None
     # presence was logged and the file is complete (indexed reader opens it)
     with open(tmp_path / "router.mcap", "rb") as f:
         reader = make_reader(f)
-        events = [json.loads(m.data) for _s, ch, m in reader.iter_messages()
-                  if ch.topic == PRESENCE_TOPIC]
+        events = [
+            json.loads(m.data) for _s, ch, m in reader.iter_messages() if ch.topic == PRESENCE_TOPIC
+        ]
         meta = list(reader.iter_metadata())
     mine = [(e["event"], e["proc"]) for e in events if e["run"] == "t-router"]
     assert mine == [("joined", "agent1"), ("left", "agent1")]
@@ -167,7 +182,9 @@ def test_open_session_waits_for_a_late_router() -> None:
         time.sleep(1.0)
         holder["p"] = subprocess.Popen(
             [sys.executable, "-m", "rpbc_dist.router", "--listen", endpoint],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
 
     th = threading.Thread(target=start_late)
     th.start()
@@ -206,6 +223,8 @@ _FROZEN_CHILD = textwrap.dedent(
     sub = s.declare_subscriber("rpbc/**", lambda sample: None)
     print("ready", flush=True)
     sys.stdin.readline()  # parent freezes the router, then tells us to close
+    for _ in range(3000):  # queue data towards the frozen router: close() then blocks ~10 s
+        s.put("rpbc/frozen/in/1/2", b"x" * 10000)
     t0 = time.monotonic()
     ok = close_session(s, timeout_s=1.0)
     print(f"closed {ok} {time.monotonic() - t0:.3f}", flush=True)
@@ -219,8 +238,12 @@ def test_close_session_watchdog_with_frozen_router(tmp_path: Path) -> None:
     script = tmp_path / "child.py"
     script.write_text(_FROZEN_CHILD)
     with router_proc() as (router, endpoint):
-        child = subprocess.Popen([sys.executable, str(script), endpoint], stdin=subprocess.PIPE,
-                                 stdout=subprocess.PIPE, text=True)
+        child = subprocess.Popen(
+            [sys.executable, str(script), endpoint],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert child.stdout is not None and child.stdin is not None
             assert child.stdout.readline().strip() == "ready"
@@ -229,7 +252,6 @@ def test_close_session_watchdog_with_frozen_router(tmp_path: Path) -> None:
             child.stdin.flush()
             t0 = time.monotonic()
             line = child.stdout.readline().split()
-            print("frozen-router close:", line)
             assert child.wait(20) == 0  # the child could leave (os._exit after a timeout)
             assert time.monotonic() - t0 < 15
             assert line[0] == "closed" and float(line[2]) < 5.0

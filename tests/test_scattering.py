@@ -23,7 +23,10 @@ from rpbc_dist.wvm.scattering import (
 
 FAST = settings(max_examples=200, deadline=None)
 
-finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
+# |v| is 0 or ≥ 1e-100, so squares do not underflow (an underflowed square is not a bug)
+finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False).filter(
+    lambda v: v == 0.0 or abs(v) >= 1e-100
+)
 impedance = st.floats(min_value=1e-3, max_value=1e3, allow_nan=False, allow_infinity=False)
 sigmas = st.sampled_from([1.0, -1.0])
 dims = st.integers(min_value=1, max_value=3)

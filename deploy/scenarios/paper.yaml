@@ -15,7 +15,7 @@ duration_s: 40.0
 lambda: 1.0
 # Common origin of the outputs r = zdot + lambda (z - origin): near the formation, so that the
 # waves (which carry r) are small and a lost or late packet costs little energy (README:
-# "Wave origin").
+# "Wave origin"); near the centroid of the initial positions, (0.385, -0.01).
 origin: [0.35, 0.0, 0.3]
 network:
   rate_hz: 100

@@ -42,6 +42,9 @@ from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
 from rpbc_dist.zenoh_util import client_config, close_session, open_session
 
 MAX_WAVE = 1e3  #: plausible bound on a wave component [√W]
+#: GIL switch interval [s]: the control thread must get the GIL back promptly after sleeping
+#: while the MCAP writer and Zenoh callback threads run (Python's default is 5 ms).
+SWITCH_INTERVAL_S = 2e-4
 STATUS_EVERY_S = 0.5
 
 
@@ -307,6 +310,7 @@ def run_agent_main(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     out = Path(args.output or ".")
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     proc = AgentProcess(scenario, args.id, args.connect, args.run, out,
                         clock_offset_s=args.clock_offset, duration_s=args.duration,
                         log_states=not args.no_state_log)

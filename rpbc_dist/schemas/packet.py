@@ -13,9 +13,12 @@ serialisation; ``zenoh.ext.z_serialize`` is slower and encodes ints as int32, DE
     21     4     period      u32      network period index
     25     1     dim         u8       number of wave components
     26     8*dim wave        f64[dim] wave values s
-    26+8d  8     energy      f64      claimed packet energy e = ½|s|²·T_N
+    26+8d  8*dim prev_wave   f64[dim] the sender's wave of the previous period (seq − 1)
+    26+16d 8     energy      f64      claimed packet energy e = ½|s|²·T_N
 
-Total size ``34 + 8*dim`` bytes.
+Total size ``34 + 16*dim`` bytes.  ``prev_wave`` is redundancy: when packet seq − 1 is lost,
+the receiver credits its energy to the reservoir from this copy (each sequence number at most
+once), so isolated losses no longer starve the reservoir (README, "Energy recovery").
 
 :func:`decode` validates everything against what the receiver expects and raises only
 :class:`PacketError` (for *any* bytes input), whose ``reason`` is one of :data:`REASONS`:
@@ -26,8 +29,8 @@ Total size ``34 + 8*dim`` bytes.
 ``"src"``        source id is not the expected peer
 ``"dst"``        destination id is not this agent
 ``"dim"``        number of wave components differs from the edge's dimension
-``"nonfinite"``  NaN or ±inf in a wave component or in the energy
-``"magnitude"``  a wave component exceeds ``max_abs`` in absolute value
+``"nonfinite"``  NaN or ±inf in a (previous) wave component or in the energy
+``"magnitude"``  a (previous) wave component exceeds ``max_abs`` in absolute value
 ``"energy"``     negative energy, or (when ``period_s`` is given) energy that is not
                  ½|s|²·period_s within 1e-9 relative
 """
@@ -80,12 +83,12 @@ ENERGY_REL_TOL = 1e-9
 
 @lru_cache(maxsize=64)
 def _struct_for(dim: int) -> struct.Struct:
-    return struct.Struct(f"<BIHHIqIB{dim}dd")
+    return struct.Struct(f"<BIHHIqIB{2 * dim}dd")
 
 
 def packet_size(dim: int) -> int:
     """Size in bytes of a packet carrying ``dim`` wave components."""
-    return HEADER_SIZE + 8 * dim + _TRAILER_SIZE
+    return HEADER_SIZE + 16 * dim + _TRAILER_SIZE
 
 
 def run_tag(run_id: str) -> int:
@@ -128,6 +131,7 @@ class WavePacket:
         period: network period index (u32).
         wave: the transmitted wave vector s (len ≤ 255).
         energy: claimed energy ½|s|²·T_N (see :func:`packet_energy`).
+        prev_wave: the sender's wave of the previous period (zeros if none; default: zeros).
     """
 
     run_tag: int
@@ -138,6 +142,11 @@ class WavePacket:
     period: int
     wave: tuple[float, ...]
     energy: float
+    prev_wave: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.prev_wave:
+            object.__setattr__(self, "prev_wave", (0.0,) * len(self.wave))
 
     @property
     def dim(self) -> int:
@@ -152,11 +161,23 @@ def encode(p: WavePacket) -> bytes:
         ValueError: a field does not fit its wire type (e.g. ``src`` > 65535, ``dim`` > 255).
     """
     dim = len(p.wave)
+    if len(p.prev_wave) != dim:
+        raise ValueError(f"prev_wave has {len(p.prev_wave)} components, wave has {dim}")
     if dim > 255:
         raise ValueError(f"wave has {dim} components, at most 255 fit the wire format")
     try:
         return _struct_for(dim).pack(
-            VERSION, p.run_tag, p.src, p.dst, p.seq, p.t_send_ns, p.period, dim, *p.wave, p.energy
+            VERSION,
+            p.run_tag,
+            p.src,
+            p.dst,
+            p.seq,
+            p.t_send_ns,
+            p.period,
+            dim,
+            *p.wave,
+            *p.prev_wave,
+            p.energy,
         )
     except struct.error as exc:
         raise ValueError(f"cannot encode {p!r}: {exc}") from None
@@ -214,19 +235,22 @@ def decode(
     if n != expected_size:
         raise PacketError("size", f"{n} bytes, expected {expected_size} for dim={p_dim}")
     try:
-        values = struct.unpack_from(f"<{p_dim + 1}d", buf, HEADER_SIZE)
+        values = struct.unpack_from(f"<{2 * p_dim + 1}d", buf, HEADER_SIZE)
     except (struct.error, TypeError, ValueError) as exc:
         raise PacketError("size", f"unreadable body: {exc}") from None
     wave = values[:p_dim]
-    energy = values[p_dim]
-    for i, w in enumerate(wave):
-        if not math.isfinite(w):
-            raise PacketError("nonfinite", f"wave[{i}] = {w}")
+    prev = values[p_dim : 2 * p_dim]
+    energy = values[2 * p_dim]
+    for name, vec in (("wave", wave), ("prev_wave", prev)):
+        for i, w in enumerate(vec):
+            if not math.isfinite(w):
+                raise PacketError("nonfinite", f"{name}[{i}] = {w}")
     if not math.isfinite(energy):
         raise PacketError("nonfinite", f"energy = {energy}")
-    for i, w in enumerate(wave):
-        if abs(w) > max_abs:
-            raise PacketError("magnitude", f"|wave[{i}]| = {abs(w):g} > {max_abs:g}")
+    for name, vec in (("wave", wave), ("prev_wave", prev)):
+        for i, w in enumerate(vec):
+            if abs(w) > max_abs:
+                raise PacketError("magnitude", f"|{name}[{i}]| = {abs(w):g} > {max_abs:g}")
     if energy < 0.0:
         raise PacketError("energy", f"negative energy {energy:g}")
     if period_s is not None:
@@ -235,7 +259,7 @@ def decode(
             raise PacketError(
                 "energy", f"claimed {energy!r}, ½|s|²·T = {expected!r} (T = {period_s} s)"
             )
-    return WavePacket(tag, p_src, p_dst, seq, t_send, period, wave, energy)
+    return WavePacket(tag, p_src, p_dst, seq, t_send, period, wave, energy, prev)
 
 
 class RejectCounter:

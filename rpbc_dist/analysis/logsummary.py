@@ -1,0 +1,236 @@
+"""Recompute ``summary.json`` from a run folder's MCAP files alone.
+
+Inputs (any subset may be missing; what is missing is reported, not skipped):
+``agent-<id>.mcap`` (topics ``/agent/tick``, ``/net/tx``, ``/net/rx``, ``/loop/summary``) and
+``netem.mcap`` (``/netem/out``, ``/netem/drop``, ``/netem/dup``).
+
+Time base: the network period index k.  Every agent samples its state at its own network ticks,
+so agents are aligned by k without assuming synchronised clocks.
+
+Cross-process passivity audit, per directed channel j→i and receiver tick k:
+margin(k) = E_sent_j(through seq h_i(k)) − E_used_i(k), where h_i(k) is the highest sequence
+number receiver i had accepted by tick k and E_sent_j(through h) is the sender's cumulative
+energy up to and including packet h (from j's ``/net/tx`` log).  Every packet whose energy i
+could have used has a sequence number ≤ h_i(k), so margin ≥ 0 is exactly the criterion
+E_used_i ≤ E_sent_j, evaluated causally, with no clock alignment.
+"""
+
+from __future__ import annotations
+
+import bisect
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rpbc_dist.mcaplog import read_metadata, read_records
+from rpbc_dist.runner.summary import ChannelStats, build_summary
+from rpbc_dist.schemas.scenario import Scenario, parse_scenario
+
+AGENT_FILE = re.compile(r"^agent-(\d+)\.mcap$")
+
+
+@dataclass
+class AgentLog:
+    id: int
+    periods: list[int] = field(default_factory=list)
+    z: list[list[float]] = field(default_factory=list)
+    zdot: list[list[float]] = field(default_factory=list)
+    #: per neighbour: (period, used, highest_seq)
+    used: dict[int, list[tuple[int, float, int]]] = field(default_factory=dict)
+    last_ledger: dict[int, dict] = field(default_factory=dict)
+    #: per destination: sorted seqs and cumulative sent energy
+    tx_seq: dict[int, list[int]] = field(default_factory=dict)
+    tx_e: dict[int, list[float]] = field(default_factory=dict)
+    rx_count: dict[int, int] = field(default_factory=dict)
+    loop: dict | None = None
+    events: dict[str, int] = field(default_factory=dict)
+
+
+def scenario_from_run(run_dir: Path) -> Scenario:
+    """The scenario recorded in the run's MCAP metadata (first file that has it)."""
+    import json
+
+    for f in sorted(run_dir.glob("*.mcap")):
+        try:
+            meta = read_metadata(f)
+        except Exception:
+            continue
+        if "scenario" in meta and "json" in meta["scenario"]:
+            return parse_scenario(json.loads(meta["scenario"]["json"]))
+    raise FileNotFoundError(f"{run_dir}: no MCAP file with scenario metadata")
+
+
+def read_agent_log(path: Path, agent_id: int) -> AgentLog:
+    a = AgentLog(agent_id)
+    for topic, _lt, _pt, _seq, obj in read_records(
+        path, topics={"/agent/tick", "/net/tx", "/net/rx", "/loop/summary"}
+    ):
+        if topic == "/agent/tick":
+            a.periods.append(int(obj["period"]))
+            a.z.append(obj["z"])
+            a.zdot.append(obj["zdot"])
+            for js, led in obj["ledger"].items():
+                j = int(js)
+                a.used.setdefault(j, []).append(
+                    (int(obj["period"]), float(led["used"]), int(led["highest_seq"]))
+                )
+                a.last_ledger[j] = led
+            a.events = obj.get("events", a.events)
+        elif topic == "/net/tx":
+            j = int(obj["dst"])
+            a.tx_seq.setdefault(j, []).append(int(obj["seq"]))
+            a.tx_e.setdefault(j, []).append(float(obj["e_sent"]))
+        elif topic == "/net/rx":
+            s = int(obj["src"])
+            a.rx_count[s] = a.rx_count.get(s, 0) + 1
+        elif topic == "/loop/summary":
+            a.loop = obj
+    return a
+
+
+@dataclass
+class NetemLog:
+    delays: dict[str, list[float]] = field(default_factory=dict)
+    errors: list[float] = field(default_factory=list)
+    dropped: dict[str, int] = field(default_factory=dict)
+    duplicated: dict[str, int] = field(default_factory=dict)
+    received: dict[str, int] = field(default_factory=dict)
+
+
+def read_netem_log(path: Path) -> NetemLog:
+    n = NetemLog()
+    for topic, _lt, _pt, _seq, obj in read_records(
+        path, topics={"/netem/in", "/netem/out", "/netem/drop", "/netem/dup"}
+    ):
+        if "src" not in obj or "dst" not in obj:
+            continue
+        ch = f"{obj['src']}-{obj['dst']}"
+        if topic == "/netem/out":
+            n.delays.setdefault(ch, []).append(float(obj["delay_s"]))
+            if obj.get("error_s") is not None:
+                n.errors.append(float(obj["error_s"]))
+        elif topic == "/netem/drop":
+            n.dropped[ch] = n.dropped.get(ch, 0) + 1
+        elif topic == "/netem/dup":
+            n.duplicated[ch] = n.duplicated.get(ch, 0) + 1
+        elif topic == "/netem/in":
+            n.received[ch] = n.received.get(ch, 0) + 1
+    return n
+
+
+def summary_from_logs(
+    run_dir: Path, scenario: Scenario | None = None, extra: dict | None = None
+) -> tuple[dict, dict]:
+    """(summary, audit) from the MCAP files of ``run_dir``.
+
+    ``audit`` holds the per-channel passivity margins and the list of problems (missing files,
+    channels with packets sent but no receiver log, ...).
+    """
+    run_dir = Path(run_dir)
+    scenario = scenario or scenario_from_run(run_dir)
+    problems: list[str] = []
+    logs: dict[int, AgentLog] = {}
+    for a in scenario.agents:
+        f = run_dir / f"agent-{a.id}.mcap"
+        if f.exists():
+            logs[a.id] = read_agent_log(f, a.id)
+        else:
+            problems.append(f"agent {a.id}: no log {f.name}")
+    netem = None
+    if scenario.network.emulate:
+        nf = run_dir / "netem.mcap"
+        if nf.exists():
+            netem = read_netem_log(nf)
+        else:
+            problems.append("netem: no log netem.mcap")
+    present = [i for i in scenario.ids if i in logs and logs[i].periods]
+    if not present:
+        raise FileNotFoundError(f"{run_dir}: no agent log with state records")
+    # common period range of the agents present
+    n = min(len(logs[i].periods) for i in present)
+    incomplete = [i for i in scenario.ids if i not in present]
+    T_N = 1.0 / scenario.network.rate_hz
+    t = np.array(logs[present[0]].periods[:n], dtype=float) * T_N
+    z = {i: np.asarray(logs[i].z[:n], dtype=float) for i in present}
+    zdot = {i: np.asarray(logs[i].zdot[:n], dtype=float) for i in present}
+    axes = {i: scenario.agent(i).axes for i in present}
+    sub = scenario
+    if incomplete:
+        # metrics over the agents that have logs (edges to missing agents are dropped)
+        data = scenario.model_dump(by_alias=True)
+        data["agents"] = [a for a in data["agents"] if a["id"] in present]
+        data["graph"] = {**data["graph"], "topology": "explicit",
+                         "edges": [list(e) for e in scenario.edges()
+                                   if e[0] in present and e[1] in present]}
+        try:
+            sub = parse_scenario(data)
+        except Exception:
+            sub = scenario
+    # passivity audit
+    margins: dict[str, np.ndarray] = {}
+    for s_, d_ in scenario.directed_channels():
+        key = f"{s_}-{d_}"
+        snd, rcv = logs.get(s_), logs.get(d_)
+        sent_any = snd is not None and bool(snd.tx_seq.get(d_))
+        if rcv is None:
+            if sent_any:
+                problems.append(f"channel {key}: {len(snd.tx_seq[d_])} packets sent "
+                                f"but no log of receiver {d_}")
+            continue
+        if snd is None:
+            if any(h >= 1 for _, _, h in rcv.used.get(s_, [])):
+                problems.append(f"channel {key}: receiver {d_} accepted packets but there is "
+                                f"no log of sender {s_}")
+            continue
+        seqs, cum = snd.tx_seq.get(d_, []), snd.tx_e.get(d_, [])
+        m = []
+        for _k, used, h in rcv.used.get(s_, []):
+            pos = bisect.bisect_right(seqs, h)
+            if h >= 1 and pos == 0:
+                problems.append(f"channel {key}: receiver saw seq {h} that the sender "
+                                f"never logged")
+                m.append(-used)
+                continue
+            e_sent = cum[pos - 1] if pos else 0.0
+            m.append(e_sent - used)
+        margins[key] = np.asarray(m, dtype=float)
+    # network figures
+    stats: dict[str, ChannelStats] = {}
+    for s_, d_ in scenario.directed_channels():
+        key = f"{s_}-{d_}"
+        st = ChannelStats()
+        if s_ in logs:
+            st.sent = len(logs[s_].tx_seq.get(d_, []))
+        if d_ in logs:
+            st.delivered = logs[d_].rx_count.get(s_, 0)
+            led = logs[d_].last_ledger.get(s_, {})
+            st.stale = int(led.get("stale", 0))
+            st.reconstructed = int(led.get("reconstructed", 0))
+        if netem is not None:
+            st.dropped = netem.dropped.get(key, 0)
+            st.duplicated = netem.duplicated.get(key, 0)
+            st.delays = netem.delays.get(key, [])
+        else:
+            st.dropped = max(0, st.sent - st.delivered)
+        stats[key] = st
+    loop = {}
+    for i in present:
+        lp = logs[i].loop or {}
+        loop[str(i)] = {
+            "lateness_p50_us": lp.get("lateness_p50_us"),
+            "lateness_p99_us": lp.get("lateness_p99_us"),
+            "misses": lp.get("misses"),
+            "miss_fraction": lp.get("miss_fraction"),
+            "packets_rejected": lp.get("packets_rejected"),
+        }
+    ex = {"runner": "run", "loop": loop, "agents_missing": incomplete}
+    ex.update(extra or {})
+    summary = build_summary(
+        sub, t, z, zdot, axes, margins, stats,
+        events={i: logs[i].events for i in present}, extra=ex,
+    )
+    audit = {"margins": margins, "problems": problems,
+             "netem_error_s": netem.errors if netem else []}
+    return summary, audit

@@ -31,11 +31,13 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
 from rpbc_dist import keys
-from rpbc_dist.mcaplog import read_records
+from rpbc_dist.mcaplog import read_metadata, read_records
+from rpbc_dist.netem.process import query_status
 from rpbc_dist.zenoh_util import client_config, close_session, open_session
 
 PY = sys.executable
@@ -124,13 +126,14 @@ def _bare(session: zenoh.Session, sub_session: zenoh.Session, run: str, rate: fl
     return rx.lat
 
 
-def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, scen: Path, out: Path, run: str,
-           rate: float, duration: float) -> tuple[list[float], list[float], int, int]:
-    """One netem phase → (netem errors, e2e extra delays, sent, received)."""
+def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, scen: Path,
+           out: Path, run: str, rate: float, duration: float, extra_args: list[str],
+           ) -> tuple[list[float], list[float], int, int, dict[str, Any] | None]:
+    """One netem phase → (netem errors, e2e extra delays, sent, received, final status)."""
     out.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen(
         [PY, "-m", "rpbc_dist.netem.process", str(scen), "--connect", endpoint, "--run", run,
-         "-o", str(out)],
+         "-o", str(out), *extra_args],
         stdout=subprocess.PIPE, stderr=open(out / "netem.stderr", "wb"), text=True)
     try:
         assert proc.stdout is not None
@@ -152,6 +155,7 @@ def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, sc
         for p in pubs:
             p.undeclare()
         sub.undeclare()
+        status = query_status(session, run, timeout_s=2.0)
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -160,14 +164,12 @@ def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, sc
             proc.kill()
             proc.wait()
     # netem-local time of t_keep: its t0 is in the metadata (same host, same monotonic clock)
-    from rpbc_dist.mcaplog import read_metadata
-
     t0 = int(read_metadata(out / "netem.mcap")["netem"]["t0_monotonic_ns"])
     keep_s = (t_keep - t0) * 1e-9 + WARMUP_S
     errs = [o["error_s"] for _t, _l, _p, _s, o in read_records(out / "netem.mcap", {"/netem/out"})
             if o["t_in"] >= keep_s]
     extra = [x - DELAY_S for x in rx.lat]
-    return errs, extra, n, rx.count
+    return errs, extra, n, rx.count, status
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=8.0, help="seconds per phase (default 8)")
     ap.add_argument("--rates", default="600,3000", help="total packets/s, comma separated")
     ap.add_argument("--keep", type=Path, default=None, help="keep the netem MCAP files here")
+    ap.add_argument("--netem-arg", action="append", default=[],
+                    help="extra argument for the netem process (repeatable), e.g. --express")
     args = ap.parse_args(argv)
     rates = [float(r) for r in args.rates.split(",") if r]
     tmp = tempfile.TemporaryDirectory(prefix="bench_netem_")
@@ -197,14 +201,20 @@ def main(argv: list[str] | None = None) -> int:
         for rate in rates:
             run = f"bench{int(rate)}"
             bare = _bare(session, sub_session, run, rate, args.duration)
-            errs, extra, sent, got = _netem(session, sub_session, endpoint, scen, base / run, run, rate,
-                                            args.duration)
-            print(f"\nload {rate:g} packets/s ({rate / len(CHANNELS):g}/s per channel)")
+            errs, extra, sent, got, status = _netem(
+                session, sub_session, endpoint, scen, base / run, run, rate, args.duration,
+                args.netem_arg)
+            print(f"  => load {rate:g} packets/s ({rate / len(CHANNELS):g}/s per channel)")
             print(f"  bare Zenoh one-way (pub→router→sub)   {_fmt(bare)}")
             print(f"  netem error actual−scheduled          {_fmt(errs)}")
             print(f"  netem end-to-end extra (rx−tx−{DELAY_S:g})   {_fmt(extra)}")
-            print(f"  delivered {got}/{sent}; "
-                  f"netem error mean {statistics.fmean(errs) * 1e3:.3f} ms" if errs else "")
+            if status is not None:
+                de = status["delay_error"]
+                print(f"  netem's own status (histogram, incl. warm-up): p50 "
+                      f"{de['p50_s'] * 1e3:.3f}  p99 {de['p99_s'] * 1e3:.3f}  max "
+                      f"{de['max_s'] * 1e3:.3f} ms  (n={de['n']})")
+            mean = f"{statistics.fmean(errs) * 1e3:.3f} ms" if errs else "n/a"
+            print(f"  delivered {got}/{sent}; netem error mean {mean}\n")
             sys.stdout.flush()
     finally:
         for z in (session, sub_session):

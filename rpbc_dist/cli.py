@@ -64,7 +64,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     s = _load(args.scenario)
     out = Path(args.output) if args.output else _default_run_dir(s, "sim")
-    res = run_sim(s, out, duration_s=args.duration, progress=not args.quiet)
+    res = run_sim(s, out, duration_s=args.duration, progress=not args.quiet,
+                  mcap=not args.no_mcap)
     _print_summary(res.summary)
     print(f"wrote {out / 'summary.json'} ({res.summary['duration_s'] / res.wall_s:.1f}x real time)")
     return 0 if res.summary["converged"] else 1
@@ -108,6 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("-o", "--output", help="run folder (default runs/<name>-sim-<time>)")
     sm.add_argument("--duration", type=float, help="override duration_s [s]")
     sm.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    sm.add_argument("--no-mcap", action="store_true",
+                    help="do not write the MCAP logs (faster; summary.json is the same)")
     sm.set_defaults(func=cmd_sim)
 
     sw = sub.add_parser("sweep", help="robustness study over delay bounds and loss (Fig. 6)")

@@ -146,6 +146,18 @@ class Launcher:
                 "rpbc_dist.agent_proc.process", str(self.path), "--id", str(a.id), *common,
                 "--duration", repr(self.duration), *self.agent_args.get(a.id, []),
             )))
+        self._write_run_info()
+
+    def _write_run_info(self) -> None:
+        """``run.json``: what other tools need to reach this run while it is going."""
+        info = {
+            "run_id": self.run,
+            "endpoint": self.endpoint,
+            "scenario": str(self.path),
+            "launcher_pid": os.getpid(),
+            "pids": {c.name: c.proc.pid for c in self.children},
+        }
+        (self.dir / "run.json").write_text(json.dumps(info, indent=2) + "\n")
 
     def _read_line(self, child: Child, timeout_s: float) -> str:
         out: list[str] = []
@@ -242,7 +254,8 @@ class Launcher:
         zs = {}
         try:
             replies = self.session.get(keys.status_wildcard(self.run), timeout=0.5,
-                                       target=zenoh.QueryTarget.ALL)
+                                       target=zenoh.QueryTarget.ALL,
+                                       consolidation=zenoh.ConsolidationMode.NONE)
             for r in replies:
                 try:
                     st = json.loads(r.ok.payload.to_bytes())

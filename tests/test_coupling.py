@@ -270,8 +270,9 @@ def test_navigation_solve_satisfies_loop(inp, k) -> None:
     # τ is the coupling's at that error, and r^s the scattering reference of (s_in, τ)
     assert np.allclose(tau, -K * nav.gradient(e), rtol=1e-9, atol=1e-12)
     assert float(np.linalg.norm(r_s - wave_reference(s_in, tau, b, sigma))) <= bound / b
-    # e is parallel to c and no longer than |c|/b
-    assert float(np.linalg.norm(e)) <= cn / b * (1 + 1e-12) + 1e-300
+    # e is parallel to c and no longer than |c|/b (up to the solver tolerance on |e|)
+    en = float(np.linalg.norm(e))
+    assert en <= cn / b * (1 + 1e-12) + 10 * nav.tol * max(1.0, en)
     if cn > 0:
         assert float(e @ c) >= (1 - 1e-9) * float(np.linalg.norm(e)) * cn
     # saturated: beyond 2R_w there is no coupling force at all

@@ -434,7 +434,7 @@ def test_delay_gain_reduces_wave_when_delay_grows() -> None:
     p2 = send_const(snd, [0.2, 0.2], 1)  # sent at 0.01
     p3 = send_const(snd, [0.2, 0.2], 2)  # sent at 0.02
     rcv = side(1, 0, delay_gain=True)
-    # reservoir: a large superseded packet is not possible here, so give p1 its full energy
+    # packets are received exactly at the network ticks, so t_recv and the tick time agree
     rcv.receive(p1.seq, p1.wave, 0.00, 0.10, p1.prev_wave)
     rcv.consume(0.10)  # delay 0.100
     assert rcv.last_gain == 1.0
@@ -446,6 +446,26 @@ def test_delay_gain_reduces_wave_when_delay_grows() -> None:
     rcv.consume(0.12)  # delay 0.100 again: shrinking delay never amplifies
     assert rcv.last_gain == 1.0
     assert rcv.s_in == pytest.approx(p3.wave, rel=1e-12)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="DEVIATION from DESIGN §1.4 (delay gain 'estimated from consecutive packets' "
+    "(t_recv − t_send) differences'): EdgeSide.consume uses the network-tick time t instead of "
+    "t_recv, so the estimated delay is quantised to T_N; whenever an arrival slips past a tick "
+    "the estimate is dT/dt = 1 and the gain is 0 (the wave is zeroed) although the true "
+    "dT/dt is 0.02",
+)
+def test_delay_gain_uses_receive_times() -> None:
+    snd = side(0, 1)
+    p1 = send_const(snd, [1.0, 1.0], 0)  # sent at 0.00
+    p2 = send_const(snd, [0.2, 0.2], 1)  # sent at 0.01
+    rcv = side(1, 0, delay_gain=True)
+    rcv.receive(p1.seq, p1.wave, 0.00, 0.2099, p1.prev_wave)  # delay 0.2099
+    rcv.consume(0.21)
+    rcv.receive(p2.seq, p2.wave, 0.01, 0.2201, p2.prev_wave)  # delay 0.2101: dT/dt = 0.02
+    rcv.consume(0.23)  # the tick at 0.22 came just before the arrival
+    assert rcv.last_gain == pytest.approx(math.sqrt(1.0 - 0.02), rel=1e-6)  # actual: 0.0
 
 
 def test_delay_gain_off_applies_full_wave() -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import zenoh
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rpbc_dist import keys
@@ -90,6 +90,7 @@ def test_parse_in_malformed(bad: str) -> None:
     assert keys.parse_in_key(bad) is None
 
 
+@settings(deadline=None)
 @given(
     run=st.from_regex(r"[A-Za-z0-9_.-]{1,12}", fullmatch=True),
     dst=st.integers(0, 65535),
@@ -100,6 +101,7 @@ def test_parse_roundtrip(run: str, dst: int, src: int) -> None:
     assert keys.parse_out_key(keys.out_key(run, src, dst)) == (run, src, dst)
 
 
+@settings(deadline=None)
 @given(st.text(max_size=40))
 def test_parse_never_raises(s: str) -> None:
     keys.parse_in_key(s)

@@ -35,9 +35,10 @@ from pathlib import Path
 import numpy as np
 
 from rpbc_dist import keys
+from rpbc_dist.agent_proc.agentlog import AgentLogger, receive_packet, wave_packet
 from rpbc_dist.agent_proc.core import AgentCore
 from rpbc_dist.mcaplog import McapLog
-from rpbc_dist.schemas.packet import PacketError, RejectCounter, WavePacket, decode, encode, run_tag
+from rpbc_dist.schemas.packet import PacketError, RejectCounter, decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
 from rpbc_dist.zenoh_util import client_config, close_session, open_session
 
@@ -98,6 +99,7 @@ class AgentProcess:
                                            "clock_offset_s": str(clock_offset_s)}
             ),
         )
+        self.alog = AgentLogger(self.log, self.core, states=log_states)
         self.lateness_ns: list[int] = []
         self.misses = 0
         self.status: dict = {"state": "starting"}
@@ -162,7 +164,8 @@ class AgentProcess:
 
     def _on_query(self, query) -> None:
         try:
-            query.reply(query.key_expr, json.dumps(self.status))
+            # reply on our own key: replies on the query's wildcard would be consolidated
+            query.reply(keys.status_key(self.run, self.name), json.dumps(self.status))
         except Exception:  # pragma: no cover - a vanished querier
             pass
 
@@ -180,7 +183,6 @@ class AgentProcess:
         dt_ns = int(round(core.dt * 1e9))
         n_total = int(round(self.duration / core.dt))
         M = core.M
-        log = self.log
         self.log.log("/events", {"event": "started", "t0_monotonic_ns": self.t0_ns}, self.t0_ns)
         last_status = 0.0
         n = 0
@@ -198,13 +200,7 @@ class AgentProcess:
             if n == n_total:
                 break
             rec = core.control_tick()
-            if self.log_states:
-                ps = core.plant.true_state()
-                log.log("/agent/state", {
-                    "tick": n, "t": n * core.dt, "q": ps.q.tolist(), "dq": ps.dq.tolist(),
-                    "z": rec.z.tolist(), "zdot": rec.zdot.tolist(), "r": rec.r.tolist(),
-                    "tau_c": rec.tau_c.tolist(), "command": rec.command.tolist(),
-                }, t_run, sequence=n)
+            self.alog.state(t_run, n, rec)
             n += 1
             end = self.now_ns() - self.offset_ns
             if end > deadline + dt_ns:
@@ -216,44 +212,21 @@ class AgentProcess:
         return 0
 
     def _network_tick(self, t_run_ns: int) -> None:
-        core, log = self.core, self.log
+        core, alog = self.core, self.alog
         k = core.period
         for j, pkt in core.finish_period().items():
-            wp = WavePacket(self.tag, self.id, j, pkt.seq, t_run_ns, max(pkt.period, 0),
-                            tuple(pkt.wave.tolist()), pkt.energy, tuple(pkt.prev_wave.tolist()))
+            wp = wave_packet(self.tag, self.id, j, t_run_ns, pkt)
             raw = encode(wp)
             self.pubs[j].put(raw)
-            log.log_bytes("/net/tx", raw, t_run_ns, t_run_ns, pkt.seq, fields={
-                "dst": j, "seq": pkt.seq, "period": k, "energy": pkt.energy,
-                "e_sent": core.edges[j].ledger.sent_j,
-            })
+            alog.tx(t_run_ns, j, wp, raw, k)
         drained = []
         while self.inbox:
             t_recv, pkt, raw = self.inbox.popleft()
-            status = core.receive(pkt.src, pkt.seq, np.array(pkt.wave), pkt.t_send_ns * 1e-9,
-                                  t_recv * 1e-9, np.array(pkt.prev_wave))
+            status = receive_packet(core, pkt, t_recv)
             drained.append({"src": pkt.src, "seq": pkt.seq})
-            log.log_bytes("/net/rx", raw, t_recv, pkt.t_send_ns, pkt.seq, fields={
-                "src": pkt.src, "seq": pkt.seq, "t_recv_ns": t_recv, "drained_period": k,
-                "status": status,
-            })
+            alog.rx(t_recv, pkt, raw, k, status)
         consumed = core.consume(t_run_ns * 1e-9)
-        ts = core.task_state()
-        log.log("/agent/tick", {
-            "period": k,
-            "t": k * self.period_s,
-            "z": ts.z.tolist(),
-            "zdot": ts.zdot.tolist(),
-            "consumed": {str(j): v for j, v in consumed.items()},
-            "drained": drained,
-            "ledger": {str(j): {"sent": e.ledger.sent_j, "arrived": e.ledger.arrived_j,
-                                "used": e.ledger.used_j, "highest_seq": e.highest_seq,
-                                "stale": e.ledger.stale, "duplicate": e.ledger.duplicate,
-                                "reconstructed": e.ledger.reconstructed,
-                                "recovered": e.ledger.recovered}
-                       for j, e in core.edges.items()},
-            "events": core.events(),
-        }, t_run_ns, sequence=k)
+        alog.tick(t_run_ns, k, t_run_ns, consumed, drained)
 
     def _update_status(self, n: int, t_run_ns: int, state: str = "running") -> None:
         lat = np.asarray(self.lateness_ns[-2000:], dtype=float)

@@ -185,16 +185,23 @@ def summary_from_logs(
                                 f"no log of sender {s_}")
             continue
         seqs, cum = snd.tx_seq.get(d_, []), snd.tx_e.get(d_, [])
+        last_logged = seqs[-1] if seqs else 0
         m = []
+        unlogged = 0
         for _k, used, h in rcv.used.get(s_, []):
-            pos = bisect.bisect_right(seqs, h)
-            if h >= 1 and pos == 0:
-                problems.append(f"channel {key}: receiver saw seq {h} that the sender "
-                                f"never logged")
-                m.append(-used)
+            if h > last_logged:
+                # the sender's log ends before packets the receiver had: a torn log (killed
+                # sender) — missing data, reported below, not a violation
+                unlogged += 1
                 continue
+            pos = bisect.bisect_right(seqs, h)
             e_sent = cum[pos - 1] if pos else 0.0
             m.append(e_sent - used)
+        if unlogged:
+            problems.append(
+                f"channel {key}: {unlogged} receiver ticks saw packets beyond the sender's "
+                f"log (last logged seq {last_logged}); those ticks are not audited"
+            )
         margins[key] = np.asarray(m, dtype=float)
     # network figures
     stats: dict[str, ChannelStats] = {}

@@ -41,7 +41,8 @@ holds ``t0_unix_ns`` / ``t0_monotonic_ns`` to relate it to wall-clock time):
                       delay_s = actual − t_in, error_s = actual − scheduled
 ``/netem/drop``       src, dst, n, t_in, reason (``loss`` | ``down``)
 ``/netem/dup``        src, dst, n, t_in, scheduled_s of the copy
-``/netem/config``     the initial model of each channel and every change (model as JSON text)
+``/netem/config``     the initial model of each channel and every change (model as JSON text;
+                      t_s: every packet with t_in > t_s was transmitted with the new model)
 ``/netem/rejected``   packets on malformed keys / unknown channels, invalid set / control messages
 ``/events``           lifecycle
 ====================  ===========================================================================
@@ -50,9 +51,13 @@ holds ``t0_unix_ns`` / ``t0_monotonic_ns`` to relate it to wall-clock time):
 from __future__ import annotations
 
 import argparse
+import bisect
+import gc
 import heapq
+import itertools
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -94,10 +99,15 @@ SPIN_S = 0.0005
 """The scheduler wakes from its condition wait this long before a due time [s]."""
 FINE_SLACK_S = 0.00008
 """Kernel wake-up latency of a short ``time.sleep`` (timer slack ≈ 50 µs) [s]."""
-ERROR_WINDOW = 20_000
-"""Number of recent delay errors per channel kept for the status percentiles."""
+HIST_BIN_S = 1e-5
+"""Bin width of the delay-error histogram behind the status percentiles [s]."""
+HIST_BINS = 2000
+"""Number of histogram bins (0 … 20 ms; later errors fall in the last bin, ``max_s`` is exact).
+A histogram keeps the status query O(bins): sorting raw samples would hold the GIL for
+milliseconds and delay the scheduler."""
 RECENT_SETS = 64
 EXIT_OK, EXIT_FAIL, EXIT_INVALID = 0, 1, 2
+_INV_BIN = 1.0 / HIST_BIN_S
 
 _log = logging.getLogger("rpbc_dist.netem")
 
@@ -161,25 +171,31 @@ class _Chan:
     err_n: int = 0
     err_sum: float = 0.0
     err_max: float = 0.0
-    errors: deque[float] = field(default_factory=lambda: deque(maxlen=ERROR_WINDOW))
+    err_min: float = math.inf
+    hist: list[int] = field(default_factory=lambda: [0] * HIST_BINS)
 
 
-def _percentile(sorted_vals: list[float], q: float) -> float | None:
-    if not sorted_vals:
+def _hist_quantile(cum: list[int], q: float, vmax: float) -> float | None:
+    """Upper edge of the bin where the cumulative count reaches ``q·n`` (≤ the exact max)."""
+    n = cum[-1] if cum else 0
+    if n == 0:
         return None
-    k = min(len(sorted_vals) - 1, max(0, int(round(q * (len(sorted_vals) - 1)))))
-    return sorted_vals[k]
+    k = bisect.bisect_left(cum, max(1, math.ceil(q * n)))
+    return min((k + 1) * HIST_BIN_S, vmax)
 
 
-def _error_stats(n: int, total: float, vmax: float, window: list[float]) -> dict[str, Any]:
-    window = sorted(window)
+def _error_stats(n: int, total: float, vmin: float, vmax: float, hist: list[int],
+                 ) -> dict[str, Any]:
+    """Summary of scheduling errors (actual − scheduled) [s]; p50/p99 to ±HIST_BIN_S."""
+    cum = list(itertools.accumulate(hist))
     return {
         "n": n,
         "mean_s": total / n if n else None,
+        "min_s": vmin if n else None,
         "max_s": vmax if n else None,
-        "window": len(window),
-        "p50_s": _percentile(window, 0.50),
-        "p99_s": _percentile(window, 0.99),
+        "p50_s": _hist_quantile(cum, 0.50, vmax),
+        "p99_s": _hist_quantile(cum, 0.99, vmax),
+        "bin_s": HIST_BIN_S,
     }
 
 
@@ -209,7 +225,7 @@ class NetemRouter:
         out_dir: Path | None,
         *,
         open_deadline_s: float = 10.0,
-        express: bool = True,
+        express: bool = False,
         lease_ms: int | None = None,
     ) -> None:
         self.scenario = scenario
@@ -277,13 +293,14 @@ class NetemRouter:
                 t_ns,
             )
 
-    def _log_model(self, c: _Chan, source: str, req_id: str, override: str, t_ns: int) -> None:
+    def _log_model(self, c: _Chan, source: str, req_id: str, override: str, t_ns: int,
+                   model_json: str) -> None:
         if self.mlog is not None:
             self.mlog.log(
                 "/netem/config",
                 {"channel": c.name, "src": c.src, "dst": c.dst, "source": source, "id": req_id,
                  "t_s": t_ns * 1e-9, "override_json": override,
-                 "model_json": c.channel.model.model_dump_json()},
+                 "model_json": model_json},
                 t_ns,
             )
 
@@ -318,7 +335,7 @@ class NetemRouter:
         self._event("starting", f"channels={len(self.chans)}")
         t = self._now_ns()
         for c in self.chans.values():
-            self._log_model(c, "scenario", "", "", t)
+            self._log_model(c, "scenario", "", "", t, c.channel.model.model_dump_json())
 
         config = client_config(self.connect) if self.lease_ms is None else client_config(
             self.connect, lease_ms=self.lease_ms)
@@ -430,9 +447,12 @@ class NetemRouter:
         if sample.kind != zenoh.SampleKind.PUT:
             self._reject("packet", "delete", key, b"", t_ns)
             return
-        t_in = t_ns * 1e-9
         ch = c.channel
         with self._cv:
+            # t_in is stamped under the lock, so the channel model sees non-decreasing send
+            # times in exactly the order it is called (even with concurrent callbacks).
+            t_ns = time.monotonic_ns() - self.t0_ns
+            t_in = t_ns * 1e-9
             n = c.n_in
             c.n_in = n + 1
             down_before = ch.dropped_down
@@ -487,16 +507,23 @@ class NetemRouter:
                     item[2].queued -= 1
                     batch.append(item)
             if not batch:
-                # Fine wait for the last < SPIN_S (lock released: an earlier item may be
-                # pushed meanwhile; the loop then simply takes it first).
-                while True:
-                    rem = due - (mono() - t0_ns) * 1e-9
-                    if rem <= 0:
-                        break
-                    sleep(rem - FINE_SLACK_S if rem > 2 * FINE_SLACK_S else 0)
+                # Fine wait for the last < SPIN_S with the lock released (an earlier item
+                # may be pushed meanwhile; the loop then simply takes it first): a short
+                # sleep down to FINE_SLACK_S before the due time, then a busy spin that keeps
+                # the GIL (giving it away this close to the deadline may cost a switch
+                # interval to get it back).
+                due_ns = t0_ns + int(due * 1e9)
+                rem = (due_ns - mono()) * 1e-9
+                if rem > FINE_SLACK_S:
+                    sleep(rem - FINE_SLACK_S)
+                while mono() < due_ns:
+                    pass
                 continue
             for item in batch:
-                self._publish(item)
+                try:
+                    self._publish(item)
+                except Exception:  # pragma: no cover - never let the scheduler die
+                    _log.exception("netem scheduler: cannot forward a packet")
 
     def _publish(self, item: tuple[float, int, _Chan, bytes, int, int, float]) -> None:
         t_due, _, c, data, n, copy, t_in = item
@@ -513,7 +540,10 @@ class NetemRouter:
             c.err_sum += err
             if err > c.err_max:
                 c.err_max = err
-            c.errors.append(err)
+            if err < c.err_min:
+                c.err_min = err
+            b = int(err * _INV_BIN)
+            c.hist[b if 0 <= b < HIST_BINS else (0 if b < 0 else HIST_BINS - 1)] += 1
         if self.mlog is not None:
             self.mlog.log(
                 "/netem/out",
@@ -551,19 +581,21 @@ class NetemRouter:
                 f"{', '.join(self._by_name) or 'none'}, or '*')", raw, t_ns)
         override = msg.model.model_dump_json(exclude_none=True)
         errors: list[str] = []
-        changed: list[_Chan] = []
+        changed: list[tuple[_Chan, str]] = []
         with self._lock:
             for c in targets:
                 try:
                     new = msg.model.apply(c.channel.model)
                     ChannelModel.model_validate(new.model_dump())
                     c.channel.set_model(new)
-                    changed.append(c)
+                    changed.append((c, new.model_dump_json()))
                 except Exception as exc:  # e.g. a trace file missing on this host
                     errors.append(f"{c.name}: {exc}")
             self.sets_applied += bool(changed)
-        for c in changed:
-            self._log_model(c, "set", msg.id or "", override, t_ns)
+            # Every packet stamped after this instant is transmitted with the new model.
+            t_applied = self._now_ns()
+        for c, model_json in changed:
+            self._log_model(c, "set", msg.id or "", override, t_applied, model_json)
             _log.info("channel %s reconfigured: %s", c.name, override)
         return self._set_result(msg.id, msg.channel, not errors, "; ".join(errors),
                                 raw if errors else b"", t_ns)
@@ -587,6 +619,7 @@ class NetemRouter:
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         t_ns = self._now_ns()
+        raw = b""
         try:
             raw = sample.payload.to_bytes()
             msg = json.loads(raw)
@@ -595,8 +628,7 @@ class NetemRouter:
                 raise ValueError("expected an object with a string 'cmd'")
         except Exception as exc:
             self._reject("control", f"invalid control message: {exc}",
-                         keys.control_key(self.run_id), raw if isinstance(raw, bytes) else b"",
-                         t_ns)
+                         keys.control_key(self.run_id), raw, t_ns)
             return
         self._event(f"control:{cmd}", raw.decode("utf-8", "replace")[:500])
         if cmd == "stop":
@@ -623,17 +655,19 @@ class NetemRouter:
             sets = list(self._recent_sets)
             rejected = dict(self.rejected)
             queued_total = len(self._heap)
-        all_errs: list[float] = []
-        tot_n, tot_sum, tot_max = 0, 0.0, 0.0
+        tot_hist = [0] * HIST_BINS
+        tot_n, tot_sum, tot_min, tot_max = 0, 0.0, math.inf, 0.0
         with self._stats_lock:
-            for c in self.chans.values():
-                win = list(c.errors)
-                all_errs += win
-                chans[c.name]["out"] = c.n_out
-                chans[c.name]["delay_error"] = _error_stats(c.err_n, c.err_sum, c.err_max, win)
-                tot_n += c.err_n
-                tot_sum += c.err_sum
-                tot_max = max(tot_max, c.err_max)
+            snap = [(c, c.n_out, c.err_n, c.err_sum, c.err_min, c.err_max, list(c.hist))
+                    for c in self.chans.values()]
+        for c, n_out, n, total, vmin, vmax, hist in snap:
+            chans[c.name]["out"] = n_out
+            chans[c.name]["delay_error"] = _error_stats(n, total, vmin, vmax, hist)
+            tot_n += n
+            tot_sum += total
+            tot_min = min(tot_min, vmin)
+            tot_max = max(tot_max, vmax)
+            tot_hist = [a + b for a, b in zip(tot_hist, hist)]
         return {
             "proc": PROC_NAME,
             "run": self.run_id,
@@ -641,7 +675,7 @@ class NetemRouter:
             "t_s": self.now(),
             "channels": chans,
             "queued": queued_total,
-            "delay_error": _error_stats(tot_n, tot_sum, tot_max, all_errs),
+            "delay_error": _error_stats(tot_n, tot_sum, tot_min, tot_max, tot_hist),
             "rejected": rejected,
             "sets": sets,
             "sets_applied": self.sets_applied,
@@ -666,8 +700,9 @@ def _add_netem_args(p: argparse.ArgumentParser) -> None:
                    help="output folder for netem.mcap (default runs/<run>)")
     p.add_argument("--open-deadline", type=float, default=10.0,
                    help="seconds to retry reaching the router (default 10)")
-    p.add_argument("--no-express", action="store_true",
-                   help="let Zenoh batch forwarded packets (default: express)")
+    p.add_argument("--express", action="store_true",
+                   help="publish forwarded packets with Zenoh's express flag (no batching; "
+                        "each put is a socket write, ~40 µs instead of ~1 µs)")
     p.add_argument("--switch-interval-ms", type=float, default=0.5,
                    help="Python GIL switch interval in ms (default 0.5; Python's own is 5)")
     p.add_argument("-v", "--verbose", action="store_true", help="info logging on stderr")
@@ -696,10 +731,8 @@ def cmd_netem(args: argparse.Namespace) -> int:
     if args.switch_interval_ms > 0:
         sys.setswitchinterval(args.switch_interval_ms * 1e-3)
     out = args.out if args.out is not None else Path("runs") / run
-    if "nolog" in os.environ.get("RPBC_NETEM_EXP", ""):
-        out = None
     router = NetemRouter(scenario, run, args.connect, out, open_deadline_s=args.open_deadline,
-                         express=not args.no_express)
+                         express=args.express)
 
     def _on_signal(signum: int, _frame: Any) -> None:
         router.request_stop(signal.Signals(signum).name)
@@ -708,12 +741,10 @@ def cmd_netem(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _on_signal)
 
     def _ready() -> None:
-        import gc
-        exp = os.environ.get("RPBC_NETEM_EXP", "")
-        if "gcfreeze" in exp:
-            gc.collect(); gc.freeze()
-        if "gcoff" in exp:
-            gc.disable()
+        # Move everything allocated at start-up (modules, pydantic, the scenario) out of the
+        # cyclic GC's reach: a full collection then scans only run-time objects.
+        gc.collect()
+        gc.freeze()
         sys.stdout.write(f"netem ready run={run} channels={len(router.chans)}\n")
         sys.stdout.flush()
 

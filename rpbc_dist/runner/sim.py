@@ -13,10 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from rpbc_dist.agent_proc.agentlog import AgentLogger, receive_packet, wave_packet
 from rpbc_dist.agent_proc.core import AgentCore
+from rpbc_dist.agent_proc.process import scenario_metadata
+from rpbc_dist.mcaplog import McapLog
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.runner.progress import Progress
 from rpbc_dist.runner.summary import ChannelStats, build_summary, write_json
+from rpbc_dist.schemas.packet import encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, scenario_dir
 
 
@@ -36,8 +40,15 @@ def simulate(
     duration_s: float | None = None,
     progress: bool = False,
     on_tick=None,
+    mcap_dir: Path | None = None,
 ) -> SimResult:
-    """Run ``scenario`` for ``duration_s`` (default: the scenario's) of virtual time."""
+    """Run ``scenario`` for ``duration_s`` (default: the scenario's) of virtual time.
+
+    With ``mcap_dir`` every agent writes ``agent-<id>.mcap`` and the channels ``netem.mcap``,
+    with the topics of the distributed runtime (virtual time as log time).  Times handed to
+    the CMM are integer nanoseconds converted to seconds, as in the agent process and in
+    replay, so that a replay of a sim run is bit-exact.
+    """
     duration = scenario.duration_s if duration_s is None else duration_s
     T_N = 1.0 / scenario.network.rate_hz
     n_periods = int(round(duration / T_N))
@@ -56,41 +67,84 @@ def simulate(
     zds = {i: np.empty((n_periods + 1, len(axes[i]))) for i in agents}
     margins = {k: np.empty(n_periods + 1) for k in stats}
     bar = Progress(duration, label=f"sim {scenario.name}", enabled=progress)
+    run_id = f"sim-{scenario.name}"
+    tag = run_tag(run_id)
+    logs: list[McapLog] = []
+    alogs: dict[int, AgentLogger] = {}
+    nlog = None
+    if mcap_dir is not None:
+        for i, ag in agents.items():
+            lg = McapLog(Path(mcap_dir) / f"agent-{i}.mcap",
+                         metadata=scenario_metadata(scenario, run_id, f"agent-{i}",
+                                                    {"agent_id": str(i), "runner": "sim"}))
+            logs.append(lg)
+            alogs[i] = AgentLogger(lg, ag)
+        nlog = McapLog(Path(mcap_dir) / "netem.mcap",
+                       metadata=scenario_metadata(scenario, run_id, "netem", {"runner": "sim"}))
+        logs.append(nlog)
     wall0 = time.perf_counter()
     order = sorted(agents)
+    n_pkt = 0
     for k in range(n_periods + 1):
         t = k * T_N
+        t_ns = int(round(t * 1e9))
         # 1. close the previous period: one packet per directed channel, through netem
         for i in order:
             for j, pkt in agents[i].finish_period().items():
+                wp = wave_packet(tag, i, j, t_ns, pkt)
+                raw = encode(wp) if nlog is not None else b""
                 st = stats[f"{i}-{j}"]
                 st.sent += 1
+                n_pkt += 1
                 arrivals = channels[(i, j)].transmit(t)
+                if nlog is not None:
+                    alogs[i].tx(t_ns, j, wp, raw, k)
+                    nlog.log("/netem/in", {"data": raw, "len": len(raw), "src": i, "dst": j,
+                                           "n": n_pkt, "t_in": t}, t_ns)
+                    if not arrivals:
+                        nlog.log("/netem/drop", {"src": i, "dst": j, "n": n_pkt, "t_in": t,
+                                                 "reason": "loss"}, t_ns)
+                    elif len(arrivals) > 1:
+                        nlog.log("/netem/dup", {"src": i, "dst": j, "n": n_pkt, "t_in": t,
+                                                "scheduled_s": arrivals[1]}, t_ns)
                 if not arrivals:
                     st.dropped += 1
                 st.duplicated += max(0, len(arrivals) - 1)
-                for ta in arrivals:
-                    st.delays.append(ta - t)
-                    heapq.heappush(heap, (ta, counter, i, j, pkt.seq, pkt.wave, t, pkt.prev_wave))
+                for c, ta in enumerate(arrivals):
+                    heapq.heappush(heap, (ta, counter, i, j, wp, raw, n_pkt, c))
                     counter += 1
         # 2. deliver everything that has arrived by now
+        drained: dict[int, list] = {i: [] for i in order}
         while heap and heap[0][0] <= t + 1e-12:
-            ta, _, i, j, seq, wave, ts, prev = heapq.heappop(heap)
-            stats[f"{i}-{j}"].delivered += 1
-            agents[j].receive(i, seq, wave, ts, ta, prev)
+            ta, _, i, j, wp, raw, n, c = heapq.heappop(heap)
+            st = stats[f"{i}-{j}"]
+            st.delivered += 1
+            delay = ta - wp.t_send_ns * 1e-9
+            st.delays.append(delay)
+            t_recv_ns = int(round(ta * 1e9))
+            status = receive_packet(agents[j], wp, t_recv_ns)
+            drained[j].append({"src": i, "seq": wp.seq})
+            if nlog is not None:
+                nlog.log("/netem/out", {"src": i, "dst": j, "n": n, "copy": c,
+                                        "t_in": wp.t_send_ns * 1e-9, "scheduled_s": ta,
+                                        "actual_s": ta, "delay_s": delay,
+                                        "error_s": 0.0}, t_recv_ns)
+                alogs[j].rx(t_recv_ns, wp, raw, k, status)
         # 3. network tick: zero-order hold of the newest wave
         for i in order:
-            agents[i].consume(t)
+            consumed = agents[i].consume(t_ns * 1e-9)
+            if nlog is not None:
+                alogs[i].tick(t_ns, k, t_ns, consumed, drained[i])
         # 4. sample
         t_s[k] = t
         for i in order:
             ts_ = agents[i].task_state()
             zs[i][k] = ts_.z
             zds[i][k] = ts_.zdot
-        for s, d in channels:
-            sent = agents[s].edges[d].ledger.sent_j
-            used = agents[d].edges[s].ledger.used_j
-            margins[f"{s}-{d}"][k] = sent - used
+        for s_, d in channels:
+            sent = agents[s_].edges[d].ledger.sent_j
+            used = agents[d].edges[s_].ledger.used_j
+            margins[f"{s_}-{d}"][k] = sent - used
         if on_tick is not None:
             on_tick(k, t, agents)
         if k == n_periods:
@@ -98,11 +152,17 @@ def simulate(
         # 5. control ticks of period k
         for i in order:
             ag = agents[i]
+            al = alogs.get(i)
             for _ in range(ag.M):
-                ag.control_tick()
+                n = ag.tick
+                rec = ag.control_tick()
+                if al is not None:
+                    al.state(int(round(n * ag.dt * 1e9)), n, rec)
         if progress and k % 50 == 0:
             bar.update(t, f"t={t:.1f}/{duration:g} s")
     bar.update(duration, f"t={duration:g}/{duration:g} s")
+    for lg in logs:
+        lg.close()
     wall = time.perf_counter() - wall0
     for (s, d), _ in channels.items():
         lg = agents[d].edges[s].ledger
@@ -123,9 +183,10 @@ def simulate(
 
 
 def run_sim(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
-            progress: bool = True) -> SimResult:
+            progress: bool = True, mcap: bool = True) -> SimResult:
     out_dir.mkdir(parents=True, exist_ok=True)
-    res = simulate(scenario, duration_s, progress=progress)
+    res = simulate(scenario, duration_s, progress=progress,
+                   mcap_dir=out_dir if mcap else None)
     write_json(out_dir / "summary.json", res.summary)
     sim_s = res.summary["duration_s"]
     write_json(

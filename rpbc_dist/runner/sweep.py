@@ -6,7 +6,13 @@ Two families of in-process runs of one scenario, in parallel over the cores:
   0.5), no loss, for every d of the grid;
 * loss: Bernoulli loss p for every p of the grid, delays in [0.2, 0.4] s.
 
-Writes ``sweep.csv`` (one row per run) and ``sweep.png`` (settling time against both).
+Settling time alone can hide a failure of communication: a formation also "settles" when its
+agents are pulled to the common output origin z_o by the local scattering terms because almost
+no wave gets through.  Each run therefore also reports where the group ended up: the centroid
+of the agents' final positions on the ground-plane axes, and its distance ("drift") from the
+centroid of the family's reference run (its first grid value).
+
+Writes ``sweep.csv`` (one row per run) and ``sweep.png`` (settling time and drift against both).
 """
 
 from __future__ import annotations
@@ -61,6 +67,8 @@ def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
     s = Scenario.model_validate(data)
     res = simulate(s, duration)
     sm = res.summary
+    pos = [p[:2] for p in sm["final_positions"].values() if len(p) >= 2]
+    cx, cy = (float(np.mean([p[0] for p in pos])), float(np.mean([p[1] for p in pos])))
     delivered = sum(c["delivered"] for c in sm["network"].values())
     sent = sum(c["sent"] for c in sm["network"].values())
     return {
@@ -72,6 +80,8 @@ def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
         "final_leader_error_m": sm["final_leader_error_m"],
         "passivity_violations": sm["passivity"]["violations"],
         "delivered_fraction": delivered / sent if sent else 0.0,
+        "centroid_x_m": cx,
+        "centroid_y_m": cy,
         "wall_s": res.wall_s,
     }
 
@@ -108,6 +118,11 @@ def run_sweep(
                 flush=True,
             )
     rows.sort(key=lambda r: (r["family"], r["value"]))
+    for fam in ("delay", "loss"):
+        rr = [r for r in rows if r["family"] == fam]
+        for r in rr:
+            r["drift_m"] = float(np.hypot(r["centroid_x_m"] - rr[0]["centroid_x_m"],
+                                          r["centroid_y_m"] - rr[0]["centroid_y_m"]))
     with open(out_dir / "sweep.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["family"])
         w.writeheader()
@@ -141,7 +156,13 @@ def plot_sweep(rows: list[dict], path: Path, name: str, duration: float) -> None
                       else "packet loss [%] (delay 0.2–0.4 s)")
         ax.set_ylabel("settling time [s]")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax2 = ax.twinx()
+        ax2.plot(x, [1000 * r["drift_m"] for r in rr], "s--", color="tab:green", ms=3,
+                 label=f"drift of the group's centroid vs {fam}={rr[0]['value']:g}")
+        ax2.set_ylabel("drift [mm]", color="tab:green")
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = ax2.get_legend_handles_labels()
+        ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
     fig.suptitle(f"{name}: robustness (settling = last time max formation error > 0.02 m)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

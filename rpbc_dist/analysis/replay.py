@@ -1,0 +1,117 @@
+"""Bit-exact replay of one agent from its MCAP log.
+
+Re-executes the agent's controller, CMM and plant from its initial state (the scenario in the
+file's metadata), feeding every network tick the packets that the log says were drained at that
+tick (``/net/rx`` with ``drained_period``, in file order) and the tick's consumption time
+(``t_consume_ns``), and compares every control tick's state with ``/agent/state``.
+
+The file is read once, in order (the writer keeps the order of logging: packets, then the
+tick, then that period's control ticks), so memory stays flat on long runs.
+"""
+
+from __future__ import annotations
+
+import base64
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rpbc_dist.agent_proc.agentlog import receive_packet
+from rpbc_dist.agent_proc.core import AgentCore
+from rpbc_dist.analysis.logsummary import scenario_from_run
+from rpbc_dist.mcaplog import McapLog, read_records
+from rpbc_dist.schemas.packet import decode
+
+FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
+
+
+@dataclass
+class ReplayResult:
+    agent: int
+    ticks: int = 0
+    periods: int = 0
+    max_abs_diff: float = 0.0
+    per_field: dict[str, float] = field(default_factory=dict)
+    first_mismatch_tick: int | None = None
+    t_end: float = 0.0
+
+
+class ReplayError(RuntimeError):
+    pass
+
+
+def replay(
+    run_dir: Path, agent_id: int, until_s: float | None = None, out_mcap: Path | None = None
+) -> ReplayResult:
+    run_dir = Path(run_dir)
+    path = run_dir / f"agent-{agent_id}.mcap"
+    if not path.exists():
+        raise ReplayError(f"{path}: no such log")
+    scenario = scenario_from_run(run_dir)
+    if agent_id not in scenario.ids:
+        raise ReplayError(f"agent {agent_id} is not in the run's scenario (ids {scenario.ids})")
+    core = AgentCore(scenario, agent_id)
+    dims = {j: e.dim for j, e in core.edges.items()}
+    res = ReplayResult(agent_id, per_field={f: 0.0 for f in FIELDS})
+    pending: list[tuple[int, dict]] = []
+    out = McapLog(out_mcap, metadata={"replay": {"source": str(path), "agent": str(agent_id)}}) \
+        if out_mcap is not None else None
+    saw_tick = False
+    try:
+        for topic, log_ns, _pub, _seq, obj in read_records(
+            path, topics={"/net/rx", "/agent/tick", "/agent/state"}
+        ):
+            if topic == "/net/rx":
+                pending.append((int(obj["drained_period"]), obj))
+            elif topic == "/agent/tick":
+                k = int(obj["period"])
+                if k != core.period:
+                    raise ReplayError(f"log has tick {k} where replay expected {core.period}")
+                if until_s is not None and k * core.period_s > until_s:
+                    break
+                core.finish_period()
+                for kk, rx in pending:
+                    if kk != k:
+                        raise ReplayError(f"packet drained at period {kk} logged before tick {k}")
+                    raw = base64.b64decode(rx["data"])
+                    tag = struct.unpack_from("<I", raw, 1)[0]
+                    pkt = decode(raw, run_tag=tag, src=int(rx["src"]), dst=agent_id,
+                                 dim=dims[int(rx["src"])], max_abs=float("inf"))
+                    receive_packet(core, pkt, int(rx["t_recv_ns"]))
+                pending = []
+                core.consume(int(obj["t_consume_ns"]) * 1e-9)
+                res.periods += 1
+                saw_tick = True
+            elif topic == "/agent/state":
+                if not saw_tick:
+                    raise ReplayError("state record before the first network tick")
+                n = int(obj["tick"])
+                if n != core.tick:
+                    raise ReplayError(f"log has control tick {n} where replay expected "
+                                      f"{core.tick} (missing records?)")
+                rec = core.control_tick()
+                ps = core.plant.true_state()
+                got = {"q": ps.q, "dq": ps.dq, "z": rec.z, "zdot": rec.zdot, "r": rec.r,
+                       "tau_c": rec.tau_c, "command": rec.command}
+                for f in FIELDS:
+                    d = float(np.max(np.abs(np.asarray(obj[f], dtype=float) - got[f]))) \
+                        if len(got[f]) else 0.0
+                    if d > res.per_field[f]:
+                        res.per_field[f] = d
+                    if d > 0.0 and res.first_mismatch_tick is None:
+                        res.first_mismatch_tick = n
+                res.ticks += 1
+                res.t_end = n * core.dt
+                if out is not None:
+                    out.log("/replay/state", {"tick": n, **{f: got[f].tolist() for f in FIELDS}},
+                            log_ns, sequence=n)
+    finally:
+        if out is not None:
+            out.close()
+    if res.ticks == 0:
+        raise ReplayError(f"{path}: no /agent/state records (was the run logged with "
+                          f"--no-state-log?)")
+    res.max_abs_diff = max(res.per_field.values())
+    return res

@@ -1,0 +1,259 @@
+"""The distributed runtime with real OS processes, a real Zenoh router and real MCAP files."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from rpbc_dist import keys
+from rpbc_dist.mcaplog import read_records
+from rpbc_dist.schemas.packet import WavePacket, encode, run_tag
+from rpbc_dist.zenoh_util import client_config, close_session, open_session
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TWO = """
+name: two
+seed: 1
+duration_s: {duration}
+origin: [0.0, 0.0, 0.0]
+network:
+  rate_hz: 100
+  emulate: {emulate}
+  default:
+    delay: {{kind: random_walk, min_s: 0.05, max_s: 0.1, max_slope: 0.5}}
+    loss: {{kind: bernoulli, p: 0.05}}
+graph: {{topology: explicit, edges: [[0, 1]], K: 1.5, b: 1.0}}
+formation: {{kind: offsets, offsets: {{"0-1": [0.1, 0.0]}}}}
+agents:
+  - {{id: 0, kind: point_mass, control_rate_hz: 200, eta: 1.0, gamma: 1.0, z0: [0.1, 0.0]}}
+  - {{id: 1, kind: point_mass, control_rate_hz: 200, eta: 1.0, gamma: 1.0, z0: [-0.1, 0.05]}}
+"""
+
+RING3 = """
+name: ring3
+seed: 2
+duration_s: {duration}
+network:
+  rate_hz: 100
+  default:
+    delay: {{kind: constant, value_s: 0.05}}
+graph: {{topology: ring, K: 1.5, b: 1.0}}
+agents:
+  - {{id: 0, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.1, 0.0]}}
+  - {{id: 1, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [-0.1, 0.05]}}
+  - {{id: 2, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.0, -0.1]}}
+"""
+
+
+def _write(tmp: Path, text: str, **kw) -> Path:
+    p = tmp / "scenario.yaml"
+    p.write_text(text.format(**kw))
+    return p
+
+
+def _launch(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rpbc_dist.cli", "run", str(scenario), "-o", str(out), "-q",
+         *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=ROOT,
+    )
+
+
+def _wait_file(path: Path, timeout: float) -> dict:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if path.exists():
+            try:
+                return json.loads(path.read_text())
+            except ValueError:
+                pass
+        time.sleep(0.1)
+    raise AssertionError(f"{path} did not appear within {timeout} s")
+
+
+def _wait_started(run_dir: Path, agent: int, timeout: float = 60.0) -> None:
+    """Until agent's log shows the 'started' event (stream reader, file still open)."""
+    t_end = time.monotonic() + timeout
+    f = run_dir / f"agent-{agent}.mcap"
+    while time.monotonic() < t_end:
+        if f.exists():
+            for topic, *_rest, obj in read_records(f, topics={"/events", "/agent/tick"}):
+                if topic == "/agent/tick" or obj.get("event") == "started":
+                    return
+        time.sleep(0.3)
+    raise AssertionError(f"agent {agent} did not start within {timeout} s")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def _assert_finished_mcaps(run_dir: Path) -> None:
+    files = sorted(run_dir.glob("*.mcap"))
+    assert files, "no MCAP files"
+    for f in files:
+        with open(f, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+        assert summary is not None, f"{f.name} is not finished (no summary section)"
+
+
+def test_two_agent_run_converges_through_netem(tmp_path: Path) -> None:
+    sc = _write(tmp_path, TWO, duration=15, emulate="true")
+    out = tmp_path / "run"
+    p = _launch(sc, out)
+    stdout, _ = p.communicate(timeout=150)
+    text = stdout.decode(errors="replace")
+    assert p.returncode == 0, text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["converged"] is True, text
+    assert s["final_formation_error_m"] < 2e-3
+    assert s["passivity"]["violations"] == 0
+    for ch in ("0-1", "1-0"):
+        net = s["network"][ch]
+        assert net["sent"] > 1000 and net["delivered"] > 0.85 * net["sent"]
+        assert 0.05 - 1e-3 <= net["delay_min_s"] and net["delay_max_s"] <= 0.1 + 5e-3
+    for lp in s["loop"].values():
+        assert lp["misses"] is not None
+    _assert_finished_mcaps(out)
+
+
+def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: Path) -> None:
+    sc = _write(tmp_path, TWO, duration=14, emulate="false")
+    out = tmp_path / "run"
+    p = _launch(sc, out)
+    try:
+        info = _wait_file(out / "run.json", 60)
+        _wait_started(out, 1)
+        run = info["run_id"]
+        z = open_session(client_config(info["endpoint"]), deadline_s=10)
+        try:
+            key = keys.in_key(run, 1, 0)
+            tag = run_tag(run)
+            good = WavePacket(tag, 0, 1, 1, 0, 0, (0.01, 0.02), 0.5 * (0.01**2 + 0.02**2) * 0.01)
+            bad = {
+                "garbage": b"\x00\xffgarbage-bytes",
+                "truncated": encode(good)[:-5],
+                "nan": encode(WavePacket(tag, 0, 1, 10**6, 0, 0, (math.nan, 0.0), 0.0)),
+                "wrong_id": encode(WavePacket(tag, 5, 1, 10**6, 0, 0, (0.0, 0.0), 0.0)),
+                "other_run": encode(WavePacket(run_tag("other"), 0, 1, 10**6, 0, 0,
+                                               (0.0, 0.0), 0.0)),
+                "replayed": encode(good),  # seq 1: long superseded
+            }
+            for _ in range(5):
+                for payload in bad.values():
+                    z.put(key, payload)
+                z.put(keys.in_key(run, 1, 7), encode(good))  # not a neighbour
+                time.sleep(0.2)
+        finally:
+            close_session(z)
+        stdout, _ = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, stdout.decode(errors="replace")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["converged"] is True
+    assert s["passivity"]["violations"] == 0
+    rej = s["loop"]["1"]["packets_rejected"]
+    assert rej["size"] >= 10  # garbage + truncated
+    assert rej["nonfinite"] >= 5
+    assert rej["src"] >= 10  # wrong header id + non-neighbour key
+    assert rej["run"] >= 5
+    # the replayed packet passed validation but the CMM discarded it as stale
+    ledger = [obj for topic, *_r, obj in read_records(out / "agent-1.mcap",
+                                                       topics={"/loop/summary"})][-1]["ledger"]
+    assert ledger["0"]["stale"] + ledger["0"]["duplicate"] >= 5
+    rejected = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
+    assert len(rejected) >= 30 and all("reason" in r[-1] for r in rejected)
+
+
+def test_sigterm_to_launcher_leaves_no_process_and_finished_logs(tmp_path: Path) -> None:
+    sc = _write(tmp_path, RING3, duration=120)
+    out = tmp_path / "run"
+    p = _launch(sc, out)
+    info = _wait_file(out / "run.json", 60)
+    _wait_started(out, 0)
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    p.communicate(timeout=30)
+    elapsed = time.monotonic() - t0
+    assert elapsed < 15, f"launcher took {elapsed:.1f} s to stop"
+    left = [name for name, pid in info["pids"].items() if _alive(pid)]
+    assert not left, f"processes left behind: {left}"
+    _assert_finished_mcaps(out)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True
+
+
+def test_sigkill_of_one_agent_leaves_the_others_running(tmp_path: Path) -> None:
+    sc = _write(tmp_path, RING3, duration=12)
+    out = tmp_path / "run"
+    p = _launch(sc, out)
+    info = _wait_file(out / "run.json", 60)
+    _wait_started(out, 2)
+    time.sleep(2.0)
+    os.kill(info["pids"]["agent-2"], signal.SIGKILL)
+    stdout, _ = p.communicate(timeout=120)
+    text = stdout.decode(errors="replace")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["agents_died"] == ["agent-2"], text
+    assert s["processes"]["agent-2"]["exit_code"] == -signal.SIGKILL
+    for i in (0, 1):
+        assert s["processes"][f"agent-{i}"]["exit_code"] == 0
+        # the survivors ran to the end and finished their logs
+        recs = list(read_records(out / f"agent-{i}.mcap", topics={"/loop/summary"}))
+        assert recs and recs[-1][-1]["ticks"] >= 1100
+    assert s["passivity"]["violations"] == 0
+    # the killed agent's torn log is still readable up to shortly before the kill
+    ticks = [obj["period"] for _t, *_r, obj in
+             read_records(out / "agent-2.mcap", topics={"/agent/tick"})]
+    assert len(ticks) > 100
+
+
+@pytest.mark.slow
+def test_paper_scenario_distributed_matches_sim(tmp_path: Path) -> None:
+    from rpbc_dist.runner.sim import run_sim
+    from rpbc_dist.schemas.scenario import load_scenario
+
+    path = ROOT / "deploy" / "scenarios" / "paper.yaml"
+    out = tmp_path / "run"
+    p = _launch(path, out, "--duration", "40")
+    stdout, _ = p.communicate(timeout=400)
+    text = stdout.decode(errors="replace")
+    assert p.returncode == 0, text
+    live = json.loads((out / "summary.json").read_text())
+    sim = run_sim(load_scenario(path), tmp_path / "sim", duration_s=40, progress=False).summary
+    assert live["converged"] and sim["converged"]
+    assert live["passivity"]["violations"] == 0
+    for k in ("0", "1", "2"):
+        assert not any(live["events"][k].get(e, 0) for e in
+                       ("joint_limit", "torque_saturation"))
+    # same formation: every inter-agent offset within 2 mm of the simulated one
+    pl, ps = live["final_positions"], sim["final_positions"]
+    for i, j in (("0", "1"), ("0", "2"), ("1", "2")):
+        dl = [pl[j][n] - pl[i][n] for n in range(2)]
+        ds = [ps[j][n] - ps[i][n] for n in range(2)]
+        assert math.dist(dl, ds) < 2e-3
+    assert abs(pl["0"][2] - 0.3) < 2e-3
+    for lp in live["loop"].values():
+        assert lp["miss_fraction"] < 0.01

@@ -311,14 +311,6 @@ def test_navigation_nonconvergence_is_a_clear_error() -> None:
         nav.solve(np.array([0.5, 0.2]), np.array([0.1, -0.3]), 1.0, 1.0, 1.5)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG NavigationCoupling.solve: when a Newton iterate hits the root exactly "
-    "(f == 0.0) the bracket update sets lo = rho, the strict test `lo < nxt < hi` then rejects "
-    "the zero step and bisection jumps to (lo + hi)/2, discarding the exact root; with the "
-    "scenario's default max_iter = 50 the bisection cannot return within tol and a spurious "
-    "CouplingError is raised",
-)
 def test_navigation_solver_accepts_exact_root() -> None:
     nav = NavigationCoupling(max_iter=50)  # = rpbc_dist.schemas.scenario.Coupling.max_iter
     x = np.array([-0.03942651053842339, -0.021986662709637308])

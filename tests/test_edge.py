@@ -448,14 +448,6 @@ def test_delay_gain_reduces_wave_when_delay_grows() -> None:
     assert rcv.s_in == pytest.approx(p3.wave, rel=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DEVIATION from DESIGN §1.4 (delay gain 'estimated from consecutive packets' "
-    "(t_recv − t_send) differences'): EdgeSide.consume uses the network-tick time t instead of "
-    "t_recv, so the estimated delay is quantised to T_N; whenever an arrival slips past a tick "
-    "the estimate is dT/dt = 1 and the gain is 0 (the wave is zeroed) although the true "
-    "dT/dt is 0.02",
-)
 def test_delay_gain_uses_receive_times() -> None:
     snd = side(0, 1)
     p1 = send_const(snd, [1.0, 1.0], 0)  # sent at 0.00

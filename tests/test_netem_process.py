@@ -316,11 +316,29 @@ def test_stop_on_control_message(tmp_path: Path, endpoint: str, session: zenoh.S
     run = "tstop"
     proc, mcap_path = _start_netem(tmp_path, endpoint, run)
     try:
+        # a raw set message (as netem-set sends it): every packet of 1→0 duplicated, no loss
+        session.put(keys.netem_set_key(run), json.dumps(
+            {"channel": "1-0", "id": "dup1", "model": {
+                "loss": {"kind": "none"}, "duplicate": {"p": 1.0, "extra_delay_s": 0.01}}}))
+        t_end = time.monotonic() + 10
+        while time.monotonic() < t_end:
+            st = _status(session, run)
+            if any(r["id"] == "dup1" and r["ok"] for r in st["sets"]):
+                break
+            time.sleep(0.05)
+        assert st["channels"]["1-0"]["model"]["duplicate"]["p"] == 1.0
         pub = session.declare_publisher(keys.out_key(run, 1, 0))
         for i in range(50):
             pub.put(PKT.pack(i) + PAD)
             time.sleep(0.002)
         pub.undeclare()
+        t_end = time.monotonic() + 10
+        while time.monotonic() < t_end:
+            c10 = _status(session, run)["channels"]["1-0"]
+            if c10["out"] == 100:
+                break
+            time.sleep(0.05)
+        assert (c10["in"], c10["duplicated"], c10["out"], c10["dropped"]) == (50, 50, 100, 0)
         t0 = time.monotonic()
         session.put(keys.control_key(run), json.dumps({"cmd": "stop"}))
         rc = proc.wait(10)
@@ -330,7 +348,11 @@ def test_stop_on_control_message(tmp_path: Path, endpoint: str, session: zenoh.S
     assert rc == 0
     summary, log = _read_mcap(mcap_path)
     assert summary is not None
-    assert len(log["/netem/in"]) == 50
+    assert len(log["/netem/in"]) == 50 and len(log["/netem/dup"]) == 50
+    outs = [o for _t, o in log["/netem/out"]]
+    assert sorted(o["copy"] for o in outs) == [0] * 50 + [1] * 50
+    sched = {(o["n"], o["copy"]): o["scheduled_s"] for o in outs}
+    assert all(abs(sched[(k, 1)] - sched[(k, 0)] - 0.01) < 1e-9 for k in range(50))
     stopping = [o for _t, o in log["/events"] if o["event"] == "stopping"]
     assert stopping and stopping[0]["detail"] == "control stop"
 

@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 
 import pytest
-import zenoh
 from mcap.reader import make_reader
 
 from rpbc_dist import keys

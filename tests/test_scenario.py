@@ -169,12 +169,6 @@ def test_consistent_offsets_are_valid_and_antisymmetric() -> None:
     assert s.offset(0, 2) == pytest.approx([0.0, 0.0])  # unspecified: consensus on that edge
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="VALIDATION GAP: formation.axes may name an axis no agent shares (circle in x–z "
-    "for planar agents); the z part is silently dropped and two agents get the same target "
-    "(offset 1-2 = 0)",
-)
 def test_circle_axes_must_be_cooperative_axes() -> None:
     lines = problems(_set("formation", {"kind": "circle", "axes": ["x", "z"], "radius": 0.1}))
     assert any(ln.startswith("formation.axes") for ln in lines)

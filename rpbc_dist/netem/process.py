@@ -278,9 +278,11 @@ class NetemRouter:
             t = self._now_ns()
             self.mlog.log("/events", {"event": event, "detail": detail, "t_s": t * 1e-9}, t)
 
-    def _reject(self, kind: str, reason: str, key: str, data: bytes, t_ns: int) -> None:
+    def _reject(self, kind: str, reason: str, key: str, data: bytes, t_ns: int,
+                category: str | None = None) -> None:
+        """Count (under ``kind:category``; default category = reason) and log a rejection."""
         with self._lock:
-            tag = f"{kind}:{reason}"
+            tag = f"{kind}:{category or reason}"
             n = self.rejected.get(tag, 0) + 1
             self.rejected[tag] = n
         if n <= 5 or n % 1000 == 0:
@@ -431,7 +433,7 @@ class NetemRouter:
             key = str(sample.key_expr)
             data = sample.payload.to_bytes()
         except Exception as exc:  # pragma: no cover - defensive
-            self._reject("packet", f"unreadable sample: {exc}", "?", b"", t_ns)
+            self._reject("packet", f"unreadable sample: {exc}", "?", b"", t_ns, "unreadable")
             return
         c = self._by_out_key.get(key)
         if c is None:
@@ -567,9 +569,9 @@ class NetemRouter:
             if isinstance(doc, dict) and isinstance(doc.get("id"), str):
                 req_id = doc["id"]
             msg = NetemSetMessage.model_validate(doc)
-        except (ValueError, ValidationError) as exc:
+        except Exception as exc:  # ValueError, ValidationError, RecursionError (deep JSON), …
             reason = f"invalid set message: {exc}".replace("\n", "; ")[:2000]
-            return self._set_result(req_id, "?", False, reason, raw, t_ns)
+            return self._set_result(req_id, "?", False, reason, raw, t_ns, "invalid")
         if msg.channel == "*":
             targets = list(self.chans.values())
         elif msg.channel in self._by_name:
@@ -578,7 +580,7 @@ class NetemRouter:
             return self._set_result(
                 msg.id, msg.channel, False,
                 f"unknown channel {msg.channel!r} (channels: "
-                f"{', '.join(self._by_name) or 'none'}, or '*')", raw, t_ns)
+                f"{', '.join(self._by_name) or 'none'}, or '*')", raw, t_ns, "unknown_channel")
         override = msg.model.model_dump_json(exclude_none=True)
         errors: list[str] = []
         changed: list[tuple[_Chan, str]] = []
@@ -598,15 +600,15 @@ class NetemRouter:
             self._log_model(c, "set", msg.id or "", override, t_applied, model_json)
             _log.info("channel %s reconfigured: %s", c.name, override)
         return self._set_result(msg.id, msg.channel, not errors, "; ".join(errors),
-                                raw if errors else b"", t_ns)
+                                raw if errors else b"", t_ns, "apply_failed")
 
     def _set_result(self, req_id: str | None, channel: str, ok: bool, error: str, raw: bytes,
-                    t_ns: int) -> dict[str, Any]:
+                    t_ns: int, category: str) -> dict[str, Any]:
         res = {"id": req_id, "channel": channel, "ok": ok, "error": error, "t_s": t_ns * 1e-9}
         with self._lock:
             self._recent_sets.append(res)
         if not ok:
-            self._reject("set", error, keys.netem_set_key(self.run_id), raw, t_ns)
+            self._reject("set", error, keys.netem_set_key(self.run_id), raw, t_ns, category)
         return res
 
     def _on_set(self, sample: zenoh.Sample) -> None:
@@ -628,7 +630,7 @@ class NetemRouter:
                 raise ValueError("expected an object with a string 'cmd'")
         except Exception as exc:
             self._reject("control", f"invalid control message: {exc}",
-                         keys.control_key(self.run_id), raw, t_ns)
+                         keys.control_key(self.run_id), raw, t_ns, "invalid")
             return
         self._event(f"control:{cmd}", raw.decode("utf-8", "replace")[:500])
         if cmd == "stop":
@@ -731,8 +733,12 @@ def cmd_netem(args: argparse.Namespace) -> int:
     if args.switch_interval_ms > 0:
         sys.setswitchinterval(args.switch_interval_ms * 1e-3)
     out = args.out if args.out is not None else Path("runs") / run
-    router = NetemRouter(scenario, run, args.connect, out, open_deadline_s=args.open_deadline,
-                         express=args.express)
+    try:
+        router = NetemRouter(scenario, run, args.connect, out,
+                             open_deadline_s=args.open_deadline, express=args.express)
+    except ValueError as exc:  # e.g. a delay trace file that cannot be read
+        print(f"rpbc-dist netem: {args.scenario}: {exc}", file=sys.stderr)
+        return EXIT_INVALID
 
     def _on_signal(signum: int, _frame: Any) -> None:
         router.request_stop(signal.Signals(signum).name)

@@ -110,7 +110,9 @@ def build_summary(
     settling = float(t[above[-1]]) if above.size else 0.0
     if above.size and above[-1] == n - 1:
         settling = None  # never settled within the run
-    mins = [float(np.min(m)) for m in margins.values() if len(m)]
+    # the first tick (t = 0: nothing sent, nothing used) has margin 0 by construction and
+    # would hide the informative minimum
+    mins = [float(np.min(m[1:])) for m in margins.values() if len(m) > 1]
     violations = int(sum(int(np.sum(m < VIOLATION_J)) for m in margins.values()))
     out = {
         "scenario": scenario.name,

@@ -170,7 +170,7 @@ class Coupling(_Strict):
     epsilon: float = Field(0.0004, gt=0.0, description="navigation function ε")
     alpha: float = Field(35.0, gt=0.0, description="navigation function α")
     tol: float = Field(1e-12, gt=0.0, description="solver tolerance on r^s [m/s]")
-    max_iter: int = Field(50, ge=1, description="solver iteration limit")
+    max_iter: int = Field(60, ge=1, description="solver iteration limit")
 
 
 class Cmm(_Strict):
@@ -376,8 +376,12 @@ def _semantic_problems(s: Scenario) -> list[str]:
             )
     for a, b in edges:
         if not s.edge_axes(a, b):
+            where = "graph"
+            if g.topology == "explicit":
+                n = next(k for k, e in enumerate(g.edges) if set(e) == {a, b})
+                where = f"graph.edges[{n}]"
             p.append(
-                f"graph: edge {a}-{b} joins agents that share no cooperative axis "
+                f"{where}: edge {a}-{b} joins agents that share no cooperative axis "
                 f"({list(s.agent(a).cooperative_axes)} vs {list(s.agent(b).cooperative_axes)})"
             )
     # formation
@@ -418,6 +422,14 @@ def _semantic_problems(s: Scenario) -> list[str]:
                 p.append(f"formation.positions.{aid}: unknown agent id")
     if f.kind == "circle" and not 1 <= len(f.axes) <= 2:
         p.append("formation.axes: a circle needs one or two axes")
+    if f.kind == "circle":
+        for n, a in enumerate(s.agents):
+            missing = [ax for ax in f.axes if ax not in a.cooperative_axes]
+            if missing:
+                p.append(
+                    f"formation.axes: agent {a.id} (agents[{n}]) has no cooperative axis "
+                    f"{', '.join(missing)} (its cooperative axes: {list(a.cooperative_axes)})"
+                )
     # network
     for key in s.network.channels:
         try:
@@ -485,13 +497,13 @@ def load_scenario(path: str | Path) -> Scenario:
     try:
         text = path.read_text()
     except OSError as err:
-        raise ScenarioError([f"{path}: cannot read: {err.strerror}"]) from None
+        raise ScenarioError([f"cannot read: {err.strerror}"]) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-        raise ScenarioError([f"{path}: not valid YAML{where}: {getattr(err, 'problem', err)}"]) \
+        raise ScenarioError([f"not valid YAML{where}: {getattr(err, 'problem', err)}"]) \
             from None
     return parse_scenario(data, source=path)
 

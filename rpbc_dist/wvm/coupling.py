@@ -161,6 +161,8 @@ class NavigationCoupling(Coupling):
         for _ in range(self.max_iter):
             p, dp = self.psi(rho)
             f = b * rho + K * p - cn
+            if f == 0.0:  # exact root
+                break
             if f > 0.0:
                 hi = rho
             else:

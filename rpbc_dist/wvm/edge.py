@@ -94,7 +94,7 @@ class EdgeSide:
         self.started = False
         self.s_in = np.zeros(self.dim)  # wave held for the current period
         self.s_last = np.zeros(self.dim)  # last received wave
-        self._last_consumed: tuple[float, float] | None = None  # (t_send, t_tick)
+        self._last_consumed: tuple[float, float] | None = None  # (t_send, t_recv)
         self.last_gain = 1.0
         # outgoing
         self.seq = 0
@@ -162,10 +162,11 @@ class EdgeSide:
                 ts0, tr0 = self._last_consumed
                 dts = pkt.t_send - ts0
                 if dts > 0.0:
-                    # dT/dt from consecutive packets; clock offsets cancel in the difference
-                    dT = ((t - pkt.t_send) - (tr0 - ts0)) / dts
+                    # dT/dt from consecutive packets' (t_recv − t_send); each clock's offset
+                    # cancels in the difference
+                    dT = ((pkt.t_recv - pkt.t_send) - (tr0 - ts0)) / dts
                     gain = math.sqrt(min(1.0, max(0.0, 1.0 - dT)))  # f² ≤ 1 − dT/dt, eq. (8)
-            self._last_consumed = (pkt.t_send, t)
+            self._last_consumed = (pkt.t_send, pkt.t_recv)
             self.last_gain = gain
             if gain != 1.0:
                 s = gain * s

@@ -18,6 +18,7 @@ Facts this module is built on (DESIGN §3, re-checked with eclipse-zenoh 1.10.2)
 from __future__ import annotations
 
 import json
+import os
 import socket
 import threading
 import time
@@ -28,6 +29,8 @@ import zenoh
 
 __all__ = [
     "DEFAULT_LEASE_MS",
+    "ZENOH_CONFIG_ENV",
+    "base_config",
     "SessionOpenError",
     "client_config",
     "close_session",
@@ -40,6 +43,12 @@ __all__ = [
 
 DEFAULT_LEASE_MS = 1000
 """Lease announced by our sessions (Zenoh's default is 10 000 ms)."""
+
+
+ZENOH_CONFIG_ENV = "RPBC_ZENOH_CONFIG"
+"""Environment variable naming a Zenoh JSON5/YAML file (TLS, access control, ...) that every
+session of the process starts from (see :func:`base_config`); set per child by multi-host
+launch (:mod:`rpbc_dist.hostlaunch`)."""
 
 
 class SessionOpenError(RuntimeError):
@@ -60,11 +69,34 @@ def _apply(config: zenoh.Config, settings: Mapping[str, Any]) -> None:
             raise ValueError(f"invalid Zenoh config {key!r} = {value!r}: {exc}") from None
 
 
+# --- hook (multi-host deployment, rpbc_dist.hostlaunch): a base configuration file -----------
+def base_config(config_file: str | os.PathLike[str] | None = None) -> zenoh.Config:
+    """The configuration a session starts from, before the settings of this module.
+
+    ``config_file`` if given, else the file named by ``$RPBC_ZENOH_CONFIG`` if set and non-empty,
+    else Zenoh's defaults.  The file carries what the command line does not (TLS certificates,
+    ``access_control``, ...); ``mode`` / endpoints / lease set by :func:`client_config` and
+    :func:`router_config` override the file's.
+
+    Raises:
+        ValueError: the file cannot be read or is not a valid Zenoh configuration.
+    """
+    path = config_file if config_file is not None else os.environ.get(ZENOH_CONFIG_ENV) or None
+    if path is None:
+        return zenoh.Config()
+    try:
+        return zenoh.Config.from_file(os.fspath(path))
+    except Exception as exc:  # zenoh.ZError: missing file, unknown key, bad value
+        raise ValueError(f"invalid Zenoh configuration file {os.fspath(path)!r}: {exc}") from None
+# --- end of hook ---------------------------------------------------------------------------
+
+
 def client_config(
     connect: str | list[str],
     extra: Mapping[str, Any] | None = None,
     *,
     lease_ms: int | None = DEFAULT_LEASE_MS,
+    config_file: str | os.PathLike[str] | None = None,
 ) -> zenoh.Config:
     """Configuration of a client session that connects to the router at ``connect``.
 
@@ -73,8 +105,10 @@ def client_config(
         extra: further settings, ``{"path/of/key": python_value}`` (values are JSON-encoded and
             inserted with ``Config.insert_json5``; unknown keys raise ``ValueError``).
         lease_ms: announced lease (``transport/link/tx/lease``); ``None`` keeps Zenoh's default.
+        config_file: base configuration file (default ``$RPBC_ZENOH_CONFIG``, see
+            :func:`base_config`).
     """
-    config = zenoh.Config()
+    config = base_config(config_file)
     settings: dict[str, Any] = {
         "mode": "client",
         "connect/endpoints": _as_list(connect),
@@ -93,13 +127,15 @@ def router_config(
     *,
     lease_ms: int | None = DEFAULT_LEASE_MS,
     adminspace: bool = True,
+    config_file: str | os.PathLike[str] | None = None,
 ) -> zenoh.Config:
     """Configuration of a router-mode session listening on ``listen``.
 
     ``adminspace`` (read-only) lets :func:`router_locators` find the port actually bound when
-    an endpoint asks for port 0.
+    an endpoint asks for port 0.  ``config_file``: base configuration file (default
+    ``$RPBC_ZENOH_CONFIG``, see :func:`base_config`), e.g. the TLS listener and access control.
     """
-    config = zenoh.Config()
+    config = base_config(config_file)
     settings: dict[str, Any] = {
         "mode": "router",
         "listen/endpoints": _as_list(listen),

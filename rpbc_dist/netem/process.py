@@ -9,7 +9,9 @@ Data path::
 
 * A Zenoh client session subscribes to ``rpbc/<run>/out/*/*``.  The callback stamps the receive
   time ``t_in`` with the netem's **own** monotonic clock (seconds since the netem started; the
-  clocks of different hosts are never compared), asks the directed channel's model
+  clocks of different hosts are never compared), asks the directed channel's model — in
+  *experiment* time, t_in − (netem time of the start command), so that down windows and delay
+  traces count from the experiment start —
   (:class:`rpbc_dist.netem.channel.Channel`) for the arrival times and pushes each onto a heap.
   Packets are forwarded as opaque bytes: the netem never decodes them.  A malformed key or a
   channel that is not in the scenario is counted as *rejected*, logged and dropped.
@@ -226,6 +228,7 @@ class NetemRouter:
         *,
         open_deadline_s: float = 10.0,
         express: bool = False,
+        congestion: str = "drop",
         lease_ms: int | None = None,
     ) -> None:
         self.scenario = scenario
@@ -234,9 +237,14 @@ class NetemRouter:
         self.out_dir = out_dir
         self.open_deadline_s = open_deadline_s
         self.express = express
+        if congestion not in ("drop", "block"):
+            raise ValueError(f"congestion must be 'drop' or 'block', got {congestion!r}")
+        self.congestion = congestion
         self.lease_ms = lease_ms
         self.t0_ns = time.monotonic_ns()
         self.t0_unix_ns = time.time_ns()
+        #: netem-clock time of the experiment's start command [s] (0 until it arrives)
+        self.model_t0_s = 0.0
         self.stop_event = threading.Event()
         self._lock = threading.Lock()
         self._cv = threading.Condition(self._lock)
@@ -329,6 +337,7 @@ class NetemRouter:
                         "clock": "log_time and t_* are netem-local monotonic time since t0",
                         "channels": ",".join(c.name for c in self.chans.values()),
                         "express": str(self.express),
+                        "congestion": self.congestion,
                     },
                 },
             )
@@ -346,7 +355,8 @@ class NetemRouter:
         for c in self.chans.values():
             c.publisher = z.declare_publisher(
                 c.in_key, express=self.express,
-                congestion_control=zenoh.CongestionControl.BLOCK,
+                congestion_control=(zenoh.CongestionControl.BLOCK if self.congestion == "block"
+                                    else zenoh.CongestionControl.DROP),
             )
             self._entities.append(c.publisher)
         self._thread = threading.Thread(target=self._scheduler, name="netem-sched", daemon=True)
@@ -377,8 +387,11 @@ class NetemRouter:
             self.stop_event.wait(left)
         return self.stop_event.is_set()
 
-    def close(self, session_timeout_s: float = 2.0) -> bool:
+    def close(self, session_timeout_s: float = 1.0) -> bool:
         """Stop the scheduler, undeclare, finish the MCAP file, close the session.
+
+        Bounded: ≤ 1 s scheduler join + 0.5 s undeclare + 2.5 s MCAP + ``session_timeout_s``
+        (typically a few tens of ms in all).
 
         Returns ``True`` if the Zenoh session closed cleanly; after ``False`` the caller should
         leave with ``os._exit`` (the MCAP file is already finished then).
@@ -393,7 +406,7 @@ class NetemRouter:
             self._heap.clear()
             self._cv.notify_all()
         if self._thread is not None:
-            self._thread.join(2.0)
+            self._thread.join(1.0)
         entities, self._entities = self._entities, []
 
         def _undeclare() -> None:
@@ -405,10 +418,10 @@ class NetemRouter:
 
         th = threading.Thread(target=_undeclare, name="netem-undeclare", daemon=True)
         th.start()
-        th.join(1.0)
+        th.join(0.5)
         self._event("stopped", f"discarded_queued={discarded} reason={self.stop_reason}")
         if self.mlog is not None:
-            self.mlog.close(timeout_s=3.0)
+            self.mlog.close(timeout_s=2.5)
         clean = True
         if self.session is not None:
             clean = close_session(self.session, timeout_s=session_timeout_s)
@@ -458,7 +471,10 @@ class NetemRouter:
             n = c.n_in
             c.n_in = n + 1
             down_before = ch.dropped_down
-            arrivals = ch.transmit(t_in)
+            # the models' time is experiment time (down windows, traces start at the start
+            # command); arrivals are mapped back to the netem clock
+            t0m = self.model_t0_s
+            arrivals = [ta + t0m for ta in ch.transmit(t_in - t0m)]
             down = ch.dropped_down != down_before
             if arrivals and not self._sched_stop:
                 heap = self._heap
@@ -633,6 +649,8 @@ class NetemRouter:
                          keys.control_key(self.run_id), raw, t_ns, "invalid")
             return
         self._event(f"control:{cmd}", raw.decode("utf-8", "replace")[:500])
+        if cmd == "start":
+            self.model_t0_s = t_ns * 1e-9
         if cmd == "stop":
             self.request_stop("control stop")
 
@@ -705,6 +723,8 @@ def _add_netem_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--express", action="store_true",
                    help="publish forwarded packets with Zenoh's express flag (no batching; "
                         "each put is a socket write, ~40 µs instead of ~1 µs)")
+    p.add_argument("--congestion", choices=("drop", "block"), default="drop",
+                   help="Zenoh congestion control of the forwarded packets (default drop)")
     p.add_argument("--switch-interval-ms", type=float, default=0.5,
                    help="Python GIL switch interval in ms (default 0.5; Python's own is 5)")
     p.add_argument("-v", "--verbose", action="store_true", help="info logging on stderr")
@@ -735,7 +755,8 @@ def cmd_netem(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("runs") / run
     try:
         router = NetemRouter(scenario, run, args.connect, out,
-                             open_deadline_s=args.open_deadline, express=args.express)
+                             open_deadline_s=args.open_deadline, express=args.express,
+                             congestion=args.congestion)
     except ValueError as exc:  # e.g. a delay trace file that cannot be read
         print(f"rpbc-dist netem: {args.scenario}: {exc}", file=sys.stderr)
         return EXIT_INVALID

@@ -19,6 +19,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 from rpbc_dist.netem.config import ChannelModel, ChannelOverride
+from rpbc_dist.schemas.hosts import HostPlan
 
 AXES = ("x", "y", "z")
 Axis = Literal["x", "y", "z"]
@@ -211,7 +212,7 @@ class Scenario(_Strict):
     graph: Graph = Field(default_factory=Graph)
     formation: Formation = Field(default_factory=Formation)
     agents: list[Agent] = Field(min_length=1)
-    hosts: dict[str, Any] | None = Field(None, description="host plan (multi-host launch)")
+    hosts: HostPlan | None = Field(None, description="host plan (multi-host launch)")
     _source: Path | None = PrivateAttr(None)
 
     # ------------------------------------------------------------------ derived quantities

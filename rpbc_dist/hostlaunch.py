@@ -1,0 +1,616 @@
+"""``rpbc-dist launch SCENARIO --host NAME`` and ``rpbc-dist stop``: one run across several hosts.
+
+The scenario's host plan (``hosts:``, :mod:`rpbc_dist.schemas.hosts`) places every process on a
+host.  On each host one command starts exactly the processes placed there::
+
+    rpbc-dist launch SCENARIO --host NAME [--run RUN_ID] [-o DIR] [--zenoh-dir DIR]
+
+Protocol (all over the run's Zenoh keys, :mod:`rpbc_dist.keys`):
+
+* **The router's host coordinates.**  Its launcher starts the Zenoh router on the plan's
+  ``listen`` endpoint, then its own processes (usually the netem), waits until the liveliness
+  token of *every* process of the plan is present (``rpbc/<run>/alive/<proc>``, from whichever
+  host), and only then publishes the start command on ``rpbc/<run>/control``.  It watches the
+  run (live status), and when every agent's token has gone (they finished), publishes the stop
+  command, waits for the other hosts' launchers to leave (so that their MCAP files are
+  finished), stops the router last and writes ``summary.json`` if the folder holds every
+  agent's MCAP file.
+* **Other hosts** connect to the router's endpoint (retrying until ``--wait`` expires, so hosts
+  can be started in any order), start their processes and wait for them to finish.  Without
+  ``--run`` they take the run id of the coordinator's launcher token
+  (``rpbc/<run>/alive/launcher-<router host>``).
+* Every host launcher holds a token ``rpbc/<run>/alive/launcher-<host>`` and subscribes to the
+  control key: a stop command from anywhere (``rpbc-dist stop --run RUN --connect ENDPOINT``)
+  ends the whole run; Ctrl-C / SIGTERM of any host's launcher publishes the stop command too.
+  Local processes are stopped with the usual escalation (stop command → SIGTERM → SIGKILL).
+* Logs: each host writes its own processes' files into its ``-o`` folder (``agent-<id>.mcap``,
+  ``netem.mcap``, ``router.mcap``, ``launcher-<host>.mcap``, ``<proc>.log``,
+  ``host-<host>.json``; the coordinator also ``run.json``).  The summary needs every file in one
+  folder: copy them together and run ``rpbc-dist analyze`` there (on one machine with shared
+  folders — e.g. network namespaces — one folder is enough and the coordinator writes
+  ``summary.json`` itself).
+* ``--zenoh-dir DIR`` (from ``rpbc-dist deploy certs``): each process ``P`` started here gets
+  ``$RPBC_ZENOH_CONFIG=DIR/P.json5`` (TLS certificate, the router's access control), and the
+  launcher's own session uses ``DIR/launcher.json5``.
+
+Clocks: nothing here compares clocks of different hosts; every time-out is measured on the local
+monotonic clock.  ``--clock-offset`` shifts the run clock of this host's agents (tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from rpbc_dist import keys
+from rpbc_dist.deploy_tools import LAUNCHER
+from rpbc_dist.launcher import Child, Launcher, _python_cmd, new_run_id
+from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.schemas.hosts import NETEM, ROUTER, HostPlan
+from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
+from rpbc_dist.zenoh_util import (
+    ZENOH_CONFIG_ENV,
+    SessionOpenError,
+    client_config,
+    close_session,
+    open_session,
+)
+
+__all__ = [
+    "HostLauncher",
+    "add_commands",
+    "cmd_launch",
+    "cmd_stop",
+    "discover_run",
+    "launcher_name",
+    "main",
+    "stop_run",
+]
+
+EXIT_OK, EXIT_FAIL, EXIT_INVALID = 0, 1, 2
+OVERRUN_S = 30.0
+"""A run still going this long after its duration is stopped."""
+REMOTE_GRACE_S = 20.0
+"""How long the coordinator waits for the other hosts to finish after the stop command."""
+
+
+def launcher_name(host: str) -> str:
+    """Process name (liveliness token) of the launcher of ``host``."""
+    return f"{LAUNCHER}-{keys.check_name(host, 'host name')}"
+
+
+def discover_run(session: Any, router_host: str, timeout_s: float) -> str:
+    """The run id of the coordinator's launcher token ``rpbc/*/alive/launcher-<router_host>``.
+
+    Raises:
+        RuntimeError: no such token within ``timeout_s``, or several runs (give ``--run``).
+    """
+    pattern = f"{keys.PREFIX}/*/alive/{launcher_name(router_host)}"
+    t_end = time.monotonic() + timeout_s
+    while True:
+        runs: set[str] = set()
+        try:
+            for reply in session.liveliness().get(pattern, timeout=1.0):
+                if reply.ok is not None:
+                    parsed = keys.parse_alive_key(str(reply.ok.key_expr))
+                    if parsed is not None:
+                        runs.add(parsed[0])
+        except Exception:
+            pass
+        if len(runs) == 1:
+            return runs.pop()
+        if len(runs) > 1:
+            raise RuntimeError(f"several runs are being coordinated by {router_host}: "
+                               f"{', '.join(sorted(runs))}; give --run")
+        if time.monotonic() > t_end:
+            raise RuntimeError(f"no run coordinated by host {router_host!r} appeared within "
+                               f"{timeout_s:g} s (is `rpbc-dist launch --host {router_host}` "
+                               f"running?); or give --run")
+        time.sleep(0.5)
+
+
+class HostLauncher(Launcher):
+    """The processes of one host of a multi-host run (see the module docstring).
+
+    Reuses :class:`rpbc_dist.launcher.Launcher`'s child handling (spawn, escalation, status
+    display, liveliness bookkeeping); replaces start, supervision and stop.
+    """
+
+    def __init__(
+        self,
+        scenario_path: Path,
+        scenario: Scenario,
+        host: str,
+        run_dir: Path | None = None,
+        run_id: str | None = None,
+        *,
+        duration_s: float | None = None,
+        live: bool = True,
+        zenoh_dir: Path | None = None,
+        clock_offset_s: float = 0.0,
+        wait_s: float = 600.0,
+        connect: str | None = None,
+        agent_args: dict[int, list[str]] | None = None,
+    ) -> None:
+        plan = scenario.hosts
+        if plan is None:
+            raise ValueError("the scenario has no host plan (hosts:)")
+        problems = plan.problems(scenario)
+        if problems:
+            raise ValueError("; ".join(problems))
+        if host not in plan.hosts():
+            raise ValueError(f"host {host!r} is not in the plan (hosts: {', '.join(plan.hosts())})")
+        self.plan: HostPlan = plan
+        self.host = host
+        self.coordinator = plan.router_host == host
+        self.me = launcher_name(host)
+        if run_id is None and self.coordinator:
+            run_id = new_run_id(scenario)
+        self.run_pending = run_id is None
+        super().__init__(scenario_path, scenario, Path("."), run_id or "pending",
+                         duration_s, live, agent_args)
+        #: log folder (default ``runs/<run>``, known once the run id is)
+        self.dir_given = run_dir is not None
+        self.dir = Path(run_dir) if run_dir is not None else Path("runs") / self.run
+        self.zenoh_dir = Path(zenoh_dir).resolve() if zenoh_dir is not None else None
+        self.clock_offset_s = float(clock_offset_s)
+        self.wait_s = float(wait_s)
+        self.local = [p for p in plan.processes_on(host)]
+        self.connect = connect or self._own_endpoint()
+        self.ever_present: set[str] = set()
+        self.started = threading.Event()
+        self.stop_received = threading.Event()
+        self.interrupted = False  # by a signal to this launcher
+        self.failed: list[str] = []
+        self._entities: list[Any] = []
+        for name in [*self.local, LAUNCHER]:
+            self._zenoh_file(name)  # fail early on a missing configuration
+
+    # ------------------------------------------------------------------ helpers
+    def _own_endpoint(self) -> str:
+        for name in self.local:
+            if name != ROUTER:
+                return self.plan.endpoint_for(name)
+        return self.plan.router_endpoint
+
+    def _zenoh_file(self, name: str) -> Path | None:
+        if self.zenoh_dir is None:
+            return None
+        f = self.zenoh_dir / f"{name}.json5"
+        if not f.is_file():
+            raise ValueError(f"--zenoh-dir {self.zenoh_dir}: no Zenoh configuration {f.name} for "
+                             f"process {name} (rpbc-dist deploy certs makes them)")
+        return f
+
+    def _env(self, name: str) -> dict[str, str]:
+        env = dict(os.environ)
+        f = self._zenoh_file(name)
+        if f is not None:
+            env[ZENOH_CONFIG_ENV] = str(f)
+        return env
+
+    def _expected(self) -> set[str]:
+        """Every process of the plan that holds a liveliness token (all but the router)."""
+        return {p for p in self.plan.processes() if p != ROUTER}
+
+    def _agents(self) -> set[str]:
+        return {p for p in self.plan.processes() if p.startswith("agent-")}
+
+    def _spawn(self, child: Child) -> None:
+        """As :meth:`Launcher._spawn`, with the child's own environment (``extra['env']``)."""
+        child.log_path = self.dir / f"{child.name}.log"
+        with open(child.log_path, "wb") as fh:
+            child.proc = subprocess.Popen(
+                child.argv, stdout=fh if child.name != ROUTER else subprocess.PIPE,
+                stderr=fh, stdin=subprocess.DEVNULL, start_new_session=True,
+                env=child.extra.get("env"),
+            )
+        self.children.append(child)
+        self._event("spawned", process=child.name, pid=child.proc.pid, host=self.host)
+
+    def _on_alive(self, sample: Any) -> None:
+        super()._on_alive(sample)
+        self.ever_present |= self.present
+
+    def _on_control(self, sample: Any) -> None:
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+            cmd = msg.get("cmd") if isinstance(msg, dict) else None
+        except Exception:
+            return
+        if cmd == "start" and not self.started.is_set():
+            self.t_start = time.monotonic()
+            self.started.set()
+            self._event("start_seen")
+        elif cmd == "stop" and not self.stop_received.is_set():
+            self.stop_received.set()
+            self.stop_requested.set()
+            self._event("stop_seen")
+
+    # ------------------------------------------------------------------ start
+    def start(self) -> None:
+        """Router (coordinator), own session, run id, then this host's processes."""
+        if self.coordinator:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            router = Child(ROUTER, _python_cmd("rpbc_dist.router", "--listen",
+                                               self.plan.router_listen, "-o", str(self.dir)),
+                           extra={"env": self._env(ROUTER)})
+            self._spawn(router)
+            line = self._read_line(router, timeout_s=20.0)
+            if not line:
+                raise RuntimeError(f"router did not start:\n{self._tail(router)}")
+            self._event("router_ready", listen=line)
+        self.endpoint = self.connect
+        self.session = open_session(
+            client_config(self.endpoint, config_file=self._zenoh_file(LAUNCHER)),
+            deadline_s=20.0 if self.coordinator else self.wait_s,
+        )
+        if self.run_pending:
+            self.run = keys.check_run_id(discover_run(self.session, self.plan.router_host,
+                                                      self.wait_s))
+            self.run_pending = False
+            if not self.dir_given:
+                self.dir = Path("runs") / self.run
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.log = McapLog(self.dir / f"{self.me}.mcap", metadata={
+            "scenario": {"name": self.s.name, "seed": str(self.s.seed),
+                         "json": self.s.model_dump_json(by_alias=True)},
+            "run": {"run_id": self.run, "process": self.me, "host": self.host,
+                    "coordinator": str(self.coordinator), "endpoint": self.endpoint},
+        })
+        z = self.session
+        self._live_sub = z.liveliness().declare_subscriber(
+            keys.alive_wildcard(self.run), self._on_alive, history=True)
+        self.ctrl_pub = z.declare_publisher(keys.control_key(self.run))
+        self._entities = [
+            self._live_sub,
+            z.declare_subscriber(keys.control_key(self.run), self._on_control),
+            z.liveliness().declare_token(keys.alive_key(self.run, self.me)),
+        ]
+        common = ["--run", self.run, "-o", str(self.dir)]
+        for name in self.local:
+            if name == ROUTER:
+                continue
+            ep = self.plan.endpoint_for(name)
+            if name == NETEM:
+                argv = _python_cmd("rpbc_dist.netem.process", str(self.path), "--connect", ep,
+                                   *common, "--open-deadline", "30")
+            else:
+                aid = int(name.split("-", 1)[1])
+                argv = _python_cmd(
+                    "rpbc_dist.agent_proc.process", str(self.path), "--id", str(aid),
+                    "--connect", ep, *common, "--duration", repr(self.duration),
+                    "--start-timeout", repr(self.wait_s + 60.0),
+                    *(["--clock-offset", repr(self.clock_offset_s)]
+                      if self.clock_offset_s else []),
+                    *self.agent_args.get(aid, []),
+                )
+            self._spawn(Child(name, argv, extra={"env": self._env(name)}))
+        self._write_host_info()
+
+    def _write_host_info(self) -> None:
+        info = {
+            "run_id": self.run,
+            "host": self.host,
+            "coordinator": self.coordinator,
+            "endpoint": self.endpoint,
+            "scenario": str(self.path),
+            "launcher_pid": os.getpid(),
+            "processes": self.local,
+            "pids": {c.name: c.proc.pid for c in self.children},
+        }
+        text = json.dumps(info, indent=2) + "\n"
+        (self.dir / f"host-{self.host}.json").write_text(text)
+        if self.coordinator:
+            self._write_run_info()
+
+    # ------------------------------------------------------------------ run
+    def _check_children(self, now: float | None) -> None:
+        for c in self.children:
+            if c.exit_code is None and c.proc.poll() is not None:
+                c.exit_code = c.proc.returncode
+                c.died_at_s = now
+                normal = (c.exit_code == 0 and c.name.startswith("agent-") and now is not None
+                          and now >= self.duration - 0.5)
+                if not normal and not self.stop_requested.is_set():
+                    self.failed.append(c.name)
+                    self._event("process_died", process=c.name, exit_code=c.exit_code, t=now)
+                    print(f"\n!! {c.name} exited with status {c.exit_code}"
+                          f"{'' if now is None else f' at t={now:.1f} s'}\n{self._tail(c, 4)}",
+                          file=sys.stderr)
+
+    def supervise(self) -> None:
+        """Coordinator: wait for every process, start, watch.  Others: watch local children."""
+        if self.coordinator:
+            self.wait_ready(timeout_s=self.wait_s)
+            self.ctrl_pub.put(json.dumps({"cmd": "start", "run": self.run}))
+            if self.t_start is None:
+                self.t_start = time.monotonic()
+            self.started.set()
+            self._event("start_sent")
+        t_begin = time.monotonic()
+        last_print = 0.0
+        workers = [c for c in self.children if c.name != ROUTER]
+        agents = self._agents()
+        while True:
+            now = None if self.t_start is None else time.monotonic() - self.t_start
+            self._check_children(now)
+            if self.stop_requested.is_set():
+                self._event("stop_requested", t=now, received=self.stop_received.is_set())
+                break
+            if self.coordinator:
+                if not (agents & self.present):
+                    self._event("agents_finished", t=now)
+                    break
+            elif workers and all(c.exit_code is not None for c in workers):
+                break
+            if now is not None and now > self.duration + OVERRUN_S:
+                self._event("overrun", t=now)
+                break
+            if now is None and time.monotonic() - t_begin > self.wait_s + 60.0:
+                self._event("no_start", waited_s=time.monotonic() - t_begin)
+                print(f"\n!! no start command within {self.wait_s + 60:g} s", file=sys.stderr)
+                self.failed.append("no_start")
+                break
+            if self.live and self.coordinator and now is not None and now - last_print >= 1.0:
+                last_print = now
+                self._print_status(now)
+            time.sleep(0.05)
+        if self.live and self.coordinator:
+            sys.stderr.write("\n")
+
+    # ------------------------------------------------------------------ stop
+    def stop(self) -> None:
+        """Stop command (coordinator; any host when interrupted), local escalation, router last."""
+        if self.session is not None and (self.coordinator or self.interrupted):
+            try:
+                self.ctrl_pub.put(json.dumps({"cmd": "stop", "run": self.run}))
+                self._event("stop_sent")
+            except Exception:
+                pass
+        workers = [c for c in self.children if c.name != ROUTER]
+        routers = [c for c in self.children if c.name == ROUTER]
+        self._escalate(workers, grace_s=5.0)
+        if self.session is not None:
+            if self.coordinator:
+                self._wait_remote(REMOTE_GRACE_S)
+            for ent in reversed(self._entities):
+                try:
+                    ent.undeclare()
+                except Exception:
+                    pass
+            self._entities = []
+            close_session(self.session, timeout_s=2.0)
+            self.session = None
+        for c in routers:
+            self._signal(c, signal.SIGTERM)
+        self._escalate(routers, grace_s=5.0)
+        for c in self.children:
+            if c.exit_code is None and c.proc is not None:
+                c.exit_code = c.proc.returncode
+        self._event("stopped")
+
+    def _wait_remote(self, timeout_s: float) -> None:
+        """Until every other process and host launcher of the run has left (or the timeout)."""
+        local = set(self.local) | {self.me}
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            remote = {p for p in self.present if p not in local}
+            if not remote:
+                return
+            time.sleep(0.1)
+        left = sorted(p for p in self.present if p not in local)
+        if left:
+            self._event("remote_still_present", processes=left)
+            print(f"!! still present after {timeout_s:g} s: {', '.join(left)}", file=sys.stderr)
+
+
+# --------------------------------------------------------------------------- commands
+def _load(path: str) -> Scenario | None:
+    try:
+        return load_scenario(path)
+    except ScenarioError as err:
+        for line in err.problems:
+            print(f"{path}: {line}", file=sys.stderr)
+        return None
+
+
+def _summary(la: HostLauncher, out: Path) -> int:
+    """Coordinator: summary.json if every agent's MCAP file is in ``out``; the exit code."""
+    from rpbc_dist.analysis.logsummary import summary_from_logs
+    from rpbc_dist.runner.summary import write_json
+
+    missing = [a.id for a in la.s.agents if not (out / f"agent-{a.id}.mcap").exists()]
+    if missing:
+        print(f"agent logs {', '.join(f'agent-{i}.mcap' for i in missing)} are on their hosts: "
+              f"copy every host's {out.name}/ into one folder and run `rpbc-dist analyze` "
+              f"there", file=sys.stderr)
+        return EXIT_FAIL if la.failed else EXIT_OK
+    extra = {"processes": la.process_report(), "hosts": la.plan.hosts(),
+             "interrupted": la.interrupted or la.stop_received.is_set(),
+             "failed": la.failed}
+    try:
+        summary, audit = summary_from_logs(out, la.s, extra=extra)
+    except FileNotFoundError as exc:
+        print(f"no summary: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+    write_json(out / "summary.json", summary)
+    for k in ("converged", "settling_time_s", "final_formation_error_m", "passivity"):
+        print(f"{k}: {json.dumps(summary.get(k))}")
+    for name, lp in summary.get("loop", {}).items():
+        print(f"agent {name}: lateness p50 {lp['lateness_p50_us']} us, p99 "
+              f"{lp['lateness_p99_us']} us, misses {lp['misses']} "
+              f"({lp.get('miss_fraction')})")
+    for p in audit["problems"]:
+        print(f"audit: {p}", file=sys.stderr)
+    print(f"wrote {out / 'summary.json'}")
+    return EXIT_OK if summary.get("converged") and not la.failed else EXIT_FAIL
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    """``rpbc-dist launch SCENARIO --host NAME [--run RUN_ID] ...`` (exit code)."""
+    s = _load(args.scenario)
+    if s is None:
+        return EXIT_INVALID
+    try:
+        if args.run is not None:
+            keys.check_run_id(args.run)
+        la = HostLauncher(
+            Path(args.scenario), s, args.host, Path(args.output) if args.output else None,
+            args.run, duration_s=args.duration, live=not args.quiet,
+            zenoh_dir=Path(args.zenoh_dir) if args.zenoh_dir else None,
+            clock_offset_s=args.clock_offset, wait_s=args.wait, connect=args.connect,
+        )
+    except ValueError as exc:
+        print(f"rpbc-dist launch: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    previous = {}
+
+    def _stop(signum: int, frame: Any) -> None:  # noqa: ARG001
+        la.interrupted = True
+        la.stop_requested.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, _stop)
+    ok = True
+    try:
+        la.start()
+        print(f"host {la.host}: run {la.run}, router {la.endpoint}, processes "
+              f"{', '.join(la.local) or '-'}; logs in {la.dir}"
+              + ("" if not la.coordinator else
+                 f"\nstart the other hosts with: rpbc-dist launch {args.scenario} --host <name> "
+                 f"--run {la.run}"), file=sys.stderr)
+        la.supervise()
+    except KeyboardInterrupt:
+        pass
+    except (RuntimeError, SessionOpenError, ValueError) as exc:
+        ok = False
+        print(f"rpbc-dist launch: {exc}", file=sys.stderr)
+    finally:
+        la.stop()
+        la.close_log()
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+    if la.coordinator:
+        rc = _summary(la, la.dir) if la.started.is_set() else EXIT_FAIL
+        return rc if ok else EXIT_FAIL
+    bad = [c.name for c in la.children if c.exit_code not in (0, None)]
+    if bad:
+        print(f"processes that failed: {', '.join(bad)}", file=sys.stderr)
+    return EXIT_OK if ok and not bad and not la.failed else EXIT_FAIL
+
+
+def stop_run(
+    run: str, connect: str | list[str], *, zenoh_config: Path | None = None,
+    timeout_s: float = 30.0,
+) -> int:
+    """Publish the stop command of ``run`` and wait until its liveliness tokens are gone.
+
+    Returns 0 when nothing of the run is left (or the router itself went away), 1 if tokens
+    remain after ``timeout_s``.
+
+    Raises:
+        SessionOpenError: the router could not be reached.
+    """
+    keys.check_run_id(run)
+    session = open_session(client_config(connect, config_file=zenoh_config), deadline_s=10.0)
+    try:
+        session.put(keys.control_key(run), json.dumps({"cmd": "stop", "run": run}))
+        print(f"stop sent to run {run}", file=sys.stderr)
+        t_end = time.monotonic() + timeout_s
+        left: list[str] = []
+        while True:
+            names: set[str] = set()
+            try:
+                for r in session.liveliness().get(keys.alive_wildcard(run), timeout=1.0):
+                    parsed = keys.parse_alive_key(str(r.ok.key_expr)) if r.ok else None
+                    if parsed is not None:
+                        names.add(parsed[1])
+            except Exception:
+                names = set()
+            left = sorted(names)
+            if not left:
+                print(f"run {run}: every process has stopped", file=sys.stderr)
+                return EXIT_OK
+            if time.monotonic() > t_end:
+                print(f"run {run}: still present after {timeout_s:g} s: {', '.join(left)}",
+                      file=sys.stderr)
+                return EXIT_FAIL
+            time.sleep(0.3)
+    finally:
+        close_session(session, timeout_s=2.0)
+
+
+def cmd_stop(args: argparse.Namespace) -> int:
+    """``rpbc-dist stop --run RUN_ID --connect ENDPOINT [--zenoh-config FILE]`` (exit code)."""
+    try:
+        return stop_run(args.run, args.connect,
+                        zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None,
+                        timeout_s=args.timeout)
+    except ValueError as exc:
+        print(f"rpbc-dist stop: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    except SessionOpenError as exc:
+        print(f"rpbc-dist stop: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+
+
+def add_commands(subparsers: Any) -> None:
+    """Register ``launch`` and ``stop`` (each with ``func(args) -> exit code``)."""
+    la = subparsers.add_parser(
+        "launch", help="start the processes that the scenario's host plan places on one host",
+        description="Start exactly the processes placed on --host by the scenario's hosts: "
+                    "plan. The router's host also starts the Zenoh router, waits for every "
+                    "process of the plan and publishes the start command.")
+    la.add_argument("scenario")
+    la.add_argument("--host", required=True, help="this host's name in the plan")
+    la.add_argument("--run", help="run id shared by every host (default: the router's host "
+                                  "makes one, the others take it from the router)")
+    la.add_argument("-o", "--output", help="folder of this host's logs (default runs/<run>)")
+    la.add_argument("--duration", type=float, help="override duration_s [s]")
+    la.add_argument("--zenoh-dir", help="folder with one Zenoh configuration per process "
+                                        "(<name>.json5, from rpbc-dist deploy certs)")
+    la.add_argument("--connect", help="router endpoint of this host's launcher session "
+                                      "(default: from the plan)")
+    la.add_argument("--clock-offset", type=float, default=0.0,
+                    help="offset added to the run clock of this host's agents [s] (tests)")
+    la.add_argument("--wait", type=float, default=600.0,
+                    help="how long to wait for the router / every process of the plan [s]")
+    la.add_argument("-q", "--quiet", action="store_true", help="no live status")
+    la.set_defaults(func=cmd_launch)
+
+    st = subparsers.add_parser("stop", help="stop a (multi-host) run from any host",
+                               description="Publish the stop command of a run and wait until "
+                                           "every process of it has left.")
+    st.add_argument("--run", required=True, help="run id")
+    st.add_argument("--connect", required=True, action="append",
+                    help="Zenoh endpoint of the run's router (repeatable)")
+    st.add_argument("--zenoh-config", help="Zenoh configuration file of this client, e.g. the "
+                                           "launcher's launcher.json5 (TLS)")
+    st.add_argument("--timeout", type=float, default=30.0,
+                    help="seconds to wait for the processes to leave")
+    st.set_defaults(func=cmd_stop)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m rpbc_dist.hostlaunch {launch,stop} ...``."""
+    p = argparse.ArgumentParser(prog="rpbc-dist")
+    sub = p.add_subparsers(dest="command", required=True)
+    add_commands(sub)
+    args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

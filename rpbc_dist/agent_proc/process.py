@@ -23,6 +23,7 @@ clocks of different processes agree.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import signal
@@ -75,8 +76,10 @@ class AgentProcess:
         clock_offset_s: float = 0.0,
         duration_s: float | None = None,
         log_states: bool = True,
+        rt_priority: int = 0,
     ) -> None:
         self.s = scenario
+        self.rt_priority = rt_priority
         self.id = agent_id
         self.run = keys.check_run_id(run)
         self.name = proc_name(agent_id)
@@ -170,6 +173,35 @@ class AgentProcess:
             pass
 
     # ------------------------------------------------------------------ loop
+    def _realtime(self) -> str:
+        """Put the control thread (only) in SCHED_FIFO if allowed; returns what happened.
+
+        The loop sleeps most of each period, so a real-time class costs the rest of the machine
+        little but lets the 1 kHz loop run as soon as its deadline comes, even when the cores
+        are busy.  Threads created earlier (MCAP writer, Zenoh) keep the normal class.
+        """
+        if self.rt_priority <= 0 or not hasattr(os, "sched_setscheduler"):
+            return "off"
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (PermissionError, OSError) as err:
+            return f"normal (SCHED_FIFO refused: {err.strerror})"
+        # The process's other threads (MCAP writer, Zenoh) one level lower: a thread holding
+        # the GIL must not be preempted by ordinary processes while the loop waits for it
+        # (priority inversion).  They all block between bursts of work.
+        me = threading.get_native_id()
+        others = 0
+        for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else []:
+            if int(tid) == me:
+                continue
+            try:
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO,
+                                      os.sched_param(max(1, self.rt_priority - 1)))
+                others += 1
+            except (PermissionError, OSError, ValueError):
+                pass
+        return f"SCHED_FIFO {self.rt_priority} (+{others} threads at {self.rt_priority - 1})"
+
     def run_loop(self, start_timeout_s: float = 120.0) -> int:
         self.status = {"state": "waiting", "id": self.id}
         self.log.log("/events", {"event": "ready"}, time.monotonic_ns())
@@ -178,12 +210,18 @@ class AgentProcess:
             return 1
         if self.stop_event.is_set():
             return 0
+        sched = self._realtime()
+        # move everything allocated at start-up out of the collector's view: collections
+        # during the run then only walk the few objects the loop creates
+        gc.collect()
+        gc.freeze()
         self.t0_ns = time.monotonic_ns()
         core = self.core
         dt_ns = int(round(core.dt * 1e9))
         n_total = int(round(self.duration / core.dt))
         M = core.M
-        self.log.log("/events", {"event": "started", "t0_monotonic_ns": self.t0_ns}, self.t0_ns)
+        self.log.log("/events", {"event": "started", "t0_monotonic_ns": self.t0_ns,
+                                 "scheduling": sched}, self.t0_ns)
         last_status = 0.0
         n = 0
         while n <= n_total and not self.stop_event.is_set():
@@ -286,7 +324,7 @@ def run_agent_main(args: argparse.Namespace) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     proc = AgentProcess(scenario, args.id, args.connect, args.run, out,
                         clock_offset_s=args.clock_offset, duration_s=args.duration,
-                        log_states=not args.no_state_log)
+                        log_states=not args.no_state_log, rt_priority=args.rt_priority)
 
     def _stop(signum, frame):  # noqa: ARG001
         proc.stop_event.set()
@@ -317,6 +355,9 @@ def add_agent_parser(sub) -> None:
                    help="add a fixed offset to this process's clock [s] (tests)")
     a.add_argument("--start-timeout", type=float, default=120.0,
                    help="give up if no start command comes within this time [s]")
+    a.add_argument("--rt-priority", type=int, default=10,
+                   help="SCHED_FIFO priority of the control thread (0: normal scheduling; "
+                        "needs root or CAP_SYS_NICE, else falls back to normal)")
     a.add_argument("--no-state-log", action="store_true",
                    help="do not log the per-control-tick state (benchmarks)")
     a.set_defaults(func=run_agent_main)

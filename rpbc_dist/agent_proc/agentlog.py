@@ -5,8 +5,10 @@ Topics (JSON; raw packets as base64 in ``data``):
 =================  =====================  ==================================================
 topic              when                   content
 =================  =====================  ==================================================
-``/agent/state``   every control tick     tick, t, q, dq (after the step), z, zdot, r, tau_c,
-                                          command (before the step)
+``/agent/state``   every network tick     the period's control ticks as one float64 block:
+                                          per tick q, dq (after the step), z, zdot, r, tau_c,
+                                          command (before the step); fields give the column
+                                          ranges (binary: exact for replay, cheap at 1 kHz)
 ``/agent/tick``    every network tick     period, t, t_consume_ns, z, zdot, consumed
                                           (seq per neighbour or null), drained, ledger
 ``/agent/pose``    every network tick     foxglove.PoseInFrame of z (3D panels)
@@ -59,6 +61,30 @@ POSE_SCHEMA = {
 }
 
 
+STATE_FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
+
+
+def state_layout(ps, rec: TickRecord) -> dict[str, list[int]]:
+    """Column range [start, stop) of each field in an ``/agent/state`` row."""
+    widths = (len(ps.q), len(ps.dq), len(rec.z), len(rec.zdot), len(rec.r), len(rec.tau_c),
+              len(rec.command))
+    out, c = {}, 0
+    for f, w in zip(STATE_FIELDS, widths):
+        out[f] = [c, c + w]
+        c += w
+    return out
+
+
+def decode_state_block(obj: dict) -> tuple[int, np.ndarray, dict[str, list[int]]]:
+    """(first tick, rows, layout) of an ``/agent/state`` record."""
+    import base64
+
+    layout = obj["layout"]
+    width = max(v[1] for v in layout.values())
+    rows = np.frombuffer(base64.b64decode(obj["data"]), dtype="<f8").reshape(-1, width)
+    return int(obj["tick0"]), rows, layout
+
+
 class AgentLogger:
     """Writes one agent's records; every call is O(1) on the caller (queue only)."""
 
@@ -68,6 +94,11 @@ class AgentLogger:
         self.states = states
         self._pos_idx = [core.axes.index(a) if a in core.axes else None for a in "xyz"]
         log.register("/agent/pose", POSE_SCHEMA, name="foxglove.PoseInFrame")
+        self.layout: dict[str, list[int]] | None = None  # from the first tick
+        self._rows = np.empty((0, 0))
+        self._m = 0
+        self._tick0 = 0
+        self._t0_ns = 0
 
     def tx(self, t_ns: int, j: int, wp: WavePacket, raw: bytes, period: int) -> None:
         self.log.log_bytes("/net/tx", raw, t_ns, wp.t_send_ns, wp.seq, fields={
@@ -110,14 +141,31 @@ class AgentLogger:
         }, t_ns, sequence=k)
 
     def state(self, t_ns: int, n: int, rec: TickRecord) -> None:
+        """Buffer one control tick's state (one C call); written as a block per period."""
         if not self.states:
             return
         ps = self.core.plant.true_state()
-        self.log.log("/agent/state", {
-            "tick": n, "t": n * self.core.dt, "q": ps.q.tolist(), "dq": ps.dq.tolist(),
-            "z": rec.z.tolist(), "zdot": rec.zdot.tolist(), "r": rec.r.tolist(),
-            "tau_c": rec.tau_c.tolist(), "command": rec.command.tolist(),
-        }, t_ns, sequence=n)
+        if self.layout is None:
+            self.layout = state_layout(ps, rec)
+            self._rows = np.empty((self.core.M, max(v[1] for v in self.layout.values())))
+        if self._m == 0:
+            self._tick0, self._t0_ns = n, t_ns
+        np.concatenate((ps.q, ps.dq, rec.z, rec.zdot, rec.r, rec.tau_c, rec.command),
+                       out=self._rows[self._m])
+        self._m += 1
+        if self._m == len(self._rows):
+            self.flush_states()
+
+    def flush_states(self) -> None:
+        """Write the buffered ticks (called when the period's block is full, and at the end)."""
+        if self._m == 0:
+            return
+        self.log.log_bytes("/agent/state", self._rows[: self._m].tobytes(), self._t0_ns,
+                           sequence=self._tick0, fields={
+                               "tick0": self._tick0, "count": self._m,
+                               "t0": self._tick0 * self.core.dt, "layout": self.layout,
+                           })
+        self._m = 0
 
 
 def wave_packet(tag: int, src: int, j: int, t_send_ns: int, pkt) -> WavePacket:

@@ -299,6 +299,7 @@ class AgentProcess:
             "ledger": {str(j): e.ledger.as_dict() for j, e in self.core.edges.items()},
             "events": self.core.events(),
         }
+        self.alog.flush_states()
         self.log.log("/loop/summary", summary, time.monotonic_ns())
         for obj in (self.token,):
             try:

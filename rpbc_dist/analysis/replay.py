@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.agent_proc.agentlog import receive_packet
+from rpbc_dist.agent_proc.agentlog import decode_state_block, receive_packet
 from rpbc_dist.agent_proc.core import AgentCore
 from rpbc_dist.analysis.logsummary import scenario_from_run
 from rpbc_dist.mcaplog import McapLog, read_records
@@ -87,26 +87,29 @@ def replay(
             elif topic == "/agent/state":
                 if not saw_tick:
                     raise ReplayError("state record before the first network tick")
-                n = int(obj["tick"])
-                if n != core.tick:
-                    raise ReplayError(f"log has control tick {n} where replay expected "
+                tick0, rows, layout = decode_state_block(obj)
+                if tick0 != core.tick:
+                    raise ReplayError(f"log has control tick {tick0} where replay expected "
                                       f"{core.tick} (missing records?)")
-                rec = core.control_tick()
-                ps = core.plant.true_state()
-                got = {"q": ps.q, "dq": ps.dq, "z": rec.z, "zdot": rec.zdot, "r": rec.r,
-                       "tau_c": rec.tau_c, "command": rec.command}
-                for f in FIELDS:
-                    d = float(np.max(np.abs(np.asarray(obj[f], dtype=float) - got[f]))) \
-                        if len(got[f]) else 0.0
-                    if d > res.per_field[f]:
-                        res.per_field[f] = d
-                    if d > 0.0 and res.first_mismatch_tick is None:
-                        res.first_mismatch_tick = n
-                res.ticks += 1
-                res.t_end = n * core.dt
-                if out is not None:
-                    out.log("/replay/state", {"tick": n, **{f: got[f].tolist() for f in FIELDS}},
-                            log_ns, sequence=n)
+                for row in rows:
+                    n = core.tick
+                    rec = core.control_tick()
+                    ps = core.plant.true_state()
+                    got = {"q": ps.q, "dq": ps.dq, "z": rec.z, "zdot": rec.zdot, "r": rec.r,
+                           "tau_c": rec.tau_c, "command": rec.command}
+                    for f in FIELDS:
+                        a, b = layout[f]
+                        d = float(np.max(np.abs(row[a:b] - got[f]))) if b > a else 0.0
+                        if d > res.per_field[f]:
+                            res.per_field[f] = d
+                        if d > 0.0 and res.first_mismatch_tick is None:
+                            res.first_mismatch_tick = n
+                    res.ticks += 1
+                    res.t_end = n * core.dt
+                    if out is not None:
+                        out.log("/replay/state",
+                                {"tick": n, **{f: got[f].tolist() for f in FIELDS}},
+                                log_ns, sequence=n)
     finally:
         if out is not None:
             out.close()

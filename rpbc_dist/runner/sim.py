@@ -161,6 +161,8 @@ def simulate(
         if progress and k % 50 == 0:
             bar.update(t, f"t={t:.1f}/{duration:g} s")
     bar.update(duration, f"t={duration:g}/{duration:g} s")
+    for al in alogs.values():
+        al.flush_states()
     for lg in logs:
         lg.close()
     wall = time.perf_counter() - wall0

@@ -40,7 +40,8 @@ Zenoh TLS keys used (all verified with ``zenoh.Config`` and real sessions, 1.10.
 ``transport/link/tls/root_ca_certificate``, ``listen_certificate``, ``listen_private_key``,
 ``enable_mtls`` (router: require client certificates; client: *present* its certificate — without
 it the router reports "peer sent no certificates"), ``connect_certificate``,
-``connect_private_key``, ``verify_name_on_connect``.
+``connect_private_key``, ``verify_name_on_connect``; with ``subject_key="usernames"``:
+``transport/auth/usrpwd/dictionary_file`` (router), ``user`` / ``password`` (clients).
 """
 
 from __future__ import annotations

@@ -165,10 +165,10 @@ class HostLauncher(Launcher):
         self.wait_s = float(wait_s)
         self.local = [p for p in plan.processes_on(host)]
         self.connect = connect or self._own_endpoint()
-        self.ever_present: set[str] = set()
         self.started = threading.Event()
         self.stop_received = threading.Event()
         self.interrupted = False  # by a signal to this launcher
+        self.stopped_early = False  # the run ended on a stop request, not by finishing
         self.failed: list[str] = []
         self._entities: list[Any] = []
         for name in [*self.local, LAUNCHER]:
@@ -215,10 +215,6 @@ class HostLauncher(Launcher):
             )
         self.children.append(child)
         self._event("spawned", process=child.name, pid=child.proc.pid, host=self.host)
-
-    def _on_alive(self, sample: Any) -> None:
-        super()._on_alive(sample)
-        self.ever_present |= self.present
 
     def _on_control(self, sample: Any) -> None:
         try:
@@ -327,6 +323,26 @@ class HostLauncher(Launcher):
                           f"{'' if now is None else f' at t={now:.1f} s'}\n{self._tail(c, 4)}",
                           file=sys.stderr)
 
+    def wait_ready(self, timeout_s: float = 90.0) -> None:
+        """:meth:`Launcher.wait_ready`, telling every 10 s which processes are still missing."""
+        stop_talking = threading.Event()
+
+        def talk() -> None:
+            while not stop_talking.wait(10.0):
+                missing = sorted(self._expected() - set(self.present))
+                if missing:
+                    print(f"waiting for {', '.join(missing)} (hosts: "
+                          f"{', '.join(sorted({self.plan.host_of(p) for p in missing}))})",
+                          file=sys.stderr)
+
+        th = threading.Thread(target=talk, name="wait-report", daemon=True)
+        if self.live:
+            th.start()
+        try:
+            super().wait_ready(timeout_s)
+        finally:
+            stop_talking.set()
+
     def supervise(self) -> None:
         """Coordinator: wait for every process, start, watch.  Others: watch local children."""
         if self.coordinator:
@@ -343,7 +359,13 @@ class HostLauncher(Launcher):
         while True:
             now = None if self.t_start is None else time.monotonic() - self.t_start
             self._check_children(now)
+            if self.failed and not self.started.is_set():
+                # a process of this host could not start: the run cannot either
+                print("!! stopping the run: a process failed before the start", file=sys.stderr)
+                self.interrupted = True
+                break
             if self.stop_requested.is_set():
+                self.stopped_early = True
                 self._event("stop_requested", t=now, received=self.stop_received.is_set())
                 break
             if self.coordinator:
@@ -435,7 +457,7 @@ def _summary(la: HostLauncher, out: Path) -> int:
               f"there", file=sys.stderr)
         return EXIT_FAIL if la.failed else EXIT_OK
     extra = {"processes": la.process_report(), "hosts": la.plan.hosts(),
-             "interrupted": la.interrupted or la.stop_received.is_set(),
+             "interrupted": la.stopped_early,
              "failed": la.failed}
     try:
         summary, audit = summary_from_logs(out, la.s, extra=extra)

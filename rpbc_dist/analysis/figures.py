@@ -32,16 +32,19 @@ agent's run clock (same-host runs), otherwise they are shown relative to the fir
 
 from __future__ import annotations
 
+import gc
+import json
 import math
+import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from rpbc_dist.analysis.tools import iter_json
-from rpbc_dist.mcaplog import read_metadata
-from rpbc_dist.schemas.scenario import Scenario
+from rpbc_dist.analysis.tools import McapScan, Msg, file_metadata, iter_json
+from rpbc_dist.schemas.scenario import Scenario, parse_scenario
 
 __all__ = ["FIGURES", "write_figures"]
 
@@ -109,27 +112,115 @@ def _read_agent(path: Path, scenario: Scenario, agent_id: int) -> _AgentSeries:
     return s
 
 
+#: the numeric fields of the flat ``/netem/out`` and ``/netem/drop`` records that the figure
+#: needs; a regex over the compact JSON is ~3x faster than ``json.loads`` (the netem log is the
+#: biggest thing the figures read); a record it does not fully match is decoded with json
+_NETEM_FIELDS = re.compile(rb'"(src|dst|t_in|delay_s)":(-?[0-9][0-9.eE+-]*|null)')
+_NETEM_KEYS = {b"src", b"dst", b"t_in", b"delay_s"}
+
+
+def _netem_fields(data: bytes, out: bool) -> tuple[str, float, float | None] | None:
+    f = dict(_NETEM_FIELDS.findall(data))
+    need = _NETEM_KEYS if out else _NETEM_KEYS - {b"delay_s"}
+    try:
+        if need <= f.keys():
+            d = f.get(b"delay_s")
+            return (f"{int(f[b'src'])}-{int(f[b'dst'])}", float(f[b"t_in"]),
+                    None if d in (None, b"null") else float(d))
+        obj = json.loads(data)
+        d = obj.get("delay_s")
+        return (f"{obj['src']}-{obj['dst']}", float(obj["t_in"]),
+                None if d is None else float(d))
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return None
+
+
 def _read_netem(path: Path) -> _NetemSeries:
     n = _NetemSeries()
     try:
-        n.t0_monotonic_ns = int(read_metadata(path).get("netem", {})["t0_monotonic_ns"])
+        n.t0_monotonic_ns = int(file_metadata(path).get("netem", {})["t0_monotonic_ns"])
     except (KeyError, ValueError, OSError):
         pass
-    for topic, _lt, _pt, _seq, obj in iter_json(path, {"/netem/out", "/netem/drop"}):
-        try:
-            ch = f"{obj['src']}-{obj['dst']}"
-            t_in = float(obj["t_in"])
-        except (KeyError, TypeError, ValueError):
+    scan = McapScan(path, {"/netem/out", "/netem/drop"})
+    kind: dict[int, bool] = {}  # channel id -> is /netem/out
+    for _g, rec in scan.records():
+        if type(rec) is not Msg:
+            if getattr(rec, "topic", None) in ("/netem/out", "/netem/drop"):
+                kind[rec.id] = rec.topic == "/netem/out"
             continue
-        if topic == "/netem/out":
-            d = obj.get("delay_s")
+        is_out = kind.get(rec.channel_id)
+        if is_out is None:
+            continue
+        r = _netem_fields(rec.data, is_out)
+        if r is None:
+            continue
+        ch, t_in, d = r
+        if is_out:
             if d is None:
                 continue
             n.t_out.setdefault(ch, []).append(t_in)
-            n.delay.setdefault(ch, []).append(float(d))
+            n.delay.setdefault(ch, []).append(d)
         else:
             n.t_drop.setdefault(ch, []).append(t_in)
     return n
+
+
+def _scenario(run_dir: Path) -> Scenario:
+    """The scenario of the run's metadata (like ``logsummary.scenario_from_run``, but reading
+    only the files' metadata records, not their chunks)."""
+    for f in sorted(run_dir.glob("*.mcap")):
+        try:
+            meta = file_metadata(f)
+        except Exception:
+            continue
+        if "json" in meta.get("scenario", {}):
+            return parse_scenario(json.loads(meta["scenario"]["json"]))
+    raise FileNotFoundError(f"{run_dir}: no MCAP file with scenario metadata")
+
+
+def _read_all(run_dir: Path, sc: Scenario, workers: int
+              ) -> tuple[dict[int, _AgentSeries], _NetemSeries | None]:
+    """Read the agent logs and the netem log, in ``workers`` processes when > 1."""
+    jobs: list[tuple[str, Path, int]] = [
+        ("agent", run_dir / f"agent-{a.id}.mcap", a.id) for a in sc.agents
+        if (run_dir / f"agent-{a.id}.mcap").exists()]
+    nf = run_dir / "netem.mcap"
+    if nf.exists():
+        jobs.insert(0, ("netem", nf, -1))  # the biggest job first
+    results: list[Any] = []
+    if workers > 1 and len(jobs) > 1:
+        try:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(min(workers, len(jobs)),
+                                     mp_context=mp.get_context("fork")) as ex:
+                futs = [ex.submit(_job, sc, *j) for j in jobs]
+                results = [f.result() for f in futs]
+        except (OSError, ValueError, RuntimeError, ImportError):
+            results = []
+    if not results:
+        results = [_job(sc, *j) for j in jobs]
+    series: dict[int, _AgentSeries] = {}
+    netem = None
+    for (kind, _p, i), r in zip(jobs, results, strict=True):
+        if kind == "netem":
+            netem = r
+        else:
+            series[i] = r
+    return series, netem
+
+
+def _job(sc: Scenario, kind: str, path: Path, agent_id: int) -> Any:
+    # bulk loading creates millions of small acyclic objects: the cyclic GC would rescan them
+    # over and over (measured: ~25 % of the reading time on a 10-minute run)
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _read_netem(path) if kind == "netem" else _read_agent(path, sc, agent_id)
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _arrow(key: str) -> str:
@@ -137,8 +228,10 @@ def _arrow(key: str) -> str:
 
 
 def _no_data(ax: Any, text: str) -> None:
-    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, wrap=True,
-            fontsize=10, color="0.3")
+    import textwrap
+
+    ax.text(0.5, 0.5, textwrap.fill(text, 70), ha="center", va="center",
+            transform=ax.transAxes, fontsize=10, color="0.3")
     ax.set_xticks([])
     ax.set_yticks([])
 
@@ -153,26 +246,31 @@ def _colors(ids: list[int]) -> dict[int, Any]:
 def _fig_trajectories(plt: Any, sc: Scenario, series: dict[int, _AgentSeries],
                       colors: dict[int, Any], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    planar = [s for i in sc.ids if (s := series.get(i)) is not None and s.z
+              and "x" in s.axes and "y" in s.axes]
+    # the formation is drawn at the last period every agent logged (torn logs end early)
+    k_common = min((s.periods[-1] for s in planar), default=0)
+    ends_differ = len({s.periods[-1] for s in planar}) > 1
     finals: list[tuple[float, float]] = []
-    plotted = 0
-    for i in sc.ids:
-        s = series.get(i)
-        if s is None or not s.z or "x" not in s.axes or "y" not in s.axes:
-            continue
+    for s in planar:
         z = np.asarray(s.z, dtype=float)
         ix, iy = s.axes.index("x"), s.axes.index("y")
-        c = colors[i]
+        c = colors[s.id]
         ax.plot(z[:, ix], z[:, iy], color=c, lw=1.4, label=s.label)
         ax.plot(z[0, ix], z[0, iy], "s", color=c, ms=8, mfc="none", mew=1.8)
         ax.plot(z[-1, ix], z[-1, iy], "o", color=c, ms=8)
-        finals.append((float(z[-1, ix]), float(z[-1, iy])))
-        plotted += 1
-    if plotted == 0:
+        n = max(0, int(np.searchsorted(np.asarray(s.periods), k_common, side="right")) - 1)
+        finals.append((float(z[n, ix]), float(z[n, iy])))
+    if not planar:
         _no_data(ax, "no agent log with /agent/tick records on the x and y axes")
     else:
         if len(finals) >= 2:
             poly = np.asarray(finals + [finals[0]] if len(finals) > 2 else finals)
-            ax.plot(poly[:, 0], poly[:, 1], "--", color="0.35", lw=1.2, label="final formation")
+            label = "final formation"
+            if ends_differ:
+                label += f" (at t = {k_common / sc.network.rate_hz:.2f} s, the end of the "\
+                    "shortest log)"
+            ax.plot(poly[:, 0], poly[:, 1], "--", color="0.35", lw=1.2, label=label)
         ax.plot([], [], "s", color="0.3", mfc="none", mew=1.8, label="start")
         ax.plot([], [], "o", color="0.3", label="end")
         ax.set_aspect("equal", adjustable="datalim")
@@ -345,6 +443,7 @@ def write_figures(
     *,
     scenario: Scenario | None = None,
     audit: dict[str, Any] | None = None,
+    workers: int | None = None,
 ) -> list[Path]:
     """Write the run's figures as PNG files into ``out_dir``; return their paths.
 
@@ -357,6 +456,8 @@ def write_figures(
             (:func:`rpbc_dist.analysis.logsummary.scenario_from_run`).
         audit: the ``audit`` returned by ``summary_from_logs`` if the caller already has it
             (saves reading the logs a second time); default: computed here.
+        workers: processes reading the logs in parallel (default: 2 if the MCAP files add up
+            to more than 20 MB and the machine has 2 CPUs, else 1).
 
     Raises:
         FileNotFoundError: no MCAP file of the run has the scenario metadata.
@@ -366,20 +467,16 @@ def write_figures(
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from rpbc_dist.analysis.logsummary import scenario_from_run, summary_from_logs
+    from rpbc_dist.analysis.logsummary import summary_from_logs
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
-    sc = scenario or scenario_from_run(run_dir)
+    sc = scenario or _scenario(run_dir)
     T_N = 1.0 / sc.network.rate_hz
-    series: dict[int, _AgentSeries] = {}
-    for a in sc.agents:
-        f = run_dir / f"agent-{a.id}.mcap"
-        if f.exists():
-            series[a.id] = _read_agent(f, sc, a.id)
-    netem = None
-    nf = run_dir / "netem.mcap"
-    if nf.exists():
-        netem = _read_netem(nf)
+    if workers is None:
+        size = sum(f.stat().st_size for f in run_dir.glob("*.mcap"))
+        workers = 2 if size > 20 * 2**20 and (os.cpu_count() or 1) >= 2 else 1
+    series, netem = _read_all(run_dir, sc, workers)
+    if netem is not None:
         why_net = ""
     elif sc.network.emulate:
         why_net = (f"no netem.mcap in {run_dir.name}: the network was emulated but its log is "

@@ -76,6 +76,7 @@ __all__ = [
     "ScanReport",
     "add_commands",
     "file_info",
+    "file_metadata",
     "iter_json",
     "merge_files",
     "play",
@@ -186,16 +187,20 @@ class McapScan:
     :class:`~mcap.records.Metadata` or :class:`~mcap.records.Attachment`, and ``group`` is the
     chunk number for records inside a chunk (``0, 1, …`` in file order) or ``-1`` for top-level
     records.  ``topics`` restricts the messages yielded (schemas/channels always are) without
-    copying the payloads of the others.  :attr:`report` says what was read and what was not.
+    copying the payloads of the others.  With ``chunks=False`` chunks are skipped unread (only
+    top-level records — metadata, attachments — are yielded; fast on big files).
+    :attr:`report` says what was read and what was not.
 
     Raises:
         NotMcapError: the file does not start with the MCAP magic (a file shorter than the magic
             that matches it is a torn, empty MCAP file).
     """
 
-    def __init__(self, path: str | Path, topics: Iterable[str] | None = None) -> None:
+    def __init__(self, path: str | Path, topics: Iterable[str] | None = None,
+                 chunks: bool = True) -> None:
         self.path = Path(path)
         self.topics = None if topics is None else set(topics)
+        self.chunks = chunks
         self.report = ScanReport(self.path)
         self._wanted: set[int] = set()
 
@@ -273,6 +278,12 @@ class McapScan:
                         if len(part) >= 16:
                             rep.lost_time_range = struct.unpack_from("<QQ", part, 0)
                     return
+                if op == OP_CHUNK and not self.chunks:
+                    f.seek(length, 1)
+                    rep.chunks += 1
+                    rep.chunk_spans.append((pos, end))
+                    rep.last_chunk_end = rep.valid_end = pos = end
+                    continue
                 payload = f.read(length)
                 if op == OP_CHUNK:
                     try:
@@ -339,6 +350,16 @@ def summary_message_count(path: str | Path) -> int | None:
     if s is None or s.statistics is None:
         return None
     return int(s.statistics.message_count)
+
+
+def file_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """The metadata records of a file (torn ones too), without decompressing any chunk —
+    unlike :func:`rpbc_dist.mcaplog.read_metadata`, which reads the whole file."""
+    out: dict[str, dict[str, str]] = {}
+    for _g, rec in McapScan(path, (), chunks=False).records():
+        if isinstance(rec, Metadata):
+            out[rec.name] = dict(rec.metadata)
+    return out
 
 
 def iter_json(
@@ -585,7 +606,8 @@ def file_info(sv: FileSurvey, label: dict[int, str | None] | None = None) -> dic
     }
 
 
-def _print_info(info: dict[str, Any], out: Any = sys.stdout) -> None:
+def _print_info(info: dict[str, Any], out: Any = None) -> None:
+    out = sys.stdout if out is None else out
     p = lambda *a: print(*a, file=out)  # noqa: E731
     size = info["size"]
     if info["finished"]:
@@ -1033,6 +1055,8 @@ class PlayStats:
     loops: int = 0
     max_late_s: float = 0.0
     interrupted: bool = False
+    #: ``<process>:<topic>`` not played because their clock could not be aligned (host clock)
+    skipped: list[str] = field(default_factory=list)
 
 
 def play(
@@ -1047,11 +1071,19 @@ def play(
     clock: str = CLOCK_HOST,
     progress: Callable[[str], None] | None = None,
     stop: Callable[[], bool] | None = None,
+    settle_s: float = 0.2,
 ) -> PlayStats:
     """Republish logged messages on Zenoh with their logged timing scaled by ``1/rate``.
 
     ``stop()`` is polled between messages (and while waiting); ``progress(line)`` is called
-    about twice a second.
+    about twice a second.  Playback starts ``settle_s`` after the publishers are declared.
+    Each sample carries the JSON payload as logged (encoding ``application/json``) and, as
+    attachment, the original log time in ns (ASCII decimal).
+
+    Raises:
+        FileNotFoundError: no input files.
+        ValueError: ``rate`` is not a positive number.
+        rpbc_dist.zenoh_util.SessionOpenError: the router at ``connect`` is not reachable.
     """
     from rpbc_dist.zenoh_util import client_config, close_session, open_session
 
@@ -1063,20 +1095,25 @@ def play(
     surveys = [survey(f) for f in files]
     prefixes = _prefixes(surveys)
     if clock == CLOCK_HOST:
-        offsets, _labels = clock_offsets(surveys)
+        offsets, labels = clock_offsets(surveys)
     else:
-        offsets = [{} for _ in surveys]
+        offsets, labels = [{} for _ in surveys], [{} for _ in surveys]
     match = _topic_matcher(topics)
+    stats = PlayStats()
     wanted: list[set[int] | None] = []
     for i, sv in enumerate(surveys):
-        wanted.append({c for c, ch in sv.channels.items()
-                       if ch.message_encoding == "json"
-                       and match(ch.topic, f"/{prefixes[i]}/{ch.topic.lstrip('/')}")})
+        chosen = {c for c, ch in sv.channels.items()
+                  if ch.message_encoding == "json"
+                  and match(ch.topic, f"/{prefixes[i]}/{ch.topic.lstrip('/')}")}
+        # a Unix-time log (router) with nothing to relate it to the host clock would start
+        # decades after everything else: leave it out
+        bad = {c for c in chosen if labels[i].get(c) == "unix?"}
+        stats.skipped += [f"{prefixes[i]}:{sv.channels[c].topic}" for c in sorted(bad)]
+        wanted.append(chosen - bad)
     firsts = [st.first + offsets[i].get(c, 0) for i, sv in enumerate(surveys)
               for c, st in sv.stats.items() if st.first is not None and c in (wanted[i] or ())]
     lasts = [st.last + offsets[i].get(c, 0) for i, sv in enumerate(surveys)
              for c, st in sv.stats.items() if st.last is not None and c in (wanted[i] or ())]
-    stats = PlayStats()
     if not firsts:
         return stats
     t_first = min(firsts) + int(start_offset_s * 1e9)
@@ -1092,6 +1129,7 @@ def play(
                 pubs[(i, c)] = session.declare_publisher(
                     play_key(prefix, prefixes[i], sv.channels[c].topic), encoding=enc)
         stopped = stop or (lambda: False)
+        time.sleep(settle_s)  # let the router propagate subscriber interest to the new publishers
         while True:
             wall0 = time.perf_counter()
             next_report = wall0
@@ -1174,6 +1212,8 @@ def cmd_play(args: argparse.Namespace) -> int:
             _stop_router(router)
     if tty and not args.quiet:
         sys.stderr.write("\n")
+    if stats.skipped:
+        print(f"not played (clock unknown): {', '.join(stats.skipped)}", file=sys.stderr)
     what = "interrupted" if stats.interrupted else "done"
     print(f"{what}: {stats.published} messages published, {stats.loops} loop(s), "
           f"max lateness {stats.max_late_s * 1e3:.1f} ms")

@@ -66,7 +66,7 @@ def _analyze(args: argparse.Namespace) -> int:
         except ImportError:
             write_figures = None
         if write_figures is not None:
-            figs = write_figures(run_dir, out)
+            figs = write_figures(run_dir, out, audit=audit)
     for f in figs:
         print(f"figure: {f}")
     print(f"wrote {out / 'summary.json'}")

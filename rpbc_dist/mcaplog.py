@@ -49,7 +49,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
@@ -725,8 +725,8 @@ def _iter_raw(path: str | Path) -> Iterator[Any]:
                 yield from (r for r in inner if isinstance(r, Schema | Channel | Message))
             elif isinstance(record, Schema | Channel | Message | Metadata):
                 yield record
-            elif isinstance(record, Footer):
-                return
+            elif isinstance(record, Footer | DataEnd):
+                return  # the summary section repeats schemas/channels: not data
 
 
 def read_records(

@@ -421,7 +421,7 @@ def test_info_merge_and_play_on_a_real_run(tmp_path_factory: pytest.TempPathFact
     infos = {Path(i["file"]).name: i for i in json.loads(out)}
     assert all(i["finished"] for i in infos.values())
     clocks = {t["topic"]: t["clock"] for t in infos["agent-0.mcap"]["topics"]}
-    assert clocks["/agent/tick"] == "run" and clocks["/events"] == "host"
+    assert clocks["/agent/tick"] == "run" and clocks["/events"] == "run"  # one clock per agent file
     assert {t["clock"] for t in infos["netem.mcap"]["topics"]} == {"netem"}
     n_ticks = {a: next(t["messages"] for t in infos[f"agent-{a}.mcap"]["topics"]
                        if t["topic"] == "/agent/tick") for a in (0, 1)}

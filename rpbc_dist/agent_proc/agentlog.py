@@ -27,39 +27,14 @@ of ``/net/rx`` with their ``drained_period`` in file order, ``t_consume_ns`` of 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from rpbc_dist.agent_proc.core import AgentCore, TickRecord
+from rpbc_dist.analysis.foxglove import FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME
 from rpbc_dist.mcaplog import McapLog
 from rpbc_dist.schemas.packet import WavePacket
-
-POSE_SCHEMA = {
-    "title": "foxglove.PoseInFrame",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
-        },
-        "frame_id": {"type": "string"},
-        "pose": {
-            "type": "object",
-            "properties": {
-                "position": {
-                    "type": "object",
-                    "properties": {"x": {"type": "number"}, "y": {"type": "number"},
-                                   "z": {"type": "number"}},
-                },
-                "orientation": {
-                    "type": "object",
-                    "properties": {"x": {"type": "number"}, "y": {"type": "number"},
-                                   "z": {"type": "number"}, "w": {"type": "number"}},
-                },
-            },
-        },
-    },
-}
-
 
 STATE_FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
 
@@ -93,7 +68,8 @@ class AgentLogger:
         self.core = core
         self.states = states
         self._pos_idx = [core.axes.index(a) if a in core.axes else None for a in "xyz"]
-        log.register("/agent/pose", POSE_SCHEMA, name="foxglove.PoseInFrame")
+        log.register("/agent/pose", FOXGLOVE_POSE_SCHEMA, name=POSE_SCHEMA_NAME)
+        self._heading = core.cfg.kind == "diff_drive"
         self.layout: dict[str, list[int]] | None = None  # from the first tick
         self._rows = np.empty((0, 0))
         self._m = 0
@@ -133,11 +109,15 @@ class AgentLogger:
             "events": core.events(),
         }, t_ns, sequence=k)
         p = [float(ts.z[i]) if i is not None else 0.0 for i in self._pos_idx]
+        qz, qw = 0.0, 1.0
+        if self._heading:  # diff drive: q = (x, y, θ) — a 3D panel shows its heading
+            th = float(core.plant.true_state().q[2])
+            qz, qw = math.sin(0.5 * th), math.cos(0.5 * th)
         self.log.log("/agent/pose", {
             "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
             "frame_id": "world",
             "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]},
-                     "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                     "orientation": {"x": 0.0, "y": 0.0, "z": qz, "w": qw}},
         }, t_ns, sequence=k)
 
     def state(self, t_ns: int, n: int, rec: TickRecord) -> None:

@@ -204,9 +204,10 @@ class AgentProcess:
 
     def run_loop(self, start_timeout_s: float = 120.0) -> int:
         self.status = {"state": "waiting", "id": self.id}
-        self.log.log("/events", {"event": "ready"}, time.monotonic_ns())
+        # every record of an agent file is on its run clock (0 until the start command)
+        self.log.log("/events", {"event": "ready"}, 0)
         if not self.start_event.wait(start_timeout_s):
-            self.log.log("/events", {"event": "no_start"}, time.monotonic_ns())
+            self.log.log("/events", {"event": "no_start"}, 0)
             return 1
         if self.stop_event.is_set():
             return 0
@@ -221,7 +222,8 @@ class AgentProcess:
         n_total = int(round(self.duration / core.dt))
         M = core.M
         self.log.log("/events", {"event": "started", "t0_monotonic_ns": self.t0_ns,
-                                 "scheduling": sched}, self.t0_ns)
+                                 "t0_unix_ns": time.time_ns(), "scheduling": sched},
+                     self.now_ns())
         last_status = 0.0
         n = 0
         while n <= n_total and not self.stop_event.is_set():
@@ -300,7 +302,7 @@ class AgentProcess:
             "events": self.core.events(),
         }
         self.alog.flush_states()
-        self.log.log("/loop/summary", summary, time.monotonic_ns())
+        self.log.log("/loop/summary", summary, self.now_ns() if self.t0_ns else 0)
         for obj in (self.token,):
             try:
                 obj.undeclare()

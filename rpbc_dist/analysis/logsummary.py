@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.mcaplog import read_metadata, read_records
+from rpbc_dist.analysis.tools import file_metadata as read_metadata
+from rpbc_dist.analysis.tools import iter_json as read_records
 from rpbc_dist.runner.summary import ChannelStats, build_summary
 from rpbc_dist.schemas.scenario import Scenario, parse_scenario
 
@@ -102,7 +103,7 @@ class NetemLog:
 def read_netem_log(path: Path) -> NetemLog:
     n = NetemLog()
     for topic, _lt, _pt, _seq, obj in read_records(
-        path, topics={"/netem/in", "/netem/out", "/netem/drop", "/netem/dup"}
+        path, topics={"/netem/out", "/netem/drop", "/netem/dup"}
     ):
         if "src" not in obj or "dst" not in obj:
             continue
@@ -115,8 +116,6 @@ def read_netem_log(path: Path) -> NetemLog:
             n.dropped[ch] = n.dropped.get(ch, 0) + 1
         elif topic == "/netem/dup":
             n.duplicated[ch] = n.duplicated.get(ch, 0) + 1
-        elif topic == "/netem/in":
-            n.received[ch] = n.received.get(ch, 0) + 1
     return n
 
 

@@ -38,7 +38,7 @@ def build_coupling(scenario: Scenario) -> Coupling:
     return QuadraticCoupling()
 
 
-@dataclass
+@dataclass(slots=True)
 class TickRecord:
     """What one control tick computed (logged every tick)."""
 
@@ -64,6 +64,7 @@ class AgentCore:
         self.lam = scenario.lambda_
         # common output origin: r = ż + λ (z − z_o)
         self.z_o = np.array([scenario.origin["xyz".index(a)] for a in self.axes])
+        self._lam_z_o = self.lam * self.z_o if np.any(self.z_o) else None
         self.M = scenario.control_ticks_per_network_tick(agent_id)
         self.dt = 1.0 / self.cfg.control_rate_hz
         self.period_s = 1.0 / scenario.network.rate_hz
@@ -128,13 +129,16 @@ class AgentCore:
 
     # ------------------------------------------------------------------ control tick
     def control_tick(self) -> TickRecord:
-        ps = self.plant.read()
-        ts = self.controller.task_state(ps)
-        r = ts.zdot + self.lam * (ts.z - self.z_o)
+        plant, ctrl = self.plant, self.controller
+        ps = plant.read()
+        ts = ctrl.task_state(ps)
+        r = ts.zdot + self.lam * ts.z
+        if self._lam_z_o is not None:
+            r = r - self._lam_z_o
         tau_c = self.cmm.control_tick(r)
-        cmd = self.controller.command(ps, tau_c)
-        self.plant.apply(cmd)
-        self.plant.step()
+        cmd = ctrl.command(ps, tau_c)
+        plant.apply(cmd)
+        plant.step()
         self.tick += 1
         return TickRecord(ts.z, ts.zdot, r, tau_c, cmd)
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-@dataclass
+@dataclass(slots=True)
 class PlantState:
     """Measured state: generalised coordinates q and velocities dq (plant-specific meaning)."""
 
@@ -33,7 +33,7 @@ class PlantState:
     dq: np.ndarray
 
 
-@dataclass
+@dataclass(slots=True)
 class TaskState:
     """Cooperative coordinates z [m] and velocities ż [m/s] on the agent's task axes."""
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.agent_proc.agentlog import AgentLogger, receive_packet, wave_packet
+from rpbc_dist.agent_proc.agentlog import AgentLogger, wave_packet
 from rpbc_dist.agent_proc.core import AgentCore
 from rpbc_dist.agent_proc.process import scenario_metadata
 from rpbc_dist.mcaplog import McapLog
@@ -91,8 +91,8 @@ def simulate(
         # 1. close the previous period: one packet per directed channel, through netem
         for i in order:
             for j, pkt in agents[i].finish_period().items():
-                wp = wave_packet(tag, i, j, t_ns, pkt)
-                raw = encode(wp) if nlog is not None else b""
+                wp = wave_packet(tag, i, j, t_ns, pkt) if nlog is not None else None
+                raw = encode(wp) if wp is not None else b""
                 st = stats[f"{i}-{j}"]
                 st.sent += 1
                 n_pkt += 1
@@ -111,22 +111,24 @@ def simulate(
                     st.dropped += 1
                 st.duplicated += max(0, len(arrivals) - 1)
                 for c, ta in enumerate(arrivals):
-                    heapq.heappush(heap, (ta, counter, i, j, wp, raw, n_pkt, c))
+                    heapq.heappush(heap, (ta, counter, i, j, pkt, wp, raw, n_pkt, c, t_ns))
                     counter += 1
         # 2. deliver everything that has arrived by now
         drained: dict[int, list] = {i: [] for i in order}
         while heap and heap[0][0] <= t + 1e-12:
-            ta, _, i, j, wp, raw, n, c = heapq.heappop(heap)
+            ta, _, i, j, pkt, wp, raw, n, c, ts_ns = heapq.heappop(heap)
             st = stats[f"{i}-{j}"]
             st.delivered += 1
-            delay = ta - wp.t_send_ns * 1e-9
+            delay = ta - ts_ns * 1e-9
             st.delays.append(delay)
             t_recv_ns = int(round(ta * 1e9))
-            status = receive_packet(agents[j], wp, t_recv_ns)
-            drained[j].append({"src": i, "seq": wp.seq})
+            # the same values the agent process hands over (receive_packet): seconds from ns
+            status = agents[j].receive(i, pkt.seq, pkt.wave, ts_ns * 1e-9, t_recv_ns * 1e-9,
+                                       pkt.prev_wave)
+            drained[j].append({"src": i, "seq": pkt.seq})
             if nlog is not None:
                 nlog.log("/netem/out", {"src": i, "dst": j, "n": n, "copy": c,
-                                        "t_in": wp.t_send_ns * 1e-9, "scheduled_s": ta,
+                                        "t_in": ts_ns * 1e-9, "scheduled_s": ta,
                                         "actual_s": ta, "delay_s": delay,
                                         "error_s": 0.0}, t_recv_ns)
                 alogs[j].rx(t_recv_ns, wp, raw, k, status)
@@ -153,11 +155,15 @@ def simulate(
         for i in order:
             ag = agents[i]
             al = alogs.get(i)
+            if al is None:
+                tick = ag.control_tick
+                for _ in range(ag.M):
+                    tick()
+                continue
             for _ in range(ag.M):
                 n = ag.tick
                 rec = ag.control_tick()
-                if al is not None:
-                    al.state(int(round(n * ag.dt * 1e9)), n, rec)
+                al.state(int(round(n * ag.dt * 1e9)), n, rec)
         if progress and k % 50 == 0:
             bar.update(t, f"t={t:.1f}/{duration:g} s")
     bar.update(duration, f"t={duration:g}/{duration:g} s")

@@ -38,11 +38,16 @@ class Cmm:
         self._g_lead[self.leader_idx] = -np.asarray(leader_gain, dtype=float)
         self._h_lead[self.leader_idx] = np.asarray(leader_gain) * lam * np.asarray(leader_ref)
         self.fast = isinstance(coupling, QuadraticCoupling)
+        # edges that couple all of the agent's axes (the common case) use whole-array ops
+        self._full = {j: e.dim == dim and bool(np.all(e.idx == np.arange(dim)))
+                      for j, e in edges.items()}
         self._g = self._g_lead.copy()
         self._h = self._h_lead.copy()
         self._coef: dict[int, tuple[float, np.ndarray, float, np.ndarray]] = {}
-        self._r_sum = np.zeros(dim)
-        self._r_sq = np.zeros(dim)
+        self._sums: dict[int, tuple] = {}
+        # the period's outputs r, one row per control tick (grown on demand)
+        self._r_rows = np.empty((16, dim))
+        self._cap = 16
         self._m = 0
         self._refold()
 
@@ -51,16 +56,18 @@ class Cmm:
         """Close the period: one packet per edge (keyed by neighbour id)."""
         if self.fast and self._m:
             m = self._m
+            rows = self._r_rows[:m]
+            r_sum = rows.sum(axis=0)
+            r_sq = np.einsum("ij,ij->j", rows, rows)
             for j, e in self.edges.items():
-                G, H, P, Q = self._coef[j]
-                S1 = self._r_sum[e.idx]
-                S2 = self._r_sq[e.idx]
-                # X = r + r̂ on the edge axes; s_out = P X + Q
-                sx = S1 + m * e.r_hat
-                sxx = S2 + 2.0 * e.r_hat * S1 + m * e.r_hat * e.r_hat
-                e.accumulate(P * sx + m * Q, P * P * sxx + 2.0 * P * Q * sx + m * Q * Q, m)
-            self._r_sum = np.zeros(self.dim)
-            self._r_sq = np.zeros(self.dim)
+                P, B, P2, C = self._sums[j]
+                if self._full[j]:
+                    S1, S2 = r_sum, r_sq
+                else:
+                    S1, S2 = r_sum[e.idx], r_sq[e.idx]
+                # s_out = P (r + r̂) + Q = P r + B:  Σ s_out = P Σr + m B,
+                # Σ s_out² = P² Σr² + 2 P B Σr + m B²
+                e.accumulate(P * S1 + m * B, P2 * S2 + C * S1 + m * (B * B), m)
             self._m = 0
         out = {}
         for j, e in self.edges.items():
@@ -86,17 +93,26 @@ class Cmm:
                 G, H = 0.0, np.zeros(e.dim)
                 P, Q = e.sigma * np.sqrt(0.5 * e.b), np.zeros(e.dim)
             self._coef[j] = (G, H, P, Q)
-            g[e.idx] += G
-            h[e.idx] += G * e.r_hat + H
+            B = P * e.r_hat + Q
+            self._sums[j] = (P, B, P * P, 2.0 * P * B)
+            if self._full[j]:
+                g += G
+                h += G * e.r_hat + H
+            else:
+                g[e.idx] += G
+                h[e.idx] += G * e.r_hat + H
         self._g, self._h = g, h
 
     # ------------------------------------------------------------------ control tick
     def control_tick(self, r: np.ndarray) -> np.ndarray:
         """τ_c for the agent's output r (on all its task axes)."""
         if self.fast:
-            self._r_sum += r
-            self._r_sq += r * r
-            self._m += 1
+            m = self._m
+            if m == self._cap:
+                self._r_rows = np.concatenate((self._r_rows, np.empty_like(self._r_rows)))
+                self._cap *= 2
+            self._r_rows[m] = r
+            self._m = m + 1
             return self._g * r + self._h
         tau = self._g_lead * r + self._h_lead
         for e in self.edges.values():

@@ -85,6 +85,8 @@ def simulate(
     wall0 = time.perf_counter()
     order = sorted(agents)
     n_pkt = 0
+    # cumulative energy sent per channel, by sequence number (seq n at index n − 1)
+    cum_sent: dict[tuple[int, int], list[float]] = {c: [] for c in channels}
     for k in range(n_periods + 1):
         t = k * T_N
         t_ns = int(round(t * 1e9))
@@ -96,6 +98,7 @@ def simulate(
                 st = stats[f"{i}-{j}"]
                 st.sent += 1
                 n_pkt += 1
+                cum_sent[(i, j)].append(agents[i].edges[j].ledger.sent_j)
                 arrivals = channels[(i, j)].transmit(t)
                 if nlog is not None:
                     alogs[i].tx(t_ns, j, wp, raw, k)
@@ -143,10 +146,13 @@ def simulate(
             ts_ = agents[i].task_state()
             zs[i][k] = ts_.z
             zds[i][k] = ts_.zdot
+        # passivity margin, causal form (as the cross-process audit): energy the sender had sent
+        # up to the newest packet the receiver has seen, minus the energy the receiver used
         for s_, d in channels:
-            sent = agents[s_].edges[d].ledger.sent_j
-            used = agents[d].edges[s_].ledger.used_j
-            margins[f"{s_}-{d}"][k] = sent - used
+            rx = agents[d].edges[s_]
+            h = rx.highest_seq
+            sent = cum_sent[(s_, d)][h - 1] if h >= 1 else 0.0
+            margins[f"{s_}-{d}"][k] = sent - rx.ledger.used_j
         if on_tick is not None:
             on_tick(k, t, agents)
         if k == n_periods:

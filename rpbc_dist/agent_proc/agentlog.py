@@ -10,7 +10,8 @@ topic              when                   content
                                           command (before the step); fields give the column
                                           ranges (binary: exact for replay, cheap at 1 kHz)
 ``/agent/tick``    every network tick     period, t, t_consume_ns, z, zdot, consumed
-                                          (seq per neighbour or null), drained, ledger
+                                          (seq per neighbour or null), drained, ledger;
+                                          agent process: lateness_us, misses (so far)
 ``/agent/pose``    every network tick     foxglove.PoseInFrame of z (3D panels)
 ``/net/tx``        each packet sent       raw, dst, seq, period, energy, e_sent (cumulative)
 ``/net/rx``        each packet drained    raw, src, seq, t_recv_ns, drained_period, status
@@ -88,10 +89,13 @@ class AgentLogger:
             "status": status,
         })
 
-    def tick(self, t_ns: int, k: int, t_consume_ns: int, consumed: dict, drained: list) -> None:
+    def tick(self, t_ns: int, k: int, t_consume_ns: int, consumed: dict, drained: list,
+             loop: dict | None = None) -> None:
+        """One network tick; ``loop`` adds the loop timing (agent process: lateness, misses)."""
         core = self.core
         ts = core.task_state()
         self.log.log("/agent/tick", {
+            **(loop or {}),
             "period": k,
             "t": k * core.period_s,
             "t_consume_ns": t_consume_ns,

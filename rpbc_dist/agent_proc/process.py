@@ -266,7 +266,9 @@ class AgentProcess:
             drained.append({"src": pkt.src, "seq": pkt.seq})
             alog.rx(t_recv, pkt, raw, k, status)
         consumed = core.consume(t_run_ns * 1e-9)
-        alog.tick(t_run_ns, k, t_run_ns, consumed, drained)
+        lat = self.lateness_ns[-1] if self.lateness_ns else 0
+        alog.tick(t_run_ns, k, t_run_ns, consumed, drained,
+                  loop={"lateness_us": lat / 1e3, "misses": self.misses})
 
     def _update_status(self, n: int, t_run_ns: int, state: str = "running") -> None:
         lat = np.asarray(self.lateness_ns[-2000:], dtype=float)

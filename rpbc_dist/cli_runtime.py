@@ -153,4 +153,3 @@ def add_commands(sub) -> None:
         module.add_commands(sub)
 
 
-__all__ = ["add_commands", "json"]

@@ -252,7 +252,7 @@ def _crypto() -> Any:
     except ImportError:  # pragma: no cover - depends on the environment
         raise RuntimeError("rpbc-dist deploy certs needs the 'cryptography' package "
                            "(pip install cryptography), or make the certificates with openssl "
-                           "(docs/running-across-hosts.md)") from None
+                           "(README, \"Running across hosts\")") from None
     import cryptography
 
     return cryptography

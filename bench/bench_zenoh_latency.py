@@ -2,7 +2,7 @@
 
 Run::
 
-    /work/.venv/bin/python bench/bench_zenoh_latency.py [--n 3000] [--rate 1000]
+    python bench/bench_zenoh_latency.py [--n 3000] [--rate 1000]
 
 Layout: ``python -m rpbc_dist.router`` (router mode, loopback, free port) + a receiver *process*
 + this process as sender, both Zenoh clients — the same layout as the distributed runtime.

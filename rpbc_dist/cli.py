@@ -16,13 +16,21 @@ from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
 EXIT_INVALID = 2
 
 
-def _load(path: str) -> Scenario:
+def load_or_report(path: str) -> Scenario | None:
+    """The scenario at ``path``, or None after printing one line per problem to stderr."""
     try:
         return load_scenario(path)
     except ScenarioError as err:
         for line in err.problems:
             print(f"{path}: {line}", file=sys.stderr)
-        raise SystemExit(EXIT_INVALID) from None
+        return None
+
+
+def _load(path: str) -> Scenario:
+    s = load_or_report(path)
+    if s is None:
+        raise SystemExit(EXIT_INVALID)
+    return s
 
 
 def _default_run_dir(s: Scenario, kind: str) -> Path:

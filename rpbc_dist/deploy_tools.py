@@ -59,7 +59,7 @@ from typing import Any
 
 from rpbc_dist import keys
 from rpbc_dist.schemas.hosts import NETEM, ROUTER, agent_process
-from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
+from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = [
     "ACL_SUBJECT_KEYS",
@@ -401,12 +401,9 @@ def make_certs(
 
 # --------------------------------------------------------------------------- CLI
 def _load(path: str) -> Scenario | None:
-    try:
-        return load_scenario(path)
-    except ScenarioError as err:
-        for line in err.problems:
-            print(f"{path}: {line}", file=sys.stderr)
-        return None
+    from rpbc_dist.cli import load_or_report
+
+    return load_or_report(path)
 
 
 def cmd_acl(args: argparse.Namespace) -> int:

@@ -55,7 +55,7 @@ from rpbc_dist.deploy_tools import LAUNCHER
 from rpbc_dist.launcher import Child, Launcher, _python_cmd, new_run_id
 from rpbc_dist.mcaplog import McapLog
 from rpbc_dist.schemas.hosts import NETEM, ROUTER, HostPlan
-from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
+from rpbc_dist.schemas.scenario import Scenario
 from rpbc_dist.zenoh_util import (
     ZENOH_CONFIG_ENV,
     SessionOpenError,
@@ -371,6 +371,12 @@ class HostLauncher(Launcher):
             if self.coordinator:
                 if not (agents & self.present):
                     self._event("agents_finished", t=now)
+                    # the agents may have obeyed a stop command before our own control
+                    # callback saw it: a run that ends well before its duration was stopped
+                    if self.stop_requested.is_set() or (
+                        now is not None and now < self.duration - 0.5
+                    ):
+                        self.stopped_early = True
                     break
             elif workers and all(c.exit_code is not None for c in workers):
                 break
@@ -437,12 +443,9 @@ class HostLauncher(Launcher):
 
 # --------------------------------------------------------------------------- commands
 def _load(path: str) -> Scenario | None:
-    try:
-        return load_scenario(path)
-    except ScenarioError as err:
-        for line in err.problems:
-            print(f"{path}: {line}", file=sys.stderr)
-        return None
+    from rpbc_dist.cli import load_or_report
+
+    return load_or_report(path)
 
 
 def _summary(la: HostLauncher, out: Path) -> int:

@@ -913,12 +913,9 @@ def merged_messages(
     return heapq.merge(*gens)
 
 
-def merge_files(
-    inputs: Sequence[str | Path], out: str | Path, clock: str = CLOCK_LOG
-) -> MergeReport:
-    """Merge MCAP files (or run folders) into one file; see the module docstring."""
-    out = Path(out)
-    files = source_files(inputs, exclude=out)
+def _open_sources(inputs, clock: str, exclude: Path | None = None):
+    """(files, surveys, prefixes, clock offsets, clock labels) of the MCAP inputs."""
+    files = source_files(inputs, exclude=exclude) if exclude is not None else source_files(inputs)
     if not files:
         raise FileNotFoundError(f"no MCAP files in {', '.join(map(str, inputs))}")
     surveys = [survey(f) for f in files]
@@ -927,6 +924,15 @@ def merge_files(
         offsets, labels = clock_offsets(surveys)
     else:
         offsets, labels = [{} for _ in surveys], [{} for _ in surveys]
+    return files, surveys, prefixes, offsets, labels
+
+
+def merge_files(
+    inputs: Sequence[str | Path], out: str | Path, clock: str = CLOCK_LOG
+) -> MergeReport:
+    """Merge MCAP files (or run folders) into one file; see the module docstring."""
+    out = Path(out)
+    files, surveys, prefixes, offsets, labels = _open_sources(inputs, clock, exclude=out)
     rep = MergeReport(out, files, prefixes, [sv.message_count for sv in surveys], clock=clock)
     rep.torn = [sv.path for sv in surveys if not sv.summary]
     if clock == CLOCK_HOST:
@@ -1089,15 +1095,7 @@ def play(
 
     if rate <= 0 or not math.isfinite(rate):
         raise ValueError("rate must be a positive number")
-    files = source_files(inputs)
-    if not files:
-        raise FileNotFoundError(f"no MCAP files in {', '.join(map(str, inputs))}")
-    surveys = [survey(f) for f in files]
-    prefixes = _prefixes(surveys)
-    if clock == CLOCK_HOST:
-        offsets, labels = clock_offsets(surveys)
-    else:
-        offsets, labels = [{} for _ in surveys], [{} for _ in surveys]
+    files, surveys, prefixes, offsets, labels = _open_sources(inputs, clock)
     match = _topic_matcher(topics)
     stats = PlayStats()
     wanted: list[set[int] | None] = []

@@ -915,7 +915,7 @@ def merged_messages(
 
 def _open_sources(inputs, clock: str, exclude: Path | None = None):
     """(files, surveys, prefixes, clock offsets, clock labels) of the MCAP inputs."""
-    files = source_files(inputs, exclude=exclude) if exclude is not None else source_files(inputs)
+    files = source_files(inputs, exclude=exclude)
     if not files:
         raise FileNotFoundError(f"no MCAP files in {', '.join(map(str, inputs))}")
     surveys = [survey(f) for f in files]

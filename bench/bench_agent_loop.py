@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.agent_proc.agentlog import AgentLogger
 from rpbc_dist.agent_proc.core import AgentCore
-from rpbc_dist.launcher import run_experiment
-from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.logs.agent_layout import AgentLogger
+from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.launcher import run_experiment
 from rpbc_dist.schemas.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,7 +6,7 @@ Usage::
                                   [--what-if] [--tracemalloc] [--real]
 
 Generates (unless ``DIR`` already holds one) a synthetic run folder with the real
-:class:`rpbc_dist.mcaplog.McapLog` and the topics, record layouts and rates of a real
+:class:`rpbc_dist.logs.writer.McapLog` and the topics, record layouts and rates of a real
 ``rpbc-dist run deploy/scenarios/paper.yaml`` (as written by ``agent_proc/agentlog.py`` and
 ``netem/process.py``):
 
@@ -100,7 +100,7 @@ def _throttle(log: Any, limit: int = 40_000) -> None:
 
 
 def _gen_agent(out: str, i: int, duration: float, scenario_json: str) -> int:
-    from rpbc_dist.mcaplog import McapLog
+    from rpbc_dist.logs.writer import McapLog
 
     ids = [0, 1, 2]
     nbrs = [j for j in ids if j != i]
@@ -198,7 +198,7 @@ def _gen_agent(out: str, i: int, duration: float, scenario_json: str) -> int:
 
 
 def _gen_netem(out: str, duration: float, scenario_json: str) -> int:
-    from rpbc_dist.mcaplog import McapLog
+    from rpbc_dist.logs.writer import McapLog
 
     n_per = int(round(duration * F_N))
     chans = [(s, d) for s in range(3) for d in range(3) if s != d]
@@ -306,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also measure the Python-heap peak of the analysis (slower)")
     ap.add_argument("--what-if", action="store_true",
                     help="also time summary_from_logs with the faster readers of "
-                    "rpbc_dist.analysis.tools patched in (iter_json, file_metadata) and the "
+                    "rpbc_dist.logs.tools patched in (iter_json, file_metadata) and the "
                     "cyclic GC off while reading")
     ap.add_argument("--real", action="store_true",
                     help="make the folder with a real rpbc-dist run (takes --duration seconds)")
@@ -347,7 +347,8 @@ def main(argv: list[str] | None = None) -> int:
                                run_dir, figdir)
 
     if a.what_if:
-        from rpbc_dist.analysis import logsummary, tools
+        from rpbc_dist.analysis import logsummary
+        from rpbc_dist.logs import tools
 
         saved = (logsummary.read_records, logsummary.read_metadata)
         logsummary.read_records = tools.iter_json
@@ -364,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
             logsummary.read_records, logsummary.read_metadata = saved
 
     if a.tools:
-        from rpbc_dist.analysis import tools
+        from rpbc_dist.logs import tools
 
         print("tools:")
         _timed("info (survey of every file)", lambda: [tools.survey(f) for f in files])

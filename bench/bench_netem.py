@@ -2,13 +2,13 @@
 
 Usage: ``python bench/bench_netem.py [--duration S] [--rates 600,3000] [--keep DIR]``
 
-One Zenoh router (``python -m rpbc_dist.router``) on loopback; a scenario with 3 agents on a
+One Zenoh router (``python -m rpbc_dist.runtime.router``) on loopback; a scenario with 3 agents on a
 complete graph (6 directed channels), constant delay 0.05 s, no loss.  For each total load
 (default: the paper's 6 channels × 100 packets/s = 600/s, and 3000/s = 6 × 500/s):
 
 * **bare**: this process publishes 64-byte packets (round robin over 6 keys) that it also
   subscribes to, through the same router, no netem: one-way latency = t_recv − t_send;
-* **netem**: a fresh netem process (``python -m rpbc_dist.netem.process``) forwards the same
+* **netem**: a fresh netem process (``python -m rpbc_dist.runtime.netem``) forwards the same
   traffic ``out`` → ``in``; reported are the netem's own scheduling error ``actual − scheduled``
   (from its ``/netem/out`` MCAP records: the time it calls ``put`` minus the due time) and the
   end-to-end extra delay seen by the subscriber, t_recv − t_send − 0.05 s (which contains two
@@ -35,10 +35,10 @@ from typing import Any
 
 import zenoh
 
-from rpbc_dist import keys
-from rpbc_dist.mcaplog import read_metadata, read_records
-from rpbc_dist.netem.process import query_status
-from rpbc_dist.zenoh_util import client_config, close_session, open_session
+from rpbc_dist.logs.writer import read_metadata, read_records
+from rpbc_dist.runtime.netem import query_status
+from rpbc_dist.runtime.session import client_config, close_session, open_session
+from rpbc_dist.schemas import keys
 
 PY = sys.executable
 DELAY_S = 0.05
@@ -132,7 +132,7 @@ def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, sc
     """One netem phase → (netem errors, e2e extra delays, sent, received, final status)."""
     out.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.netem.process", str(scen), "--connect", endpoint, "--run", run,
+        [PY, "-m", "rpbc_dist.runtime.netem", str(scen), "--connect", endpoint, "--run", run,
          "-o", str(out), *extra_args],
         stdout=subprocess.PIPE, stderr=open(out / "netem.stderr", "wb"), text=True)
     try:
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     base.mkdir(parents=True, exist_ok=True)
     scen = base / "scenario.yaml"
     scen.write_text(SCENARIO)
-    router = subprocess.Popen([PY, "-m", "rpbc_dist.router"], stdout=subprocess.PIPE,
+    router = subprocess.Popen([PY, "-m", "rpbc_dist.runtime.router"], stdout=subprocess.PIPE,
                               stderr=subprocess.DEVNULL, text=True)
     session = sub_session = None
     try:

@@ -4,7 +4,7 @@ Run::
 
     python bench/bench_zenoh_latency.py [--n 3000] [--rate 1000]
 
-Layout: ``python -m rpbc_dist.router`` (router mode, loopback, free port) + a receiver *process*
+Layout: ``python -m rpbc_dist.runtime.router`` (router mode, loopback, free port) + a receiver *process*
 + this process as sender, both Zenoh clients — the same layout as the distributed runtime.
 Each packet is a real :class:`WavePacket` (dim 3, 58 bytes) stamped with
 ``time.monotonic_ns()`` at ``put``; the receiver stamps it again in its subscriber callback.
@@ -28,10 +28,10 @@ import threading
 import time
 from pathlib import Path
 
-from rpbc_dist import keys
-from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.session import client_config, close_session, open_session
+from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import WavePacket, decode, encode, packet_energy, run_tag
-from rpbc_dist.zenoh_util import client_config, close_session, open_session
 
 RUN = "bench"
 T_N = 0.01
@@ -211,7 +211,7 @@ def main() -> None:
         return
 
     router = subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.router"], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-m", "rpbc_dist.runtime.router"], stdout=subprocess.PIPE, text=True
     )
     assert router.stdout is not None
     endpoint = router.stdout.readline().strip()

@@ -14,16 +14,14 @@ import zenoh
 from cryptography import x509
 from cryptography.x509.oid import NameOID
 
-from rpbc_dist import keys
-from rpbc_dist.deploy_tools import (
+from rpbc_dist.runtime.deploy import (
     acl_config,
     dump_json5,
     main,
     make_certs,
     process_names,
 )
-from rpbc_dist.schemas.scenario import load_scenario, parse_scenario
-from rpbc_dist.zenoh_util import (
+from rpbc_dist.runtime.session import (
     ZENOH_CONFIG_ENV,
     base_config,
     client_config,
@@ -31,6 +29,8 @@ from rpbc_dist.zenoh_util import (
     free_tcp_port,
     router_config,
 )
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_HOSTS = ROOT / "deploy" / "scenarios" / "paper_hosts.yaml"

@@ -11,7 +11,7 @@ import pytest
 from mcap.reader import make_reader
 from test_figures import tiny_run  # tests/ is on sys.path (rootdir import mode)
 
-from rpbc_dist.analysis.foxglove import (
+from rpbc_dist.logs.foxglove import (
     FOXGLOVE_POSE_SCHEMA,
     POSE_SCHEMA_NAME,
     check_foxglove_file,
@@ -21,8 +21,8 @@ from rpbc_dist.analysis.foxglove import (
     quat_from_yaw,
     register_pose,
 )
-from rpbc_dist.analysis.tools import merge_files
-from rpbc_dist.mcaplog import McapLog, flatten_schema
+from rpbc_dist.logs.tools import merge_files
+from rpbc_dist.logs.writer import McapLog, flatten_schema
 
 
 @pytest.fixture(scope="module")

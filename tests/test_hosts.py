@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rpbc_dist.hostlaunch import HostLauncher, launcher_name
+from rpbc_dist.runtime.multihost import HostLauncher, launcher_name
+from rpbc_dist.runtime.session import free_tcp_port
 from rpbc_dist.schemas.hosts import HostPlan, endpoint_host
 from rpbc_dist.schemas.scenario import ScenarioError, load_scenario, parse_scenario
-from rpbc_dist.zenoh_util import free_tcp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_HOSTS = ROOT / "deploy" / "scenarios" / "paper_hosts.yaml"
@@ -142,7 +142,7 @@ def test_three_launchers_on_one_machine_share_a_run(tmp_path: Path) -> None:
 
     def launch(host: str, *extra: str) -> subprocess.Popen:
         return subprocess.Popen(
-            [sys.executable, "-m", "rpbc_dist.hostlaunch", "launch", str(sc), "--host", host,
+            [sys.executable, "-m", "rpbc_dist.runtime.multihost", "launch", str(sc), "--host", host,
              "-o", str(out), "-q", "--wait", "60", *extra],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
@@ -187,7 +187,7 @@ def test_a_process_failing_before_the_start_stops_the_whole_run(tmp_path: Path) 
     (zd / "agent-2.json5").write_text("{ transport: { no_such_key: 1 } }\n")
     out = tmp_path / "run"
     procs = {h: subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.hostlaunch", "launch", str(sc), "--host", h,
+        [sys.executable, "-m", "rpbc_dist.runtime.multihost", "launch", str(sc), "--host", h,
          "-o", str(out), "-q", "--wait", "60", "--run", "r-fail", "--zenoh-dir", str(zd)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for h in ("hub", "a", "b")}
     t0 = time.monotonic()
@@ -208,8 +208,8 @@ def test_a_process_failing_before_the_start_stops_the_whole_run(tmp_path: Path) 
 
 
 def test_stop_command_ends_every_host(tmp_path: Path) -> None:
-    from rpbc_dist.hostlaunch import stop_run
-    from rpbc_dist.mcaplog import read_records
+    from rpbc_dist.logs.writer import read_records
+    from rpbc_dist.runtime.multihost import stop_run
 
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -220,7 +220,7 @@ def test_stop_command_ends_every_host(tmp_path: Path) -> None:
     sc.write_text(yaml.safe_dump(doc))
     out = tmp_path / "run"
     procs = {h: subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.hostlaunch", "launch", str(sc), "--host", h,
+        [sys.executable, "-m", "rpbc_dist.runtime.multihost", "launch", str(sc), "--host", h,
          "-o", str(out), "-q", "--wait", "60", "--run", "r-stop"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for h in ("hub", "a", "b")}
     try:

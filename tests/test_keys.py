@@ -7,7 +7,7 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rpbc_dist import keys
+from rpbc_dist.schemas import keys
 
 
 def test_layout() -> None:

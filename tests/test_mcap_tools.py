@@ -22,9 +22,9 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from rpbc_dist.analysis import tools
-from rpbc_dist.mcaplog import McapLog, read_records
-from rpbc_dist.zenoh_util import (
+from rpbc_dist.logs import tools
+from rpbc_dist.logs.writer import McapLog, read_records
+from rpbc_dist.runtime.session import (
     client_config,
     close_session,
     free_tcp_port,
@@ -270,7 +270,7 @@ def test_merge_host_clock_aligns_agent_and_netem(tmp_path: Path) -> None:
 def router() -> str:
     port = free_tcp_port()
     ep = tcp_endpoint(port)
-    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.router", "--listen", ep],
+    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.runtime.router", "--listen", ep],
                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=ROOT)
     assert p.stdout is not None
     line = p.stdout.readline().decode().strip()
@@ -325,7 +325,7 @@ def test_play_timing_follows_the_rate(tmp_path: Path, router: str, rate: float) 
     try:
         time.sleep(0.3)
         p = subprocess.run(
-            [sys.executable, "-m", "rpbc_dist.analysis.tools", "play", str(f), "--rate",
+            [sys.executable, "-m", "rpbc_dist.logs.tools", "play", str(f), "--rate",
              str(rate), "--connect", router, "--prefix", "rpbc/test-play", "--topics",
              "/agent/tick", "-q"], capture_output=True, text=True, timeout=60, cwd=ROOT)
         assert p.returncode == 0, p.stdout + p.stderr
@@ -372,7 +372,7 @@ def test_play_start_offset_topics_and_loop(tmp_path: Path, router: str) -> None:
 
 def test_play_ctrl_c_is_clean_with_its_own_router(tmp_path: Path) -> None:
     f = _small_file(tmp_path / "small.mcap", n=50)
-    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.analysis.tools", "play", str(f),
+    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.logs.tools", "play", str(f),
                           "--loop", "--rate", "1"], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, cwd=ROOT)
     assert p.stdout is not None

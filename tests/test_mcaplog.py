@@ -19,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 from pydantic import BaseModel
 
-from rpbc_dist.mcaplog import (
+from rpbc_dist.logs.writer import (
     McapLog,
     SchemaError,
     b64_field,
@@ -233,7 +233,7 @@ def test_flush_makes_records_visible_while_open(tmp_path: Path) -> None:
 _CHILD = textwrap.dedent(
     """
     import sys, time
-    from rpbc_dist.mcaplog import McapLog
+    from rpbc_dist.logs.writer import McapLog
     log = McapLog(sys.argv[1], metadata={"run": {"id": "killed"}})
     i = 0
     last = 0

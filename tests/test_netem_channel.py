@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rpbc_dist.netem.channel import Channel, ChannelSet, DownSchedule
-from rpbc_dist.netem.config import (
+from rpbc_dist.netem.delay import TraceFileError
+from rpbc_dist.schemas.network import (
     BernoulliLoss,
     ChannelModel,
     ConstantDelay,
@@ -24,7 +25,6 @@ from rpbc_dist.netem.config import (
     TraceDelay,
     UniformDelay,
 )
-from rpbc_dist.netem.delay import TraceFileError
 from rpbc_dist.schemas.scenario import load_scenario, parse_scenario
 
 PAPER = ChannelModel(delay=RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5),

@@ -10,7 +10,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rpbc_dist.netem.config import ConstantDelay, RandomWalkDelay, TraceDelay, UniformDelay
 from rpbc_dist.netem.delay import (
     ConstantDelayProcess,
     RandomWalkDelayProcess,
@@ -23,6 +22,7 @@ from rpbc_dist.netem.delay import (
     load_trace,
 )
 from rpbc_dist.netem.rng import UniformSource, channel_rng, stable_hash
+from rpbc_dist.schemas.network import ConstantDelay, RandomWalkDelay, TraceDelay, UniformDelay
 
 TOL = 1e-12  # float tolerance on bounds and slope [s]
 

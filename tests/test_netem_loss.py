@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rpbc_dist.netem.config import BernoulliLoss, GilbertElliottLoss, NoLoss
 from rpbc_dist.netem.loss import (
     BernoulliLossProcess,
     GilbertElliottLossProcess,
@@ -19,6 +18,7 @@ from rpbc_dist.netem.loss import (
     loss_kinds,
 )
 from rpbc_dist.netem.rng import UniformSource, channel_rng
+from rpbc_dist.schemas.network import BernoulliLoss, GilbertElliottLoss, NoLoss
 
 N = 100_000
 

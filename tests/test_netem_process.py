@@ -1,7 +1,7 @@
 """The netem router process end to end: real router, real netem process, real MCAP, no mocks.
 
-Layout: ``python -m rpbc_dist.router`` on a free loopback port, ``python -m
-rpbc_dist.netem.process`` on a two-agent scenario (channels 0→1 and 1→0, random-walk delay
+Layout: ``python -m rpbc_dist.runtime.router`` on a free loopback port, ``python -m
+rpbc_dist.runtime.netem`` on a two-agent scenario (channels 0→1 and 1→0, random-walk delay
 0.05–0.1 s with slope 0.5, Bernoulli loss p = 0.2), and in this process a Zenoh client that
 publishes numbered payloads on ``out/0/1`` and subscribes ``in/1/0``.
 """
@@ -24,10 +24,10 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from rpbc_dist import keys
-from rpbc_dist.mcaplog import b64_field
-from rpbc_dist.netem.process import build_override, query_status
-from rpbc_dist.zenoh_util import client_config, close_session, free_tcp_port, open_session
+from rpbc_dist.logs.writer import b64_field
+from rpbc_dist.runtime.netem import build_override, query_status
+from rpbc_dist.runtime.session import client_config, close_session, free_tcp_port, open_session
+from rpbc_dist.schemas import keys
 
 PY = sys.executable
 D_MIN, D_MAX, P_LOSS = 0.05, 0.1, 0.2
@@ -82,7 +82,7 @@ def endpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     port = free_tcp_port()
     err = open(tmp_path_factory.mktemp("router") / "router.stderr", "wb")  # noqa: SIM115
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.router", "--listen", f"tcp/127.0.0.1:{port}"],
+        [PY, "-m", "rpbc_dist.runtime.router", "--listen", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         line = _readline(proc, 30).strip()
@@ -108,7 +108,7 @@ def _start_netem(tmp_path: Path, endpoint: str, run: str) -> tuple[subprocess.Po
     out = tmp_path / "out"
     err = open(tmp_path / "netem.stderr", "wb")  # noqa: SIM115 - lives as long as the process
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.netem.process", str(scen), "--connect", endpoint, "--run", run,
+        [PY, "-m", "rpbc_dist.runtime.netem", str(scen), "--connect", endpoint, "--run", run,
          "-o", str(out)],
         stdout=subprocess.PIPE, stderr=err, text=True)
     line = _readline(proc, 30)
@@ -121,7 +121,7 @@ def _start_netem(tmp_path: Path, endpoint: str, run: str) -> tuple[subprocess.Po
 
 def _netem_set(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [PY, "-m", "rpbc_dist.netem.process", "netem-set", "--run", run, "--connect", endpoint,
+        [PY, "-m", "rpbc_dist.runtime.netem", "netem-set", "--run", run, "--connect", endpoint,
          *args], capture_output=True, text=True, timeout=30)
 
 
@@ -375,7 +375,7 @@ def test_netem_set_cli_errors(tmp_path: Path, endpoint: str) -> None:
     # an invalid scenario: exit 2
     bad = tmp_path / "bad.yaml"
     bad.write_text("agents: []\n")
-    p = subprocess.run([PY, "-m", "rpbc_dist.netem.process", str(bad), "--connect", endpoint,
+    p = subprocess.run([PY, "-m", "rpbc_dist.runtime.netem", str(bad), "--connect", endpoint,
                         "--run", "x"], capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and "agents" in p.stderr
 

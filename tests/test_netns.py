@@ -29,7 +29,7 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 
-from rpbc_dist.mcaplog import b64_field, read_records
+from rpbc_dist.logs.writer import b64_field, read_records
 
 ROOT = Path(__file__).resolve().parents[1]
 IP = shutil.which("ip")
@@ -154,7 +154,7 @@ def hosts():
 
 # --------------------------------------------------------------------------- helpers
 def _launch_argv(scenario: Path, host: str, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-u", "-m", "rpbc_dist.hostlaunch", "launch", str(scenario),
+    return [sys.executable, "-u", "-m", "rpbc_dist.runtime.multihost", "launch", str(scenario),
             "--host", host, "-o", str(out), "-q", "--wait", "90", *extra]
 
 
@@ -201,7 +201,7 @@ def _assert_finished_mcaps(out: Path) -> None:
 
 PROBE = r"""
 import json, sys, zenoh
-from rpbc_dist.zenoh_util import client_config
+from rpbc_dist.runtime.session import client_config
 endpoint, tcp_endpoint, ca, launcher_cfg, rogue_cert, rogue_key = sys.argv[1:7]
 tls = "transport/link/tls/"
 out = {}
@@ -224,9 +224,9 @@ print(json.dumps(out))
 
 INTRUDER = r"""
 import json, sys, threading, time, zenoh
-from rpbc_dist import keys
+from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import WavePacket, encode, packet_energy, run_tag
-from rpbc_dist.zenoh_util import client_config, close_session
+from rpbc_dist.runtime.session import client_config, close_session
 cfg, endpoint, run, seq0, duration = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), \
     float(sys.argv[5])
 res = {"opened": False, "sent": 0, "rx_own": 0, "rx_other": 0}
@@ -279,7 +279,7 @@ close_session(ear)
 @pytest.mark.slow
 def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Hosts,
                                                                       tmp_path: Path) -> None:
-    from rpbc_dist.deploy_tools import make_certs
+    from rpbc_dist.runtime.deploy import make_certs
     from rpbc_dist.schemas.scenario import parse_scenario
 
     doc = yaml.safe_load(PAPER_HOSTS.read_text())
@@ -414,7 +414,7 @@ def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(hosts: Hosts,
         _wait_for(lambda: all(_started(out, i) for i in (0, 1, 2)), 60, "the agents to start")
         time.sleep(2.0)
         t0 = time.monotonic()
-        stop = hosts.run("panda-pc", [sys.executable, "-m", "rpbc_dist.hostlaunch", "stop",
+        stop = hosts.run("panda-pc", [sys.executable, "-m", "rpbc_dist.runtime.multihost", "stop",
                                       "--run", run, "--connect", f"tcp/{HUB_IP}:7447",
                                       "--timeout", "30"], timeout=60)
         rcs = _finish(procs, timeout=40)

@@ -19,10 +19,8 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from rpbc_dist import keys
-from rpbc_dist.router import PRESENCE_TOPIC
-from rpbc_dist.schemas.packet import WavePacket, decode, encode, packet_energy, run_tag
-from rpbc_dist.zenoh_util import (
+from rpbc_dist.runtime.router import PRESENCE_TOPIC
+from rpbc_dist.runtime.session import (
     SessionOpenError,
     client_config,
     close_session,
@@ -31,14 +29,16 @@ from rpbc_dist.zenoh_util import (
     router_config,
     tcp_endpoint,
 )
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.packet import WavePacket, decode, encode, packet_energy, run_tag
 
 pytestmark = pytest.mark.timeout(90)
 
 
 @contextmanager
 def router_proc(*args: str, log_dir: Path | None = None) -> Iterator[tuple[subprocess.Popen, str]]:
-    """Start ``python -m rpbc_dist.router ARGS``; yield (process, announced endpoint)."""
-    cmd = [sys.executable, "-m", "rpbc_dist.router", *args]
+    """Start ``python -m rpbc_dist.runtime.router ARGS``; yield (process, announced endpoint)."""
+    cmd = [sys.executable, "-m", "rpbc_dist.runtime.router", *args]
     if log_dir is not None:
         cmd += ["-o", str(log_dir)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -181,7 +181,7 @@ def test_open_session_waits_for_a_late_router() -> None:
     def start_late() -> None:
         time.sleep(1.0)
         holder["p"] = subprocess.Popen(
-            [sys.executable, "-m", "rpbc_dist.router", "--listen", endpoint],
+            [sys.executable, "-m", "rpbc_dist.runtime.router", "--listen", endpoint],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
@@ -218,7 +218,7 @@ def test_config_keys_exist_in_this_zenoh() -> None:
 _FROZEN_CHILD = textwrap.dedent(
     """
     import os, sys, time
-    from rpbc_dist.zenoh_util import client_config, close_session, open_session
+    from rpbc_dist.runtime.session import client_config, close_session, open_session
     s = open_session(client_config(sys.argv[1]), deadline_s=10)
     sub = s.declare_subscriber("rpbc/**", lambda sample: None)
     print("ready", flush=True)

@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from rpbc_dist import keys
-from rpbc_dist.mcaplog import read_records
+from rpbc_dist.logs.writer import read_records
+from rpbc_dist.runtime.session import client_config, close_session, open_session
+from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import WavePacket, encode, run_tag
-from rpbc_dist.zenoh_util import client_config, close_session, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from rpbc_dist.agent_proc.factory import build_dynamics
 from rpbc_dist.agent_proc.plant import LocalController, Plant
+from rpbc_dist.schemas.packet import WavePacket
 from rpbc_dist.schemas.scenario import Scenario
 from rpbc_dist.wvm.cmm import Cmm
 from rpbc_dist.wvm.coupling import Coupling, NavigationCoupling, QuadraticCoupling
@@ -148,3 +149,15 @@ class AgentCore:
 
     def events(self) -> dict[str, int]:
         return {**self.plant.events, **self.controller.events}
+
+
+def wave_packet(tag: int, src: int, j: int, t_send_ns: int, pkt) -> WavePacket:
+    """The wire packet of an :class:`rpbc_dist.wvm.edge.OutPacket`."""
+    return WavePacket(tag, src, j, pkt.seq, t_send_ns, max(pkt.period, 0),
+                      tuple(pkt.wave.tolist()), pkt.energy, tuple(pkt.prev_wave.tolist()))
+
+
+def receive_packet(core: AgentCore, pkt: WavePacket, t_recv_ns: int) -> str:
+    """Hand a validated packet to the CMM (times in seconds from integer ns, as in replay)."""
+    return core.receive(pkt.src, pkt.seq, np.array(pkt.wave), pkt.t_send_ns * 1e-9,
+                        t_recv_ns * 1e-9, np.array(pkt.prev_wave))

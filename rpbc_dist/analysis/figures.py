@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from rpbc_dist.analysis.tools import McapScan, Msg, file_metadata, iter_json
+from rpbc_dist.logs.tools import McapScan, Msg, file_metadata, iter_json
 from rpbc_dist.schemas.scenario import Scenario, parse_scenario
 
 __all__ = ["FIGURES", "write_figures"]

@@ -1,6 +1,6 @@
 """Network emulation: seeded, pure models of impaired directed channels (DESIGN §2).
 
-:mod:`~rpbc_dist.netem.config` holds the pydantic configuration, :mod:`~rpbc_dist.netem.delay`
+:mod:`~rpbc_dist.schemas.network` holds the pydantic configuration, :mod:`~rpbc_dist.netem.delay`
 and :mod:`~rpbc_dist.netem.loss` the impairment processes, :mod:`~rpbc_dist.netem.channel` the
 per-channel pipeline and :mod:`~rpbc_dist.netem.rng` the per-channel random streams.
 """

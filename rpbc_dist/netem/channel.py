@@ -1,4 +1,4 @@
-"""One directed network channel: the impairment pipeline of :mod:`rpbc_dist.netem.config`.
+"""One directed network channel: the impairment pipeline of :mod:`rpbc_dist.schemas.network`.
 
     packet sent at t_s ──► down windows ──► loss ──► duplication ──► delay ──► arrival time(s)
 
@@ -24,10 +24,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rpbc_dist.netem.config import ChannelModel, DownWindow, Duplication
 from rpbc_dist.netem.delay import DelayProcess, build_delay
 from rpbc_dist.netem.loss import LossProcess, build_loss
 from rpbc_dist.netem.rng import UniformSource, channel_rng
+from rpbc_dist.schemas.network import ChannelModel, DownWindow, Duplication
 
 if TYPE_CHECKING:
     from rpbc_dist.schemas.scenario import Scenario

@@ -1,6 +1,6 @@
 """Delay processes: the one-way delay T_k [s] of each packet of a directed channel.
 
-A :class:`DelayProcess` is built from its configuration (:mod:`rpbc_dist.netem.config`) by
+A :class:`DelayProcess` is built from its configuration (:mod:`rpbc_dist.schemas.network`) by
 :func:`build_delay`, which looks the implementation up by the configuration's ``kind``.  Its
 :meth:`DelayProcess.delay` is called once per packet, in send order, with the send time t_k [s];
 the packet arrives at t_k + T_k.  Randomness comes only from the injected uniform stream, time
@@ -29,8 +29,8 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
-from rpbc_dist.netem.config import ConstantDelay, RandomWalkDelay, TraceDelay, UniformDelay
 from rpbc_dist.netem.rng import UniformSource, as_uniform_source
+from rpbc_dist.schemas.network import ConstantDelay, RandomWalkDelay, TraceDelay, UniformDelay
 
 
 class DelayProcess(ABC):

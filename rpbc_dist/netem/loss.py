@@ -1,6 +1,6 @@
 """Loss processes: whether each packet of a directed channel is dropped.
 
-A :class:`LossProcess` is built from its configuration (:mod:`rpbc_dist.netem.config`) by
+A :class:`LossProcess` is built from its configuration (:mod:`rpbc_dist.schemas.network`) by
 :func:`build_loss`, which looks the implementation up by the configuration's ``kind``.  Its
 :meth:`LossProcess.drop` is called once per packet, in send order, with the send time [s].
 Every implementation draws a fixed number of uniforms per packet from its own stream, so the
@@ -25,8 +25,8 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
-from rpbc_dist.netem.config import BernoulliLoss, GilbertElliottLoss, NoLoss
 from rpbc_dist.netem.rng import UniformSource, as_uniform_source
+from rpbc_dist.schemas.network import BernoulliLoss, GilbertElliottLoss, NoLoss
 
 
 class LossProcess(ABC):

@@ -13,10 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.agent_proc.agentlog import AgentLogger, wave_packet
-from rpbc_dist.agent_proc.core import AgentCore
-from rpbc_dist.agent_proc.process import scenario_metadata
-from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.agent_proc.core import AgentCore, wave_packet
+from rpbc_dist.logs.agent_layout import AgentLogger, scenario_metadata
+from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.runner.progress import Progress
 from rpbc_dist.runner.summary import ChannelStats, build_summary, write_json

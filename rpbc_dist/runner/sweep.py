@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.netem.config import BernoulliLoss, NoLoss, RandomWalkDelay
+from rpbc_dist.schemas.network import BernoulliLoss, NoLoss, RandomWalkDelay
 from rpbc_dist.schemas.scenario import Scenario
 
 

@@ -17,7 +17,7 @@ The scenario's ``hosts:`` section maps every process of a run to a host name::
 * Host names and process names follow the key rules (``[A-Za-z0-9_.-]+``).
 
 Pure data: :meth:`HostPlan.problems` checks a plan against its scenario, and
-``rpbc-dist launch SCENARIO --host NAME`` (:mod:`rpbc_dist.hostlaunch`) starts the processes
+``rpbc-dist launch SCENARIO --host NAME`` (:mod:`rpbc_dist.runtime.multihost`) starts the processes
 placed on one host.
 """
 

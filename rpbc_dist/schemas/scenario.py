@@ -18,8 +18,8 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
-from rpbc_dist.netem.config import ChannelModel, ChannelOverride
 from rpbc_dist.schemas.hosts import HostPlan
+from rpbc_dist.schemas.network import ChannelModel, ChannelOverride
 
 AXES = ("x", "y", "z")
 Axis = Literal["x", "y", "z"]

@@ -29,18 +29,19 @@ of ``/net/rx`` with their ``drained_period`` in file order, ``t_consume_ns`` of 
 from __future__ import annotations
 
 import math
+import os
+from typing import Any
 
 import numpy as np
 
-from rpbc_dist.agent_proc.core import AgentCore, TickRecord
-from rpbc_dist.analysis.foxglove import FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME
-from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.logs.foxglove import FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME
+from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.schemas.packet import WavePacket
 
 STATE_FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
 
 
-def state_layout(ps, rec: TickRecord) -> dict[str, list[int]]:
+def state_layout(ps, rec: Any) -> dict[str, list[int]]:
     """Column range [start, stop) of each field in an ``/agent/state`` row."""
     widths = (len(ps.q), len(ps.dq), len(rec.z), len(rec.zdot), len(rec.r), len(rec.tau_c),
               len(rec.command))
@@ -64,7 +65,7 @@ def decode_state_block(obj: dict) -> tuple[int, np.ndarray, dict[str, list[int]]
 class AgentLogger:
     """Writes one agent's records; every call is O(1) on the caller (queue only)."""
 
-    def __init__(self, log: McapLog, core: AgentCore, states: bool = True) -> None:
+    def __init__(self, log: McapLog, core: Any, states: bool = True) -> None:
         self.log = log
         self.core = core
         self.states = states
@@ -124,7 +125,7 @@ class AgentLogger:
                      "orientation": {"x": 0.0, "y": 0.0, "z": qz, "w": qw}},
         }, t_ns, sequence=k)
 
-    def state(self, t_ns: int, n: int, rec: TickRecord) -> None:
+    def state(self, t_ns: int, n: int, rec: Any) -> None:
         """Buffer one control tick's state (one C call); written as a block per period."""
         if not self.states:
             return
@@ -152,13 +153,12 @@ class AgentLogger:
         self._m = 0
 
 
-def wave_packet(tag: int, src: int, j: int, t_send_ns: int, pkt) -> WavePacket:
-    """The wire packet of an :class:`rpbc_dist.wvm.edge.OutPacket`."""
-    return WavePacket(tag, src, j, pkt.seq, t_send_ns, max(pkt.period, 0),
-                      tuple(pkt.wave.tolist()), pkt.energy, tuple(pkt.prev_wave.tolist()))
-
-
-def receive_packet(core: AgentCore, pkt: WavePacket, t_recv_ns: int) -> str:
-    """Hand a validated packet to the CMM (times in seconds from integer ns, as in replay)."""
-    return core.receive(pkt.src, pkt.seq, np.array(pkt.wave), pkt.t_send_ns * 1e-9,
-                        t_recv_ns * 1e-9, np.array(pkt.prev_wave))
+def scenario_metadata(scenario: Scenario, run: str, proc: str, extra: dict | None = None) -> dict:
+    return {
+        "scenario": {
+            "name": scenario.name,
+            "seed": str(scenario.seed),
+            "json": scenario.model_dump_json(by_alias=True),
+        },
+        "run": {"run_id": run, "process": proc, "pid": str(os.getpid()), **(extra or {})},
+    }

@@ -9,14 +9,14 @@ from pathlib import Path
 
 
 def _router(args: argparse.Namespace) -> int:
-    from rpbc_dist import router
+    from rpbc_dist.runtime import router
 
     return router.main(args.router_argv)
 
 
 def _run(args: argparse.Namespace) -> int:
     from rpbc_dist.cli import _default_run_dir, _load, _print_summary
-    from rpbc_dist.launcher import run_experiment
+    from rpbc_dist.runtime.launcher import run_experiment
 
     s = _load(args.scenario)
     out = Path(args.output) if args.output else _default_run_dir(s, "run")
@@ -104,7 +104,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def add_commands(sub) -> None:
-    from rpbc_dist.agent_proc.process import add_agent_parser
+    from rpbc_dist.runtime.agent import add_agent_parser
 
     r = sub.add_parser("router", help="run the Zenoh router (a Python session in router mode)",
                        add_help=False)
@@ -115,7 +115,7 @@ def add_commands(sub) -> None:
     add_agent_parser(sub)
 
     try:
-        from rpbc_dist.netem import process as netem_process
+        from rpbc_dist.runtime import netem as netem_process
 
         netem_process.add_netem_parser(sub)
         netem_process.add_netem_set_parser(sub)
@@ -145,7 +145,7 @@ def add_commands(sub) -> None:
     rp.add_argument("--out", help="write the replayed trajectory to this MCAP file")
     rp.set_defaults(func=_replay)
 
-    for mod in ("rpbc_dist.analysis.tools", "rpbc_dist.hostlaunch", "rpbc_dist.deploy_tools"):
+    for mod in ("rpbc_dist.logs.tools", "rpbc_dist.runtime.multihost", "rpbc_dist.runtime.deploy"):
         try:
             module = __import__(mod, fromlist=["add_commands"])
         except ImportError:

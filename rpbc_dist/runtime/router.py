@@ -1,6 +1,6 @@
 """The run's Zenoh router: a Python session in router mode (no ``zenohd`` binary needed).
 
-Usage (``rpbc-dist router …`` or ``python -m rpbc_dist.router …``)::
+Usage (``rpbc-dist router …`` or ``python -m rpbc_dist.runtime.router …``)::
 
     rpbc-dist router [--listen ENDPOINT] [-o DIR] [--lease-ms MS] [-v]
 
@@ -14,7 +14,7 @@ Usage (``rpbc-dist router …`` or ``python -m rpbc_dist.router …``)::
   stderr to a file or ``DEVNULL`` rather than a pipe it never reads.
 
 Clients must connect in client mode (DESIGN §3: a router does not relay between peers that do
-not listen), e.g. with :func:`rpbc_dist.zenoh_util.client_config`.
+not listen), e.g. with :func:`rpbc_dist.runtime.session.client_config`.
 """
 
 from __future__ import annotations
@@ -32,9 +32,14 @@ from typing import Any
 
 import zenoh
 
-from rpbc_dist.keys import parse_alive_key
-from rpbc_dist.mcaplog import McapLog
-from rpbc_dist.zenoh_util import DEFAULT_LEASE_MS, close_session, router_config, router_locators
+from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.session import (
+    DEFAULT_LEASE_MS,
+    close_session,
+    router_config,
+    router_locators,
+)
+from rpbc_dist.schemas.keys import parse_alive_key
 
 __all__ = ["DEFAULT_LISTEN", "PRESENCE_TOPIC", "main", "run_router"]
 
@@ -42,7 +47,7 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 PRESENCE_TOPIC = "/presence"
 ALIVE_PATTERN = "rpbc/**/alive/**"
 
-_log = logging.getLogger("rpbc_dist.router")
+_log = logging.getLogger("rpbc_dist.runtime.router")
 
 PRESENCE_SCHEMA: dict[str, Any] = {
     "title": "rpbc.Presence",

@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist import keys
+from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.hosts import NETEM, ROUTER, agent_process
 from rpbc_dist.schemas.scenario import Scenario
 
@@ -485,7 +485,7 @@ def add_commands(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m rpbc_dist.deploy_tools {acl,certs} ...``."""
+    """``python -m rpbc_dist.runtime.deploy {acl,certs} ...``."""
     p = argparse.ArgumentParser(prog="rpbc-dist")
     sub = p.add_subparsers(dest="command", required=True)
     add_commands(sub)

@@ -33,7 +33,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist.mcaplog import SchemaError, check_flat
+from rpbc_dist.logs.writer import SchemaError, check_flat
 
 __all__ = [
     "FOXGLOVE_POSE_SCHEMA",
@@ -108,7 +108,7 @@ FOXGLOVE_POSE_SCHEMA: dict[str, Any] = {
 def check_foxglove_schema(schema: Any) -> list[str]:
     """Problems that would make Foxglove reject (or mis-read) this JSON schema; ``[]`` if none.
 
-    A superset of :func:`rpbc_dist.mcaplog.check_flat`, reported as a list (one string per
+    A superset of :func:`rpbc_dist.logs.writer.check_flat`, reported as a list (one string per
     problem, each starting with the JSON path, ``$`` = root) instead of an exception.
     """
     problems: list[str] = []
@@ -214,7 +214,7 @@ def check_foxglove_file(path: str | Path, messages: bool = True,
     channel message encodings and, with ``messages``, every JSON message."""
     from mcap.records import Channel, Schema
 
-    from rpbc_dist.analysis.tools import McapScan, Msg
+    from rpbc_dist.logs.tools import McapScan, Msg
 
     problems: list[str] = []
     schemas: dict[int, Schema] = {}
@@ -302,5 +302,5 @@ def quat_from_yaw(theta: float) -> tuple[float, float, float, float]:
 
 
 def register_pose(log: Any, topic: str = POSE_TOPIC) -> None:
-    """Declare ``topic`` of an :class:`rpbc_dist.mcaplog.McapLog` as ``foxglove.PoseInFrame``."""
+    """Declare ``topic`` of an :class:`rpbc_dist.logs.writer.McapLog` as ``foxglove.PoseInFrame``."""
     log.register(topic, FOXGLOVE_POSE_SCHEMA, name=POSE_SCHEMA_NAME)

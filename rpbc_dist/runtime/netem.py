@@ -1,7 +1,7 @@
 """The netem router process: impairs every agent → agent packet of a run (DESIGN §2).
 
 ``rpbc-dist netem SCENARIO --connect ENDPOINT --run RUN_ID [-o DIR]``
-(also ``python -m rpbc_dist.netem.process SCENARIO …``)
+(also ``python -m rpbc_dist.runtime.netem SCENARIO …``)
 
 Data path::
 
@@ -75,12 +75,12 @@ from typing import Any
 import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from rpbc_dist import keys
-from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.netem.channel import Channel, ChannelSet
-from rpbc_dist.netem.config import ChannelModel, ChannelOverride
+from rpbc_dist.runtime.session import SessionOpenError, client_config, close_session, open_session
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.network import ChannelModel, ChannelOverride
 from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
-from rpbc_dist.zenoh_util import SessionOpenError, client_config, close_session, open_session
 
 __all__ = [
     "PROC_NAME",
@@ -992,7 +992,7 @@ def add_netem_set_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 # --------------------------------------------------------------------------- entry point
 def main(argv: list[str] | None = None) -> int:
-    """``python -m rpbc_dist.netem.process [netem] SCENARIO …`` or ``… netem-set …``."""
+    """``python -m rpbc_dist.runtime.netem [netem] SCENARIO …`` or ``… netem-set …``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["netem-set"]:
         p = argparse.ArgumentParser(prog="rpbc-dist netem-set",

@@ -48,7 +48,7 @@ DEFAULT_LEASE_MS = 1000
 ZENOH_CONFIG_ENV = "RPBC_ZENOH_CONFIG"
 """Environment variable naming a Zenoh JSON5/YAML file (TLS, access control, ...) that every
 session of the process starts from (see :func:`base_config`); set per child by multi-host
-launch (:mod:`rpbc_dist.hostlaunch`)."""
+launch (:mod:`rpbc_dist.runtime.multihost`)."""
 
 
 class SessionOpenError(RuntimeError):
@@ -69,7 +69,7 @@ def _apply(config: zenoh.Config, settings: Mapping[str, Any]) -> None:
             raise ValueError(f"invalid Zenoh config {key!r} = {value!r}: {exc}") from None
 
 
-# --- hook (multi-host deployment, rpbc_dist.hostlaunch): a base configuration file -----------
+# --- hook (multi-host deployment, rpbc_dist.runtime.multihost): a base configuration file -----------
 def base_config(config_file: str | os.PathLike[str] | None = None) -> zenoh.Config:
     """The configuration a session starts from, before the settings of this module.
 

@@ -5,7 +5,7 @@ host.  On each host one command starts exactly the processes placed there::
 
     rpbc-dist launch SCENARIO --host NAME [--run RUN_ID] [-o DIR] [--zenoh-dir DIR]
 
-Protocol (all over the run's Zenoh keys, :mod:`rpbc_dist.keys`):
+Protocol (all over the run's Zenoh keys, :mod:`rpbc_dist.schemas.keys`):
 
 * **The router's host coordinates.**  Its launcher starts the Zenoh router on the plan's
   ``listen`` endpoint, then its own processes (usually the netem), waits until the liveliness
@@ -50,19 +50,19 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist import keys
-from rpbc_dist.deploy_tools import LAUNCHER
-from rpbc_dist.launcher import Child, Launcher, _python_cmd, new_run_id
-from rpbc_dist.mcaplog import McapLog
-from rpbc_dist.schemas.hosts import NETEM, ROUTER, HostPlan
-from rpbc_dist.schemas.scenario import Scenario
-from rpbc_dist.zenoh_util import (
+from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.deploy import LAUNCHER
+from rpbc_dist.runtime.launcher import Child, Launcher, _python_cmd, new_run_id
+from rpbc_dist.runtime.session import (
     ZENOH_CONFIG_ENV,
     SessionOpenError,
     client_config,
     close_session,
     open_session,
 )
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.hosts import NETEM, ROUTER, HostPlan
+from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = [
     "HostLauncher",
@@ -120,7 +120,7 @@ def discover_run(session: Any, router_host: str, timeout_s: float) -> str:
 class HostLauncher(Launcher):
     """The processes of one host of a multi-host run (see the module docstring).
 
-    Reuses :class:`rpbc_dist.launcher.Launcher`'s child handling (spawn, escalation, status
+    Reuses :class:`rpbc_dist.runtime.launcher.Launcher`'s child handling (spawn, escalation, status
     display, liveliness bookkeeping); replaces start, supervision and stop.
     """
 
@@ -236,7 +236,7 @@ class HostLauncher(Launcher):
         """Router (coordinator), own session, run id, then this host's processes."""
         if self.coordinator:
             self.dir.mkdir(parents=True, exist_ok=True)
-            router = Child(ROUTER, _python_cmd("rpbc_dist.router", "--listen",
+            router = Child(ROUTER, _python_cmd("rpbc_dist.runtime.router", "--listen",
                                                self.plan.router_listen, "-o", str(self.dir)),
                            extra={"env": self._env(ROUTER)})
             self._spawn(router)
@@ -277,12 +277,12 @@ class HostLauncher(Launcher):
                 continue
             ep = self.plan.endpoint_for(name)
             if name == NETEM:
-                argv = _python_cmd("rpbc_dist.netem.process", str(self.path), "--connect", ep,
+                argv = _python_cmd("rpbc_dist.runtime.netem", str(self.path), "--connect", ep,
                                    *common, "--open-deadline", "30")
             else:
                 aid = int(name.split("-", 1)[1])
                 argv = _python_cmd(
-                    "rpbc_dist.agent_proc.process", str(self.path), "--id", str(aid),
+                    "rpbc_dist.runtime.agent", str(self.path), "--id", str(aid),
                     "--connect", ep, *common, "--duration", repr(self.duration),
                     "--start-timeout", repr(self.wait_s + 60.0),
                     *(["--clock-offset", repr(self.clock_offset_s)]
@@ -626,7 +626,7 @@ def add_commands(subparsers: Any) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m rpbc_dist.hostlaunch {launch,stop} ...``."""
+    """``python -m rpbc_dist.runtime.multihost {launch,stop} ...``."""
     p = argparse.ArgumentParser(prog="rpbc-dist")
     sub = p.add_subparsers(dest="command", required=True)
     add_commands(sub)

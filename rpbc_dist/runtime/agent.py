@@ -35,13 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist import keys
-from rpbc_dist.agent_proc.agentlog import AgentLogger, receive_packet, wave_packet
-from rpbc_dist.agent_proc.core import AgentCore
-from rpbc_dist.mcaplog import McapLog
+from rpbc_dist.agent_proc.core import AgentCore, receive_packet, wave_packet
+from rpbc_dist.logs.agent_layout import AgentLogger, scenario_metadata
+from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.session import client_config, close_session, open_session
+from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import PacketError, RejectCounter, decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
-from rpbc_dist.zenoh_util import client_config, close_session, open_session
 
 MAX_WAVE = 1e3  #: plausible bound on a wave component [√W]
 #: GIL switch interval [s]: the control thread must get the GIL back promptly after sleeping
@@ -52,17 +52,6 @@ STATUS_EVERY_S = 0.5
 
 def proc_name(agent_id: int) -> str:
     return f"agent-{agent_id}"
-
-
-def scenario_metadata(scenario: Scenario, run: str, proc: str, extra: dict | None = None) -> dict:
-    return {
-        "scenario": {
-            "name": scenario.name,
-            "seed": str(scenario.seed),
-            "json": scenario.model_dump_json(by_alias=True),
-        },
-        "run": {"run_id": run, "process": proc, "pid": str(os.getpid()), **(extra or {})},
-    }
 
 
 class AgentProcess:

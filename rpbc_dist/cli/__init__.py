@@ -137,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=cmd_sweep)
 
     try:  # commands of the distributed runtime and analysis, when present
-        from rpbc_dist import cli_runtime
+        from rpbc_dist.cli import runtime_cmds as cli_runtime
 
         cli_runtime.add_commands(sub)
     except ImportError as err:  # pragma: no cover - only while those modules are missing
@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "router":  # the router has its own parser
-        from rpbc_dist import router
+        from rpbc_dist.runtime import router
 
         return router.main(argv[1:])
     parser = build_parser()

@@ -22,16 +22,16 @@ from pathlib import Path
 
 import zenoh
 
-from rpbc_dist import keys
-from rpbc_dist.mcaplog import McapLog
-from rpbc_dist.schemas.scenario import Scenario
-from rpbc_dist.zenoh_util import (
+from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.session import (
     client_config,
     close_session,
     free_tcp_port,
     open_session,
     tcp_endpoint,
 )
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.scenario import Scenario
 
 STOP_GRACE_S = 5.0
 
@@ -125,7 +125,7 @@ class Launcher:
         })
         port = free_tcp_port()
         self.endpoint = tcp_endpoint(port)
-        router = Child("router", _python_cmd("rpbc_dist.router", "--listen", self.endpoint,
+        router = Child("router", _python_cmd("rpbc_dist.runtime.router", "--listen", self.endpoint,
                                              "-o", str(self.dir)))
         self._spawn(router)
         line = self._read_line(router, timeout_s=20.0)
@@ -139,11 +139,11 @@ class Launcher:
         self.ctrl_pub = self.session.declare_publisher(keys.control_key(self.run))
         common = ["--connect", self.endpoint, "--run", self.run, "-o", str(self.dir)]
         if self.s.network.emulate:
-            self._spawn(Child("netem", _python_cmd("rpbc_dist.netem.process", str(self.path),
+            self._spawn(Child("netem", _python_cmd("rpbc_dist.runtime.netem", str(self.path),
                                                    *common)))
         for a in self.s.agents:
             self._spawn(Child(f"agent-{a.id}", _python_cmd(
-                "rpbc_dist.agent_proc.process", str(self.path), "--id", str(a.id), *common,
+                "rpbc_dist.runtime.agent", str(self.path), "--id", str(a.id), *common,
                 "--duration", repr(self.duration), *self.agent_args.get(a.id, []),
             )))
         self._write_run_info()

@@ -452,7 +452,7 @@ class McapLog:
         self._writer = Writer(
             self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
         )
-        self._writer.start(profile=profile, library="rpbc_dist.mcaplog")
+        self._writer.start(profile=profile, library="rpbc_dist.logs.writer")
         for name, data in (metadata or {}).items():
             self._writer.add_metadata(str(name), {str(k): str(v) for k, v in data.items()})
         self._file.flush()
@@ -771,7 +771,7 @@ def recover(src: str | Path, dst: str | Path, compression: str = "zstd") -> int:
     Path(dst).parent.mkdir(parents=True, exist_ok=True)
     with open(dst, "wb") as f:
         w = Writer(f, compression=_COMPRESSION[compression])
-        w.start(library="rpbc_dist.mcaplog.recover")
+        w.start(library="rpbc_dist.logs.writer.recover")
         for rec in _iter_raw(src):
             if isinstance(rec, Schema):
                 schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)

@@ -1,7 +1,7 @@
 """MCAP file tools: ``rpbc-dist info | recover | merge | play``.
 
 All of them read files with one sequential scanner (:class:`McapScan`) that, like the stream
-reader of :mod:`rpbc_dist.mcaplog`, works on *torn* files (a process killed while writing): it
+reader of :mod:`rpbc_dist.logs.writer`, works on *torn* files (a process killed while writing): it
 returns every complete, CRC-valid chunk, stops at the first truncated record and reports what
 it could not read — the byte offset of the end of the last complete chunk, the bytes after it and
 the log-time range declared by an incomplete chunk's header.  It also stops at the ``DataEnd``
@@ -354,7 +354,7 @@ def summary_message_count(path: str | Path) -> int | None:
 
 def file_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     """The metadata records of a file (torn ones too), without decompressing any chunk —
-    unlike :func:`rpbc_dist.mcaplog.read_metadata`, which reads the whole file."""
+    unlike :func:`rpbc_dist.logs.writer.read_metadata`, which reads the whole file."""
     out: dict[str, dict[str, str]] = {}
     for _g, rec in McapScan(path, (), chunks=False).records():
         if isinstance(rec, Metadata):
@@ -365,7 +365,7 @@ def file_metadata(path: str | Path) -> dict[str, dict[str, str]]:
 def iter_json(
     path: str | Path, topics: Iterable[str] | None = None
 ) -> Iterator[tuple[str, int, int, int, Any]]:
-    """Like :func:`rpbc_dist.mcaplog.read_records` (same tuples, same torn-file behaviour up to
+    """Like :func:`rpbc_dist.logs.writer.read_records` (same tuples, same torn-file behaviour up to
     the first damaged chunk), but skips the messages of other topics without decoding them."""
     scan = McapScan(path, topics)
     channels: dict[int, Channel] = {}
@@ -717,7 +717,7 @@ class RecoverReport:
 def recover_file(src: str | Path, dst: str | Path, compression: str = "zstd") -> RecoverReport:
     """Rewrite every complete chunk of ``src`` (torn or not) into a finished, indexed ``dst``.
 
-    Same idea as :func:`rpbc_dist.mcaplog.recover`, but stops at the ``DataEnd`` record (so a
+    Same idea as :func:`rpbc_dist.logs.writer.recover`, but stops at the ``DataEnd`` record (so a
     finished file's summary section does not duplicate its schemas and channels), skips a
     corrupt chunk whose framing is intact instead of stopping there, copies attachments and
     reports what was kept and lost.
@@ -747,7 +747,7 @@ def recover_file(src: str | Path, dst: str | Path, compression: str = "zstd") ->
                 if not started:
                     hdr = scan.report.header
                     w.start(profile=hdr.profile if hdr else "",
-                            library="rpbc_dist.analysis.tools.recover")
+                            library="rpbc_dist.logs.tools.recover")
                     started = True
                 if type(rec) is Msg:
                     cid = channel_ids.get(rec.channel_id)
@@ -774,7 +774,7 @@ def recover_file(src: str | Path, dst: str | Path, compression: str = "zstd") ->
                     w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type,
                                      rec.data)
             if not started:
-                w.start(library="rpbc_dist.analysis.tools.recover")
+                w.start(library="rpbc_dist.logs.tools.recover")
             w.finish()
         os.replace(tmp, dst)
     finally:
@@ -945,7 +945,7 @@ def merge_files(
     try:
         with open(tmp, "wb") as f:
             w = Writer(f, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-            w.start(library="rpbc_dist.analysis.tools.merge")
+            w.start(library="rpbc_dist.logs.tools.merge")
             w.add_metadata("merge", {
                 "sources": ",".join(p.name for p in files),
                 "prefixes": ",".join(prefixes),
@@ -1015,9 +1015,9 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 
 def _start_router() -> tuple[subprocess.Popen[bytes], str]:
-    """Start ``python -m rpbc_dist.router`` on a free loopback port; return (process, endpoint)."""
+    """Start ``python -m rpbc_dist.runtime.router`` on a free loopback port; return (process, endpoint)."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.router", "--listen", "tcp/127.0.0.1:0"],
+        [sys.executable, "-m", "rpbc_dist.runtime.router", "--listen", "tcp/127.0.0.1:0"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
     )
     assert proc.stdout is not None
@@ -1089,9 +1089,9 @@ def play(
     Raises:
         FileNotFoundError: no input files.
         ValueError: ``rate`` is not a positive number.
-        rpbc_dist.zenoh_util.SessionOpenError: the router at ``connect`` is not reachable.
+        rpbc_dist.runtime.session.SessionOpenError: the router at ``connect`` is not reachable.
     """
-    from rpbc_dist.zenoh_util import client_config, close_session, open_session
+    from rpbc_dist.runtime.session import client_config, close_session, open_session
 
     if rate <= 0 or not math.isfinite(rate):
         raise ValueError("rate must be a positive number")
@@ -1265,7 +1265,7 @@ def add_commands(subparsers: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Stand-alone entry point (``python -m rpbc_dist.analysis.tools info …``)."""
+    """Stand-alone entry point (``python -m rpbc_dist.logs.tools info …``)."""
     parser = argparse.ArgumentParser(prog="rpbc-dist-tools")
     sub = parser.add_subparsers(dest="command", required=True)
     add_commands(sub)

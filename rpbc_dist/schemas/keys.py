@@ -22,6 +22,8 @@ __all__ = [
     "alive_key",
     "alive_wildcard",
     "all_alive_wildcard",
+    "agent_file",
+    "agent_name",
     "check_agent_id",
     "check_name",
     "check_run_id",
@@ -31,6 +33,7 @@ __all__ = [
     "netem_set_key",
     "out_key",
     "out_wildcard",
+    "parse_agent_name",
     "parse_alive_key",
     "parse_in_key",
     "parse_out_key",
@@ -64,6 +67,29 @@ def check_agent_id(agent: int, what: str = "agent id") -> int:
     if isinstance(agent, bool) or not isinstance(agent, int) or not 0 <= agent <= MAX_AGENT_ID:
         raise ValueError(f"invalid {what} {agent!r}: must be an int in 0..{MAX_AGENT_ID}")
     return agent
+
+
+AGENT_PREFIX = "agent-"
+NETEM = "netem"
+ROUTER = "router"
+
+
+def agent_name(agent_id: int) -> str:
+    """Process name of agent ``agent_id`` (``agent-3``): its liveliness token, status key,
+    MCAP file stem and certificate common name."""
+    return f"{AGENT_PREFIX}{agent_id}"
+
+
+def agent_file(agent_id: int) -> str:
+    """File name of agent ``agent_id``'s MCAP log (``agent-3.mcap``)."""
+    return f"{agent_name(agent_id)}.mcap"
+
+
+def parse_agent_name(name: str) -> int | None:
+    """The agent id of a process name ``agent-<id>`` (canonical decimal), else None."""
+    if not isinstance(name, str) or not name.startswith(AGENT_PREFIX):
+        return None
+    return _parse_id(name[len(AGENT_PREFIX):])
 
 
 def out_key(run: str, src: int, dst: int) -> str:

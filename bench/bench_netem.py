@@ -8,7 +8,7 @@ complete graph (6 directed channels), constant delay 0.05 s, no loss.  For each 
 
 * **bare**: this process publishes 64-byte packets (round robin over 6 keys) that it also
   subscribes to, through the same router, no netem: one-way latency = t_recv − t_send;
-* **netem**: a fresh netem process (``python -m rpbc_dist.runtime.netem``) forwards the same
+* **netem**: a fresh netem process (``python -m rpbc_dist.cli netem``) forwards the same
   traffic ``out`` → ``in``; reported are the netem's own scheduling error ``actual − scheduled``
   (from its ``/netem/out`` MCAP records: the time it calls ``put`` minus the due time) and the
   end-to-end extra delay seen by the subscriber, t_recv − t_send − 0.05 s (which contains two
@@ -132,7 +132,7 @@ def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, sc
     """One netem phase → (netem errors, e2e extra delays, sent, received, final status)."""
     out.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.runtime.netem", str(scen), "--connect", endpoint, "--run", run,
+        [PY, "-m", "rpbc_dist.cli", "netem", str(scen), "--connect", endpoint, "--run", run,
          "-o", str(out), *extra_args],
         stdout=subprocess.PIPE, stderr=open(out / "netem.stderr", "wb"), text=True)
     try:

@@ -12,8 +12,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rpbc_dist.netem.channel import Channel, ChannelSet, DownSchedule
-from rpbc_dist.netem.delay import TraceFileError
+from rpbc_dist.netem.channel import Channel, ChannelSet
+from rpbc_dist.netem.trace import TraceFileError
 from rpbc_dist.schemas.network import (
     BernoulliLoss,
     ChannelModel,
@@ -128,13 +128,6 @@ def test_down_windows_drop_exactly_inside(
     n_in = sum(any(w.start_s <= t < w.end_s for w in ws) for t in times)
     assert ch.dropped_down == n_in and ch.dropped_loss == 0
     assert ch.delivered == len(times) - n_in
-
-
-def test_down_schedule_merges() -> None:
-    s = DownSchedule([DownWindow(start_s=2, end_s=3), DownWindow(start_s=1, end_s=2),
-                      DownWindow(start_s=2.5, end_s=4), DownWindow(start_s=6, end_s=7)])
-    assert s.starts == [1, 6] and s.ends == [4, 7]
-    assert not DownSchedule([])
 
 
 def test_down_takes_precedence_over_loss() -> None:

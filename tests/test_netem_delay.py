@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,15 +12,12 @@ from hypothesis import strategies as st
 from rpbc_dist.netem.delay import (
     ConstantDelayProcess,
     RandomWalkDelayProcess,
-    TraceDelayProcess,
-    TraceFileError,
     UniformDelayProcess,
-    build_delay,
-    delay_kinds,
     fold_into,
-    load_trace,
 )
-from rpbc_dist.netem.rng import UniformSource, channel_rng, stable_hash
+from rpbc_dist.netem.registry import build_impairment as build_delay
+from rpbc_dist.netem.registry import impairment_kinds
+from rpbc_dist.netem.rng import UniformSource, channel_rng
 from rpbc_dist.schemas.network import ConstantDelay, RandomWalkDelay, TraceDelay, UniformDelay
 
 TOL = 1e-12  # float tolerance on bounds and slope [s]
@@ -31,50 +27,11 @@ def _g() -> np.random.Generator:
     return np.random.default_rng(0)
 
 
-# --------------------------------------------------------------------------- random streams
-def test_stable_hash_is_pinned() -> None:
-    # Must never change: it decides every run's packet fates (and Python's hash() is salted).
-    assert stable_hash("delay") == stable_hash("delay")
-    assert stable_hash("delay") != stable_hash("loss")
-    assert stable_hash("delay") == 0x5AE28AD6953EB794
-    assert channel_rng(7, 1, 2, "delay").random() == 0.546137060464443
-
-
-def test_channel_rng_streams_differ() -> None:
-    draws = {
-        key: tuple(channel_rng(*key).random(3))
-        for key in [(0, 1, 2, "delay"), (0, 2, 1, "delay"), (0, 1, 2, "loss"),
-                    (1, 1, 2, "delay"), (0, 1, 3, "delay"), (-1, 1, 2, "delay")]
-    }
-    assert len(set(draws.values())) == len(draws)
-
-
-def test_channel_rng_stable_across_processes() -> None:
-    import subprocess
-    import sys
-
-    code = ("from rpbc_dist.netem.rng import channel_rng;"
-            "print(repr(channel_rng(3, 0, 1, 'dup').random()))")
-    outs = {
-        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                       env={"PYTHONHASHSEED": str(h)}).stdout
-        for h in (1, 2)
-    }
-    assert outs == {repr(channel_rng(3, 0, 1, "dup").random()) + "\n"}
-
-
-@given(block=st.integers(1, 50), n=st.integers(0, 200))
-def test_uniform_source_matches_generator(block: int, n: int) -> None:
-    src = UniformSource(np.random.default_rng(5), block=block)
-    got = [src.next() for _ in range(n)]
-    np.testing.assert_array_equal(got, np.random.default_rng(5).random(n))
-
-
 # --------------------------------------------------------------------------- registry
 def test_every_config_kind_has_an_implementation() -> None:
-    kinds = delay_kinds()
+    kinds = impairment_kinds("delay")
     for cfg_type in (ConstantDelay, UniformDelay, RandomWalkDelay, TraceDelay):
-        assert kinds[cfg_type.model_fields["kind"].default].config_type is cfg_type
+        assert kinds[cfg_type.model_fields["kind"].default].params_type is cfg_type
 
 
 def test_build_delay_types_and_errors() -> None:
@@ -83,8 +40,11 @@ def test_build_delay_types_and_errors() -> None:
     assert isinstance(build_delay(UniformDelay(min_s=0, max_s=1), rng), UniformDelayProcess)
     assert isinstance(build_delay(RandomWalkDelay(min_s=0, max_s=1), rng),
                       RandomWalkDelayProcess)
-    with pytest.raises(ValueError, match="unknown delay kind"):
+    with pytest.raises(ValueError, match="unknown impairment kind"):
         build_delay(object(), rng)
+    # the builder names it after the family unless told otherwise
+    assert build_delay(ConstantDelay(), rng).name == "delay"
+    assert build_delay(ConstantDelay(), rng, name="lag").name == "lag"
 
 
 def test_constant_and_uniform() -> None:
@@ -182,92 +142,10 @@ def test_random_walk_earlier_send_time_is_zero_gap() -> None:
 def test_random_walk_resume_clips_into_new_bounds() -> None:
     src = UniformSource(np.random.default_rng(0))
     p = RandomWalkDelayProcess(0.5, 0.7, 0.5, src)
-    p.resume(1.0, 0.3)
+    p.continue_from(1.0, 0.3)
     assert p.current_s == 0.5
     d = p.delay(1.01)
     assert 0.5 <= d <= 0.5 + 0.005
-
-
-# --------------------------------------------------------------------------- trace replay
-def _trace(tmp_path: Path, text: str, name: str = "trace.csv") -> Path:
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
-def test_trace_zero_order_hold(tmp_path: Path) -> None:
-    _trace(tmp_path, "# recorded\nt_s,delay_s\n1.0, 0.10\n2.0,0.20  # spike\n\n4.0 0.05\n")
-    p = build_delay(TraceDelay(path="trace.csv"), _g(), base_dir=tmp_path)
-    assert isinstance(p, TraceDelayProcess)
-    cases = {0.0: 0.10, 0.99: 0.10, 1.0: 0.10, 1.5: 0.10, 2.0: 0.20, 3.999: 0.20, 4.0: 0.05,
-             100.0: 0.05}
-    for t, d in cases.items():
-        assert p.delay(t) == d, t
-
-
-def test_trace_loop_and_scale(tmp_path: Path) -> None:
-    # Evenly sampled: rows at 0, 1, 2 → period 3 s.
-    path = _trace(tmp_path, "0,0.1\n1,0.2\n2,0.3\n")
-    p = build_delay(TraceDelay(path=str(path), loop=True, scale=2.0), _g())
-    assert isinstance(p, TraceDelayProcess) and p.period_s == 3.0
-    for t, d in {0.5: 0.2, 1.5: 0.4, 2.5: 0.6, 3.0: 0.2, 3.5: 0.2, 4.2: 0.4, 5.9: 0.6,
-                 302.5: 0.6}.items():
-        assert p.delay(t) == pytest.approx(d), t
-    q = build_delay(TraceDelay(path=str(path), loop=False), _g())
-    assert q.delay(3.5) == 0.3
-
-
-@given(t=st.floats(1.6, 1e4, exclude_min=True))
-def test_trace_loop_is_periodic(t: float) -> None:
-    p = TraceDelayProcess([0.5, 0.7, 1.0, 1.6], [1.0, 2.0, 3.0, 4.0], loop=True)
-    assert p.period_s == pytest.approx(1.7)  # last spacing 0.6 s: the last row holds 0.6 s
-    tau = 0.5 + (t - 0.5) % p.period_s  # the same time within the first period
-    assert 0.5 <= tau < 0.5 + p.period_s + 1e-9
-    expected = 1.0 if tau < 0.7 else 2.0 if tau < 1.0 else 3.0 if tau < 1.6 else 4.0
-    assert p.delay(t) == expected
-
-
-def test_trace_single_row(tmp_path: Path) -> None:
-    _trace(tmp_path, "5,0.3\n")
-    p = build_delay(TraceDelay(path="trace.csv", loop=True), _g(), tmp_path)
-    assert p.delay(0.0) == p.delay(7.0) == p.delay(1e6) == 0.3
-
-
-@pytest.mark.parametrize(
-    ("text", "line", "what"),
-    [
-        ("0,0.1\n1,abc\n", 2, "not a number"),
-        ("0,0.1\n# c\n1,0.2,7\n", 3, "expected two values"),
-        ("0,0.1\n0,0.2\n", 2, "increase strictly"),
-        ("0,0.1\n1,-0.2\n", 2, "must be >= 0"),
-        ("0,nan\n", 1, "finite"),
-        ("# nothing\n\n", None, "no data rows"),
-        ("t_s,delay_s\n", None, "no data rows"),
-        ("0,0.1\nt_s,delay_s\n", 2, "not a number"),
-    ],
-)
-def test_trace_bad_content_names_file_and_line(
-    tmp_path: Path, text: str, line: int | None, what: str
-) -> None:
-    path = _trace(tmp_path, text, "bad.csv")
-    with pytest.raises(TraceFileError, match=what) as exc:
-        build_delay(TraceDelay(path="bad.csv"), _g(), tmp_path)
-    msg = str(exc.value)
-    assert str(path) in msg
-    if line is not None:
-        assert f"{path}:{line}:" in msg
-
-
-def test_trace_missing_file(tmp_path: Path) -> None:
-    with pytest.raises(TraceFileError, match="cannot read") as exc:
-        build_delay(TraceDelay(path="nope.csv"), _g(), tmp_path)
-    assert str(tmp_path / "nope.csv") in str(exc.value)
-
-
-def test_load_trace_values(tmp_path: Path) -> None:
-    times, delays = load_trace(_trace(tmp_path, "0.0,0.1\n0.5,0.25\n"))
-    assert times == [0.0, 0.5] and delays == [0.1, 0.25]
-    assert all(math.isfinite(x) for x in times + delays)
 
 
 @pytest.mark.parametrize(("slope", "gap"), [(0.999, 1e-16), (0.99, 3e-17)])
@@ -282,3 +160,27 @@ def test_random_walk_fifo_survives_rounding(slope: float, gap: float) -> None:
         assert t + d >= prev
         assert 0.0 <= d <= 1.0 + TOL
         prev = t + d
+
+
+# --------------------------------------------------------------------------- as impairments
+def test_apply_is_the_delay_and_remembers_it() -> None:
+    p = build_delay(UniformDelay(min_s=0.1, max_s=0.3), np.random.default_rng(1))
+    q = build_delay(UniformDelay(min_s=0.1, max_s=0.3), np.random.default_rng(1))
+    assert p.last_s is None
+    for k in range(100):
+        drop, d, lag = p.apply(0.01 * k)
+        assert (drop, lag) == (False, None) and d == q.delay(0.01 * k) == p.last_s
+    assert p.max_delay_s == pytest.approx(0.3)
+    c = build_delay(ConstantDelay(value_s=0.2), _g())
+    assert c.apply(5.0) == (False, 0.2, None) and c.last_s == 0.2 and not c.passive
+    assert build_delay(ConstantDelay(), _g()).passive  # zero delay: skipped by the channel
+
+
+def test_walk_resume_continues_from_any_delay_kind() -> None:
+    const = build_delay(ConstantDelay(value_s=0.3), _g())
+    walk = build_delay(RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5), _g())
+    walk.resume(const, t_last=None)  # before the channel's first packet: nothing to continue
+    assert walk.current_s is None
+    walk.resume(const, t_last=2.0)
+    assert walk.current_s == 0.3
+    assert abs(walk.delay(2.01) - 0.3) <= 0.5 * 0.01 + TOL

@@ -14,9 +14,9 @@ from rpbc_dist.netem.loss import (
     GilbertElliottLossProcess,
     LossProcess,
     NoLossProcess,
-    build_loss,
-    loss_kinds,
 )
+from rpbc_dist.netem.registry import build_impairment as build_loss
+from rpbc_dist.netem.registry import impairment_kinds
 from rpbc_dist.netem.rng import UniformSource, channel_rng
 from rpbc_dist.schemas.network import BernoulliLoss, GilbertElliottLoss, NoLoss
 
@@ -29,15 +29,15 @@ def _drops(proc: LossProcess, n: int = N) -> np.ndarray:
 
 
 def test_registry_and_build() -> None:
-    kinds = loss_kinds()
+    kinds = impairment_kinds("loss")
     for cfg_type in (NoLoss, BernoulliLoss, GilbertElliottLoss):
-        assert kinds[cfg_type.model_fields["kind"].default].config_type is cfg_type
+        assert kinds[cfg_type.model_fields["kind"].default].params_type is cfg_type
     rng = np.random.default_rng(0)
     assert isinstance(build_loss(NoLoss(), rng), NoLossProcess)
     assert isinstance(build_loss(BernoulliLoss(p=0.1), rng), BernoulliLossProcess)
     assert isinstance(build_loss(GilbertElliottLoss(p_gb=0.1, p_bg=0.5), rng),
                       GilbertElliottLossProcess)
-    with pytest.raises(ValueError, match="unknown loss kind"):
+    with pytest.raises(ValueError, match="unknown impairment kind"):
         build_loss(object(), rng)
 
 

@@ -114,13 +114,9 @@ def add_commands(sub) -> None:
 
     add_agent_parser(sub)
 
-    try:
-        from rpbc_dist.runtime import netem as netem_process
+    from rpbc_dist.cli import netem as cli_netem
 
-        netem_process.add_netem_parser(sub)
-        netem_process.add_netem_set_parser(sub)
-    except ImportError:  # pragma: no cover - netem process module not installed
-        pass
+    cli_netem.add_commands(sub)
 
     run = sub.add_parser("run", help="run the distributed experiment on this machine")
     run.add_argument("scenario")

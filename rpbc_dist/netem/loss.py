@@ -1,10 +1,9 @@
-"""Loss processes: whether each packet of a directed channel is dropped.
+"""Loss impairments (family ``"loss"``): whether each packet of a directed channel is dropped.
 
-A :class:`LossProcess` is built from its configuration (:mod:`rpbc_dist.schemas.network`) by
-:func:`build_loss`, which looks the implementation up by the configuration's ``kind``.  Its
-:meth:`LossProcess.drop` is called once per packet, in send order, with the send time [s].
-Every implementation draws a fixed number of uniforms per packet from its own stream, so the
-decision for packet k depends only on the seed, the channel and k.
+Each kind is an :class:`~rpbc_dist.netem.base.Impairment` whose :meth:`LossProcess.drop` is
+called once per packet, in send order, with the send time [s].  Every implementation draws a
+fixed number of uniforms per packet from its own stream, so the decision for packet k depends
+only on the seed, the channel, the impairment's name and k.
 
 ===============  ====================================  =========================================
 kind             implementation                        parameters
@@ -13,94 +12,58 @@ none             :class:`NoLossProcess`                —
 bernoulli        :class:`BernoulliLossProcess`         p
 gilbert_elliott  :class:`GilbertElliottLossProcess`    p_gb, p_bg, loss_good, loss_bad
 ===============  ====================================  =========================================
-
-New kinds: subclass :class:`LossProcess`, set ``kind`` and ``config_type``, implement
-``from_config`` and ``drop``, and decorate the class with :func:`register_loss`.
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
-from typing import Any, ClassVar, TypeVar
+from abc import abstractmethod
+from pathlib import Path
 
-import numpy as np
-
-from rpbc_dist.netem.rng import UniformSource, as_uniform_source
+from rpbc_dist.netem.base import DROP, PASS, Effect, Impairment
+from rpbc_dist.netem.rng import UniformSource
 from rpbc_dist.schemas.network import BernoulliLoss, GilbertElliottLoss, NoLoss
 
 
-class LossProcess(ABC):
-    """One directed channel's loss process."""
+class LossProcess(Impairment):
+    """Base of the loss kinds: :meth:`apply` drops the packet when :meth:`drop` says so."""
 
-    kind: ClassVar[str]
-    config_type: ClassVar[type]
-
-    @classmethod
-    @abstractmethod
-    def from_config(cls, cfg: Any, src: UniformSource) -> LossProcess:
-        """Build the process from its configuration and a uniform stream."""
+    family = "loss"
 
     @abstractmethod
     def drop(self, t_send: float) -> bool:
         """True if the packet sent at ``t_send`` [s] is lost.  Called once per packet in send
         order."""
 
-    def resume(self, previous: LossProcess) -> None:
-        """Take over the state of ``previous`` after a run-time reconfiguration.  Default:
-        nothing to take over (memoryless processes)."""
-        del previous
+    def apply(self, t_send: float) -> Effect:
+        """:data:`DROP` if :meth:`drop`, else :data:`PASS`."""
+        return DROP if self.drop(t_send) else PASS
 
 
-_L = TypeVar("_L", bound=type[LossProcess])
-_LOSS_KINDS: dict[str, type[LossProcess]] = {}
-
-
-def register_loss(cls: _L) -> _L:
-    """Class decorator: make ``cls`` the implementation of loss kind ``cls.kind``."""
-    _LOSS_KINDS[cls.kind] = cls
-    return cls
-
-
-def loss_kinds() -> dict[str, type[LossProcess]]:
-    """Registered loss kinds → implementation classes."""
-    return dict(_LOSS_KINDS)
-
-
-def build_loss(cfg: Any, rng: np.random.Generator | UniformSource) -> LossProcess:
-    """Build the loss process for configuration ``cfg`` (looked up by ``cfg.kind``);
-    ``rng`` is the channel's ``"loss"`` stream (a generator, or a :class:`UniformSource` to
-    continue an existing stream)."""
-    kind = getattr(cfg, "kind", None)
-    cls = _LOSS_KINDS.get(kind) if isinstance(kind, str) else None
-    if cls is None:
-        raise ValueError(f"unknown loss kind {kind!r} (known: {sorted(_LOSS_KINDS)})")
-    if not isinstance(cfg, cls.config_type):
-        raise TypeError(f"loss kind {kind!r} expects {cls.config_type.__name__}, got "
-                        f"{type(cfg).__name__}")
-    return cls.from_config(cfg, as_uniform_source(rng))
-
-
-@register_loss
 class NoLossProcess(LossProcess):
     """Never drops; draws nothing."""
 
     kind = "none"
-    config_type = NoLoss
+    params_type = NoLoss
+
+    passive = True
 
     @classmethod
-    def from_config(cls, cfg: NoLoss, src: UniformSource) -> NoLossProcess:
+    def from_params(
+        cls, params: NoLoss, src: UniformSource, base_dir: Path | None = None
+    ) -> NoLossProcess:
+        """No parameters."""
         return cls()
 
     def drop(self, t_send: float) -> bool:
+        """Never."""
         return False
 
 
-@register_loss
 class BernoulliLossProcess(LossProcess):
     """Drops each packet independently with probability p (one uniform per packet)."""
 
     kind = "bernoulli"
-    config_type = BernoulliLoss
+    params_type = BernoulliLoss
 
     def __init__(self, p: float, src: UniformSource):
         if not 0.0 <= p <= 1.0:
@@ -109,14 +72,17 @@ class BernoulliLossProcess(LossProcess):
         self._next = src.next
 
     @classmethod
-    def from_config(cls, cfg: BernoulliLoss, src: UniformSource) -> BernoulliLossProcess:
-        return cls(cfg.p, src)
+    def from_params(
+        cls, params: BernoulliLoss, src: UniformSource, base_dir: Path | None = None
+    ) -> BernoulliLossProcess:
+        """From ``p``."""
+        return cls(params.p, src)
 
     def drop(self, t_send: float) -> bool:
+        """u < p, u ~ U[0, 1)."""
         return self._next() < self.p
 
 
-@register_loss
 class GilbertElliottLossProcess(LossProcess):
     """Two-state Markov (bursty) loss with one transition per packet.
 
@@ -129,7 +95,7 @@ class GilbertElliottLossProcess(LossProcess):
     """
 
     kind = "gilbert_elliott"
-    config_type = GilbertElliottLoss
+    params_type = GilbertElliottLoss
 
     def __init__(
         self,
@@ -155,22 +121,24 @@ class GilbertElliottLossProcess(LossProcess):
         """Current state (True: bad); None until the first packet draws it."""
 
     @classmethod
-    def from_config(
-        cls, cfg: GilbertElliottLoss, src: UniformSource
+    def from_params(
+        cls, params: GilbertElliottLoss, src: UniformSource, base_dir: Path | None = None
     ) -> GilbertElliottLossProcess:
-        return cls(cfg.p_gb, cfg.p_bg, cfg.loss_good, cfg.loss_bad, src)
+        """From ``p_gb``, ``p_bg``, ``loss_good``, ``loss_bad``."""
+        return cls(params.p_gb, params.p_bg, params.loss_good, params.loss_bad, src)
 
     @property
     def stationary_loss(self) -> float:
         """Long-run fraction of dropped packets: (p_bg·loss_good + p_gb·loss_bad)/(p_gb + p_bg)."""
         return (self.p_bg * self.loss_good + self.p_gb * self.loss_bad) / (self.p_gb + self.p_bg)
 
-    def resume(self, previous: LossProcess) -> None:
+    def resume(self, previous: Impairment, t_last: float | None = None) -> None:
         """Keep the Markov state of a previous Gilbert–Elliott process."""
         if isinstance(previous, GilbertElliottLossProcess) and previous.bad is not None:
             self.bad = previous.bad
 
     def drop(self, t_send: float) -> bool:
+        """Drop with the current state's probability, then one Markov transition."""
         nxt = self._next
         bad = self.bad
         if bad is None:  # first packet: stationary initial state

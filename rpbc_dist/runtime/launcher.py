@@ -139,7 +139,7 @@ class Launcher:
         self.ctrl_pub = self.session.declare_publisher(keys.control_key(self.run))
         common = ["--connect", self.endpoint, "--run", self.run, "-o", str(self.dir)]
         if self.s.network.emulate:
-            self._spawn(Child("netem", _python_cmd("rpbc_dist.runtime.netem", str(self.path),
+            self._spawn(Child("netem", _python_cmd("rpbc_dist.cli", "netem", str(self.path),
                                                    *common)))
         for a in self.s.agents:
             self._spawn(Child(f"agent-{a.id}", _python_cmd(

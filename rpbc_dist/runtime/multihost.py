@@ -277,7 +277,7 @@ class HostLauncher(Launcher):
                 continue
             ep = self.plan.endpoint_for(name)
             if name == NETEM:
-                argv = _python_cmd("rpbc_dist.runtime.netem", str(self.path), "--connect", ep,
+                argv = _python_cmd("rpbc_dist.cli", "netem", str(self.path), "--connect", ep,
                                    *common, "--open-deadline", "30")
             else:
                 aid = int(name.split("-", 1)[1])

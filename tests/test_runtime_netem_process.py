@@ -1,7 +1,7 @@
 """The netem router process end to end: real router, real netem process, real MCAP, no mocks.
 
 Layout: ``python -m rpbc_dist.runtime.router`` on a free loopback port, ``python -m
-rpbc_dist.runtime.netem`` on a two-agent scenario (channels 0→1 and 1→0, random-walk delay
+rpbc_dist.cli netem`` on a two-agent scenario (channels 0→1 and 1→0, random-walk delay
 0.05–0.1 s with slope 0.5, Bernoulli loss p = 0.2), and in this process a Zenoh client that
 publishes numbered payloads on ``out/0/1`` and subscribes ``in/1/0``.
 """
@@ -108,7 +108,7 @@ def _start_netem(tmp_path: Path, endpoint: str, run: str) -> tuple[subprocess.Po
     out = tmp_path / "out"
     err = open(tmp_path / "netem.stderr", "wb")  # noqa: SIM115 - lives as long as the process
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.runtime.netem", str(scen), "--connect", endpoint, "--run", run,
+        [PY, "-m", "rpbc_dist.cli", "netem", str(scen), "--connect", endpoint, "--run", run,
          "-o", str(out)],
         stdout=subprocess.PIPE, stderr=err, text=True)
     line = _readline(proc, 30)
@@ -121,7 +121,7 @@ def _start_netem(tmp_path: Path, endpoint: str, run: str) -> tuple[subprocess.Po
 
 def _netem_set(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [PY, "-m", "rpbc_dist.runtime.netem", "netem-set", "--run", run, "--connect", endpoint,
+        [PY, "-m", "rpbc_dist.cli", "netem-set", "--run", run, "--connect", endpoint,
          *args], capture_output=True, text=True, timeout=30)
 
 
@@ -375,7 +375,7 @@ def test_netem_set_cli_errors(tmp_path: Path, endpoint: str) -> None:
     # an invalid scenario: exit 2
     bad = tmp_path / "bad.yaml"
     bad.write_text("agents: []\n")
-    p = subprocess.run([PY, "-m", "rpbc_dist.runtime.netem", str(bad), "--connect", endpoint,
+    p = subprocess.run([PY, "-m", "rpbc_dist.cli", "netem", str(bad), "--connect", endpoint,
                         "--run", "x"], capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and "agents" in p.stderr
 

@@ -1,0 +1,135 @@
+"""What the netem writes to its MCAP file: one layout for the runtime netem process and the sim.
+
+Every record is built here from plain values, so the runtime (:mod:`rpbc_dist.runtime.netem`)
+and the in-process runner produce the same bytes for the same packet sequence.  The topic
+schemas are kept here for now (they move to :mod:`rpbc_dist.schemas.topics` with the others).
+
+====================  ===========================================================================
+``/netem/in``         every accepted packet: raw bytes (base64), len, src, dst, n (per-channel
+                      counter of packets received by the netem, from 0), t_in
+``/netem/out``        every forwarded copy: src, dst, n, copy, t_in, scheduled_s, actual_s,
+                      delay_s = actual − t_in, error_s = actual − scheduled
+``/netem/drop``       src, dst, n, t_in, reason (the dropping impairment's family: ``loss`` |
+                      ``down`` | …), impairment (its name)
+``/netem/dup``        src, dst, n, t_in, scheduled_s of an extra copy (one record per copy)
+``/netem/config``     the initial model of each channel and every change (channel, src, dst,
+                      source ``scenario`` | ``set`` | ``add`` | ``update`` | ``remove``, id, t_s,
+                      override_json = the change, model_json = the channel's model afterwards:
+                      every packet with t_in > t_s was transmitted with it)
+``/netem/rejected``   packets on malformed keys / unknown channels, invalid set / control messages
+``/events``           lifecycle
+====================  ===========================================================================
+
+Times: ``t_in = t_in_ns · 1e-9`` [s] is the netem's receive stamp (runtime: its own monotonic
+clock since it started; sim: the virtual send time), the log time of ``/netem/in``, ``/drop``
+and ``/dup`` is ``t_in_ns``; ``scheduled_s`` [s] is the model's arrival time on the same clock.
+Wall-clock-dependent in the runtime: ``t_in`` and every log time; for ``/netem/out`` its log
+time (the publication instant), ``actual_s`` (that instant in s), ``delay_s`` and ``error_s``.
+The sim fills them from virtual time: ``actual_s = scheduled_s``, ``error_s = 0``, log time =
+round(scheduled_s · 1e9).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from rpbc_dist.logs.writer import McapLog
+
+
+def _obj(title: str, **props: dict[str, Any]) -> dict[str, Any]:
+    return {"title": title, "type": "object", "properties": props}
+
+
+_I: dict[str, Any] = {"type": "integer"}
+_N: dict[str, Any] = {"type": "number"}
+_S: dict[str, Any] = {"type": "string"}
+_B64: dict[str, Any] = {"type": "string", "contentEncoding": "base64"}
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "/netem/in": _obj("rpbc.netem.In", data=_B64, len=_I, src=_I, dst=_I, n=_I, t_in=_N),
+    "/netem/out": _obj(
+        "rpbc.netem.Out", src=_I, dst=_I, n=_I, copy=_I, t_in=_N, scheduled_s=_N,
+        actual_s=_N, delay_s=_N, error_s=_N,
+    ),
+    "/netem/drop": _obj("rpbc.netem.Drop", src=_I, dst=_I, n=_I, t_in=_N, reason=_S,
+                        impairment=_S),
+    "/netem/dup": _obj("rpbc.netem.Dup", src=_I, dst=_I, n=_I, t_in=_N, scheduled_s=_N),
+    "/netem/config": _obj(
+        "rpbc.netem.Config", channel=_S, src=_I, dst=_I, source=_S, id=_S, t_s=_N,
+        override_json=_S, model_json=_S,
+    ),
+    "/netem/rejected": _obj(
+        "rpbc.netem.Rejected", kind=_S, key=_S, reason=_S, t_s=_N, data=_B64, len=_I,
+    ),
+    "/events": _obj("rpbc.Event", event=_S, detail=_S, t_s=_N),
+}
+"""JSON schema of every netem topic."""
+
+REJECTED_DATA_BYTES = 1024
+"""At most this many bytes of a rejected payload are logged (``len`` gives the full size)."""
+
+
+class NetemLayout:
+    """Writes the netem records of one MCAP file; every call is O(1) (a queue append).
+
+    Per packet, in send order: :meth:`packet` once (its fate), then :meth:`forwarded` once per
+    copy when it leaves.  :meth:`config` at start (``source="scenario"``) and after every
+    change.
+    """
+
+    def __init__(self, log: McapLog) -> None:
+        self.log = log
+        for topic, schema in SCHEMAS.items():
+            log.register(topic, schema)
+
+    def packet(self, t_in_ns: int, src: int, dst: int, n: int, data: bytes,
+               arrivals: Sequence[float], dropped_by: str | None = None,
+               reason: str | None = None) -> None:
+        """One packet received at ``t_in_ns`` [ns] on ``src → dst`` (the ``n``-th of that
+        channel, from 0): ``/netem/in``, then ``/netem/drop`` if ``arrivals`` is empty
+        (``reason``, ``dropped_by`` from the channel's fate), else one ``/netem/dup`` per copy
+        after the first (``arrivals`` [s]: the scheduled times of its copies)."""
+        t_in = t_in_ns * 1e-9
+        log = self.log.log
+        log("/netem/in", {"data": data, "len": len(data), "src": src, "dst": dst, "n": n,
+                          "t_in": t_in}, t_in_ns)
+        if not arrivals:
+            log("/netem/drop", {"src": src, "dst": dst, "n": n, "t_in": t_in,
+                                "reason": reason or "loss", "impairment": dropped_by or ""},
+                t_in_ns)
+            return
+        for scheduled in arrivals[1:]:
+            log("/netem/dup", {"src": src, "dst": dst, "n": n, "t_in": t_in,
+                               "scheduled_s": scheduled}, t_in_ns)
+
+    def forwarded(self, t_ns: int, src: int, dst: int, n: int, copy: int, t_in_ns: int,
+                  scheduled_s: float, actual_s: float) -> None:
+        """Copy ``copy`` of packet ``n`` of ``src → dst`` left at ``actual_s`` [s] (log time
+        ``t_ns`` [ns]), scheduled for ``scheduled_s`` [s]: ``/netem/out``."""
+        t_in = t_in_ns * 1e-9
+        self.log.log("/netem/out", {
+            "src": src, "dst": dst, "n": n, "copy": copy, "t_in": t_in,
+            "scheduled_s": scheduled_s, "actual_s": actual_s, "delay_s": actual_s - t_in,
+            "error_s": actual_s - scheduled_s,
+        }, t_ns)
+
+    def config(self, t_ns: int, channel: str, src: int, dst: int, source: str,
+               request_id: str, change_json: str, model_json: str) -> None:
+        """The model of channel ``channel`` from ``t_ns`` [ns] on: ``/netem/config``."""
+        self.log.log("/netem/config", {
+            "channel": channel, "src": src, "dst": dst, "source": source, "id": request_id,
+            "t_s": t_ns * 1e-9, "override_json": change_json, "model_json": model_json,
+        }, t_ns)
+
+    def rejected(self, t_ns: int, kind: str, key: str, reason: str, data: bytes) -> None:
+        """A rejected packet or message (``data`` is cut to :data:`REJECTED_DATA_BYTES`; the
+        caller bounds ``key`` and ``reason``): ``/netem/rejected``."""
+        self.log.log("/netem/rejected", {
+            "kind": kind, "key": key, "reason": reason, "t_s": t_ns * 1e-9,
+            "data": data[:REJECTED_DATA_BYTES], "len": len(data),
+        }, t_ns)
+
+    def event(self, t_ns: int, event: str, detail: str = "") -> None:
+        """A lifecycle event: ``/events``."""
+        self.log.log("/events", {"event": event, "detail": detail, "t_s": t_ns * 1e-9}, t_ns)

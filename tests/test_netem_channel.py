@@ -271,3 +271,114 @@ def test_channel_set_without_source_uses_cwd(tmp_path: Path, monkeypatch) -> Non
     cs = ChannelSet.from_scenario(parse_scenario(_scenario_dict()))
     out = cs.transmit(2, 1, 0.0)
     assert out == [] or math.isclose(out[0], 0.6)
+
+
+# --------------------------------------------------------------------------- named stacks
+def _stack(*entries: dict) -> ChannelModel:
+    return ChannelModel.model_validate({"impairments": list(entries)})
+
+
+def test_explicit_stack_with_the_shorthand_names_draws_the_same_streams() -> None:
+    short = PAPER.model_copy(update={"duplicate": Duplication(p=0.2, extra_delay_s=0.003),
+                                     "down": [DownWindow(start_s=3.0, end_s=4.0)]})
+    explicit = _stack(
+        {"name": "down", "kind": "down", "windows": [{"start_s": 3.0, "end_s": 4.0}]},
+        {"name": "loss", "kind": "bernoulli", "p": 0.05},
+        {"name": "dup", "kind": "duplicate", "p": 0.2, "extra_delay_s": 0.003},
+        {"name": "delay", "kind": "random_walk", "min_s": 0.2, "max_s": 0.4, "max_slope": 0.5},
+    )
+    assert _run(Channel(short, 8, 0, 1)) == _run(Channel(explicit, 8, 0, 1))
+    # the order of delay and duplication does not matter; names decide the streams
+    swapped = _stack(*[e.model_dump() for e in explicit.stack()[:2]],
+                     explicit.stack()[3].model_dump(), explicit.stack()[2].model_dump())
+    assert _run(Channel(short, 8, 0, 1)) == _run(Channel(swapped, 8, 0, 1))
+    renamed = _stack({"name": "other", "kind": "bernoulli", "p": 0.05})
+    base = _stack({"name": "loss", "kind": "bernoulli", "p": 0.05})
+    assert _run(Channel(renamed, 8, 0, 1)) != _run(Channel(base, 8, 0, 1))
+
+
+def test_fate_names_the_dropping_impairment() -> None:
+    ch = Channel(_stack(
+        {"name": "outage", "kind": "down", "windows": [{"start_s": 1.0, "end_s": 2.0}]},
+        {"name": "burst", "kind": "bernoulli", "p": 1.0},
+    ), 0, 0, 1)
+    assert ch.send(1.5) == ((), "outage", "down")  # the first dropping one is the cause
+    assert ch.send(2.5) == ((), "burst", "loss")
+    st = ch.stats()
+    assert st.dropped_by == {"down": 1, "loss": 1} and st.dropped_by_name == {
+        "outage": 1, "burst": 1}
+    assert (st.dropped, st.dropped_down, st.dropped_loss) == (2, 1, 1)
+    ok = Channel(_stack({"name": "lag", "kind": "constant", "value_s": 0.25}), 0, 0, 1)
+    assert ok.send(1.0) == ((1.25,), None, None)
+
+
+def test_delays_add_up_and_copies_lag_the_original() -> None:
+    ch = Channel(_stack(
+        {"name": "a", "kind": "constant", "value_s": 0.25},
+        {"name": "twice", "kind": "duplicate", "p": 1.0, "extra_delay_s": 0.5},
+        {"name": "b", "kind": "constant", "value_s": 0.125},
+        {"name": "thrice", "kind": "duplicate", "p": 1.0, "extra_delay_s": 1.0},
+    ), 0, 0, 1)
+    assert ch.send(1.0).arrivals == (1.375, 1.875, 2.375)
+    assert ch.duplicated == 2 and ch.delivered == 1
+    assert ch.max_delay_s == 0.25 + 0.5 + 0.125 + 1.0
+
+
+def test_add_update_remove_by_name() -> None:
+    ch = Channel(PAPER, 5, 0, 1)
+    ref = Channel(PAPER, 5, 0, 1)
+    burst = _stack({"name": "burst", "kind": "bernoulli", "p": 1.0}).stack()[0]
+    for t in SEND[:100]:
+        assert ch.send(t) == ref.send(t)
+    ch.add(burst, index=0)
+    assert [e.name for e in ch.entries] == ["burst", "down", "loss", "dup", "delay"]
+    assert ch.model.impairments is not None  # no longer the shorthand's stack
+    assert all(ch.send(t).dropped_by == "burst" for t in SEND[100:200])
+    ch.update("burst", {"p": 0.0})
+    ch.remove("burst")
+    assert ch.model == PAPER
+    # the other impairments' streams went on as if nothing had happened
+    for t in SEND[100:200]:
+        ref.send(t)
+    for t in SEND[200:400]:
+        assert ch.send(t) == ref.send(t)
+    with pytest.raises(ValueError, match="exists already"):
+        ch.add(_stack({"name": "loss", "kind": "none"}).stack()[0])
+    with pytest.raises(KeyError, match="no impairment named 'nope'"):
+        ch.update("nope", {"p": 0.5})
+    with pytest.raises(KeyError):
+        ch.remove("nope")
+
+
+def test_removed_and_re_added_stream_continues() -> None:
+    loss = _stack({"name": "x", "kind": "bernoulli", "p": 0.5})
+    ch, ref = Channel(loss, 3, 0, 1), Channel(loss, 3, 0, 1)
+    a = [ch.send(t).arrivals for t in SEND[:50]]
+    ch.remove("x")
+    assert all(ch.send(t).arrivals == (t,) for t in SEND[50:60])  # nothing drawn meanwhile
+    ch.add(loss.stack()[0])
+    b = [ch.send(t).arrivals for t in SEND[60:110]]
+    times = SEND[:50] + SEND[60:110]
+    assert [bool(x) for x in a + b] == [bool(ref.send(t).arrivals) for t in times]
+
+
+def test_update_keeps_the_state() -> None:
+    ch = Channel(_stack({"name": "ge", "kind": "gilbert_elliott", "p_gb": 1.0, "p_bg": 0.0,
+                         "loss_bad": 1.0}), 0, 0, 1)
+    ch.send(0.0)
+    ch.send(0.01)  # bad for ever now
+    ch.update("ge", {"p_gb": 0.0, "p_bg": 0.0001})
+    assert ch.impairments[0].bad is True
+    walk = Channel(_stack({"name": "w", "kind": "random_walk", "min_s": 0.2, "max_s": 0.4}),
+                   0, 0, 1)
+    last = walk.send(1.0).arrivals[0] - 1.0
+    walk.update("w", {"min_s": 0.0, "max_s": 1.0, "max_slope": 0.1})
+    assert abs(walk.send(1.01).arrivals[0] - 1.01 - last) <= 0.1 * 0.01 + 1e-12
+
+
+def test_a_failed_change_leaves_the_channel_unchanged(tmp_path: Path) -> None:
+    ch = Channel(PAPER, 0, 0, 1, base_dir=tmp_path)
+    bad = _stack({"name": "t", "kind": "trace", "path": "missing.csv"}).stack()[0]
+    with pytest.raises(TraceFileError):
+        ch.add(bad)
+    assert ch.model is PAPER and [e.name for e in ch.entries] == ["down", "loss", "dup", "delay"]

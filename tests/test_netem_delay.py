@@ -172,15 +172,26 @@ def test_apply_is_the_delay_and_remembers_it() -> None:
         assert (drop, lag) == (False, None) and d == q.delay(0.01 * k) == p.last_s
     assert p.max_delay_s == pytest.approx(0.3)
     c = build_delay(ConstantDelay(value_s=0.2), _g())
+    assert c.last_s is None
     assert c.apply(5.0) == (False, 0.2, None) and c.last_s == 0.2 and not c.passive
-    assert build_delay(ConstantDelay(), _g()).passive  # zero delay: skipped by the channel
 
 
 def test_walk_resume_continues_from_any_delay_kind() -> None:
     const = build_delay(ConstantDelay(value_s=0.3), _g())
+    const.apply(1.99)
     walk = build_delay(RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5), _g())
     walk.resume(const, t_last=None)  # before the channel's first packet: nothing to continue
     assert walk.current_s is None
     walk.resume(const, t_last=2.0)
     assert walk.current_s == 0.3
     assert abs(walk.delay(2.01) - 0.3) <= 0.5 * 0.01 + TOL
+
+
+def test_last_delay_survives_replacements_without_packets() -> None:
+    walk = build_delay(RandomWalkDelay(min_s=0.2, max_s=0.4), _g())
+    last = walk.apply(1.0)[1]
+    uniform = build_delay(UniformDelay(min_s=0.0, max_s=1.0), _g())
+    uniform.resume(walk, 1.0)
+    again = build_delay(RandomWalkDelay(min_s=0.0, max_s=1.0, max_slope=0.1), _g())
+    again.resume(uniform, 1.0)  # no packet went through the uniform delay
+    assert again.current_s == last

@@ -46,18 +46,22 @@ class DelayProcess(Impairment):
         d = self.last_s = self.delay(t_send)
         return (False, d, None)
 
+    def resume(self, previous: Impairment, t_last: float | None) -> None:
+        """Take over the delay of the last packet (:attr:`last_s`) of ``previous`` if it is a
+        delay impairment, so that it survives replacements with no packet in between."""
+        if isinstance(previous, DelayProcess):
+            self.last_s = previous.last_s
+
 
 # --------------------------------------------------------------------------- constant
 class ConstantDelayProcess(DelayProcess):
-    """T_k = value_s [s]; draws nothing (passive when value_s = 0)."""
+    """T_k = value_s [s]; draws nothing."""
 
     kind = "constant"
     params_type = ConstantDelay
 
     def __init__(self, value_s: float):
         self.value_s = float(value_s)
-        self.last_s = self.value_s
-        self.passive = self.value_s == 0.0
         self._effect = (False, self.value_s, None)
 
     @classmethod
@@ -73,6 +77,7 @@ class ConstantDelayProcess(DelayProcess):
 
     def apply(self, t_send: float) -> Effect:
         """Delay by value_s [s]."""
+        self.last_s = self.value_s
         return self._effect
 
     @property
@@ -191,10 +196,11 @@ class RandomWalkDelayProcess(DelayProcess):
 
     def resume(self, previous: Impairment, t_last: float | None) -> None:
         """Continue from the delay of the last packet of ``previous`` (any delay kind), see
-        :meth:`continue_from`; nothing to continue before the channel's first packet."""
-        last = getattr(previous, "last_s", None) if isinstance(previous, DelayProcess) else None
-        if t_last is not None and last is not None:
-            self.continue_from(t_last, last)
+        :meth:`continue_from`; nothing to continue before the channel's first packet or
+        after a non-delay impairment."""
+        super().resume(previous, t_last)
+        if t_last is not None and self.last_s is not None:
+            self.continue_from(t_last, self.last_s)
 
     def continue_from(self, t_last: float, delay_last: float) -> None:
         """Continue the walk from ``delay_last`` [s] clipped into this process's bounds, as if

@@ -120,6 +120,9 @@ def test_the_request_id_is_read_even_from_a_rejected_message() -> None:
     v = admit(_msg(channel="0-1", id="r7", model={"loss": {"kind": "bernoulli", "p": 9}}))
     assert not v.ok and v.request_id == "r7"
     assert admit(_msg(channel="0-1", id="r8", model={})).request_id == "r8"
+    nan = admit(b'{"channel": "0-1", "id": "r9", "model": {"loss": {"kind": "bernoulli", '
+                b'"p": NaN}}}')
+    assert not nan.ok and nan.request_id == "r9"
 
 
 # --------------------------------------------------------------------------- planning

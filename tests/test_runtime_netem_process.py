@@ -395,3 +395,106 @@ def test_build_override() -> None:
                                                            "delay_max": 1}):
         with pytest.raises(ValueError):
             build_override(**kwargs)  # type: ignore[arg-type]
+
+
+MiB = 1 << 20
+
+
+def test_hostile_set_messages_keep_the_netem_working(tmp_path: Path, endpoint: str,
+                                                     session: zenoh.Session) -> None:
+    run = "thostile"
+    proc, mcap_path = _start_netem(tmp_path, endpoint, run)
+    try:
+        key = keys.netem_set_key(run)
+        # the messages of the hardening report (issue 9), as an attacker sent them
+        session.put(key, json.dumps({"channel": "*", "id": "h1",
+                                     "model": {"loss": {"kind": "bernoulli", "p": 1.0}}}))
+        session.put(key, json.dumps({"channel": "*", "id": "h2",
+                                     "model": {"delay": {"kind": "constant", "value_s": 1e9}}}))
+        session.put(key, '{"channel": "*", "id": "h3", "model": {"delay": {"kind": "constant",'
+                         ' "value_s": Infinity}}}')
+        session.put(key, json.dumps({"channel": "0-1", "id": "h4",
+                                     "model": {"loss": {"kind": "A" * MiB}}}))
+        t_end = time.monotonic() + 15
+        while time.monotonic() < t_end:
+            st = _status(session, run)
+            if len(st["sets"]) == 4:
+                break
+            time.sleep(0.1)
+        by_id = {r["id"]: r for r in st["sets"]}
+        assert by_id["h1"]["ok"]  # a legal (if unkind) request
+        assert not by_id["h2"]["ok"] and "maximum 60 s" in by_id["h2"]["error"]
+        assert not by_id["h3"]["ok"] and "non-finite" in by_id["h3"]["error"]
+        assert [r["ok"] for r in st["sets"] if r["id"] is None] == [False]  # the 1 MiB one
+        assert all(len(r["error"]) < 1000 for r in st["sets"])
+        for c in st["channels"].values():
+            assert c["model"]["delay"]["kind"] == "random_walk"
+            assert c["model"]["loss"] == {"kind": "bernoulli", "p": 1.0}
+        # the netem still forwards (and drops, as told) and answers
+        pub = session.declare_publisher(keys.out_key(run, 0, 1))
+        for i in range(20):
+            pub.put(PKT.pack(i))
+        pub.undeclare()
+        t_end = time.monotonic() + 10
+        while time.monotonic() < t_end and _status(session, run)["channels"]["0-1"]["in"] < 20:
+            time.sleep(0.05)
+        c01 = _status(session, run)["channels"]["0-1"]
+        assert (c01["in"], c01["dropped"], c01["dropped_by_name"]) == (20, 20, {"loss": 20})
+    finally:
+        _stop(proc)
+    assert proc.returncode == 0
+    log = (tmp_path / "netem.stderr").read_text()
+    assert "A" * 1000 not in log and max(map(len, log.splitlines()), default=0) < 2000
+
+
+def test_netem_set_verbs(tmp_path: Path, endpoint: str, session: zenoh.Session) -> None:
+    run = "tverbs"
+    proc, _mcap = _start_netem(tmp_path, endpoint, run)
+    try:
+        r = _netem_set(endpoint, run, "add", "--channel", "0-*", "--name", "burst", "--kind",
+                       "gilbert_elliott", "--param", "p_gb=0.5", "--param", "p_bg=0.5",
+                       "--index", "0")
+        assert r.returncode == 0, r.stderr
+        assert "add on 0-1" in r.stdout
+        r = _netem_set(endpoint, run, "update", "--channel", "0-1", "--name", "burst",
+                       "--param", "loss_bad=0.5")
+        assert r.returncode == 0, r.stderr
+        listed = _netem_set(endpoint, run, "list", "--channel", "0-1")
+        assert listed.returncode == 0, listed.stderr
+        rows = [line.split("\t") for line in listed.stdout.splitlines()]
+        assert [(c, n, k) for c, n, k, _p in rows] == [
+            ("0-1", "burst", "gilbert_elliott"), ("0-1", "down", "down"),
+            ("0-1", "loss", "bernoulli"), ("0-1", "dup", "duplicate"),
+            ("0-1", "delay", "random_walk")]
+        assert json.loads(rows[0][3])["loss_bad"] == 0.5
+        # rejected by the netem (the kind is only known there): exit 1 with its reason
+        r = _netem_set(endpoint, run, "update", "--channel", "0-1", "--name", "burst",
+                       "--param", "p_gb=3")
+        assert r.returncode == 1 and "params.p_gb" in r.stderr
+        r = _netem_set(endpoint, run, "remove", "--channel", "0-1", "--name", "nope")
+        assert r.returncode == 1 and "no impairment named 'nope'" in r.stderr
+        r = _netem_set(endpoint, run, "remove", "--channel", "0-1", "--name", "burst")
+        assert r.returncode == 0, r.stderr
+        st = _status(session, run)["channels"]["0-1"]
+        assert [e["name"] for e in st["impairments"]] == ["down", "loss", "dup", "delay"]
+        assert st["model"]["loss"] == {"kind": "bernoulli", "p": P_LOSS}
+    finally:
+        _stop(proc)
+
+
+def test_netem_set_verbs_reject_bad_input_locally() -> None:
+    ep, run = "tcp/127.0.0.1:1", "nobody"
+    for args, want in [
+        (("add", "--channel", "0-1", "--kind", "bernoulli", "--param", "p=0.1"), "--name"),
+        (("add", "--channel", "0-1", "--name", "x", "--kind", "bernoulli", "--param", "p=2"),
+         "impairment.p"),
+        (("add", "--channel", "0-1", "--name", "x", "--kind", "warp"), "unknown kind 'warp'"),
+        (("add", "--channel", "0-1", "--name", "x", "--kind", "constant", "--param",
+          "value_s=Infinity"), "non-finite"),
+        (("update", "--channel", "0-1", "--name", "x"), "--param"),
+        (("update", "--channel", "0-1", "--name", "x", "--loss", "0.1"), "--param"),
+        (("remove", "--name", "x"), "--channel"),
+        (("add", "--channel", "0-1", "--name", "x", "--param", "novalue"), "KEY=VALUE"),
+    ]:
+        r = _netem_set(ep, run, *args)
+        assert r.returncode == 2 and want in r.stderr, (args, r.stderr)

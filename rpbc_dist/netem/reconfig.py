@@ -204,6 +204,20 @@ def _no_constant(name: str) -> Any:
     raise ValueError(f"non-finite number {name} is not allowed")
 
 
+def _id_of(doc: Any) -> str | None:
+    rid = doc.get("id") if isinstance(doc, dict) else None
+    return rid if isinstance(rid, str) and len(rid) <= MAX_ID_CHARS else None
+
+
+def _lenient_id(raw: bytes) -> str | None:
+    """The ``id`` of a message the strict parser refused (e.g. for a NaN), so that its sender
+    still gets an answer; None if even a lenient parse fails."""
+    try:
+        return _id_of(json.loads(raw))
+    except (ValueError, RecursionError):
+        return None
+
+
 def admit(raw: bytes, limits: SetLimits = DEFAULT_LIMITS) -> Verdict:
     """Accept or reject the raw bytes of one ``netem/set`` message (never raises).
 
@@ -217,11 +231,10 @@ def admit(raw: bytes, limits: SetLimits = DEFAULT_LIMITS) -> Verdict:
         doc = json.loads(raw.decode("utf-8"), parse_float=_finite_float,
                          parse_constant=_no_constant)
     except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
-        return Verdict(None, f"invalid JSON: {clip(exc, 160)}", "invalid")
+        return Verdict(None, f"invalid JSON: {clip(exc, 160)}", "invalid", _lenient_id(raw))
     if not isinstance(doc, dict):
         return Verdict(None, f"expected a JSON object, got {type(doc).__name__}", "invalid")
-    rid = doc.get("id")
-    rid = rid if isinstance(rid, str) and len(rid) <= MAX_ID_CHARS else None
+    rid = _id_of(doc)
     doc.setdefault("op", "set")
     try:
         req = _REQUEST.validate_python(doc)

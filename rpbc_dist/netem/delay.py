@@ -6,14 +6,10 @@ t_k + T_k (plus the delays of the other delay impairments of the stack).  Random
 from the injected uniform stream, time only from the argument: the processes are pure and
 reproducible.
 
-=============  =====================================  ===========================================
-kind           implementation                         parameters
-=============  =====================================  ===========================================
-constant       :class:`ConstantDelayProcess`          value_s
-uniform        :class:`UniformDelayProcess`           min_s, max_s (independent per packet)
-random_walk    :class:`RandomWalkDelayProcess`        min_s, max_s, max_slope, initial_s
-trace          :class:`~rpbc_dist.netem.trace.TraceDelayProcess`  path, loop, scale
-=============  =====================================  ===========================================
+* ``constant`` — :class:`ConstantDelayProcess` (value_s);
+* ``uniform`` — :class:`UniformDelayProcess` (min_s, max_s; independent per packet);
+* ``random_walk`` — :class:`RandomWalkDelayProcess` (min_s, max_s, max_slope, initial_s);
+* ``trace`` — :class:`rpbc_dist.netem.trace.TraceDelayProcess` (path, loop, scale).
 """
 
 from __future__ import annotations

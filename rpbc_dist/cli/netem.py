@@ -211,9 +211,9 @@ def cmd_netem_set(args: argparse.Namespace) -> int:
 def _add_netem_set(sub: Any) -> None:
     p = sub.add_parser(
         "netem-set", help="add / update / remove / list the impairments of a running netem",
-        description="Publish one change on rpbc/<run>/netem/set and wait until the netem "
-                    "reports it applied (exit 0), or fail (1) / reject input (2).  Without a "
-                    "verb, the shorthand flags (--loss, --delay-*) replace the channel's "
+        description="Publish one change on rpbc/<run>/netem/set and wait until the netem\n"
+                    "reports it applied (exit 0), or fail (1) / reject input (2).  Without a\n"
+                    "verb, the shorthand flags (--loss, --delay-*) replace the channel's\n"
                     "'loss' / 'delay' impairments.", epilog=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("verb", nargs="?", choices=VERBS, default="set",

@@ -2,7 +2,7 @@
 
 Usage: ``python bench/bench_netem.py [--duration S] [--rates 600,3000] [--keep DIR]``
 
-One Zenoh router (``python -m rpbc_dist.runtime.router``) on loopback; a scenario with 3 agents on a
+One Zenoh router (``python -m rpbc_dist.cli router``) on loopback; a scenario with 3 agents on a
 complete graph (6 directed channels), constant delay 0.05 s, no loss.  For each total load
 (default: the paper's 6 channels × 100 packets/s = 600/s, and 3000/s = 6 × 500/s):
 
@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     base.mkdir(parents=True, exist_ok=True)
     scen = base / "scenario.yaml"
     scen.write_text(SCENARIO)
-    router = subprocess.Popen([PY, "-m", "rpbc_dist.runtime.router"], stdout=subprocess.PIPE,
+    router = subprocess.Popen([PY, "-m", "rpbc_dist.cli", "router"], stdout=subprocess.PIPE,
                               stderr=subprocess.DEVNULL, text=True)
     session = sub_session = None
     try:

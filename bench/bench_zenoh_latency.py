@@ -4,7 +4,7 @@ Run::
 
     python bench/bench_zenoh_latency.py [--n 3000] [--rate 1000]
 
-Layout: ``python -m rpbc_dist.runtime.router`` (router mode, loopback, free port) + a receiver *process*
+Layout: ``python -m rpbc_dist.cli router`` (router mode, loopback, free port) + a receiver *process*
 + this process as sender, both Zenoh clients — the same layout as the distributed runtime.
 Each packet is a real :class:`WavePacket` (dim 3, 58 bytes) stamped with
 ``time.monotonic_ns()`` at ``put``; the receiver stamps it again in its subscriber callback.
@@ -211,7 +211,7 @@ def main() -> None:
         return
 
     router = subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.runtime.router"], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-m", "rpbc_dist.cli", "router"], stdout=subprocess.PIPE, text=True
     )
     assert router.stdout is not None
     endpoint = router.stdout.readline().strip()

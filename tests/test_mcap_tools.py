@@ -270,7 +270,7 @@ def test_merge_host_clock_aligns_agent_and_netem(tmp_path: Path) -> None:
 def router() -> str:
     port = free_tcp_port()
     ep = tcp_endpoint(port)
-    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.runtime.router", "--listen", ep],
+    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.cli", "router", "--listen", ep],
                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=ROOT)
     assert p.stdout is not None
     line = p.stdout.readline().decode().strip()

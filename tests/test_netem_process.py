@@ -1,6 +1,6 @@
 """The netem router process end to end: real router, real netem process, real MCAP, no mocks.
 
-Layout: ``python -m rpbc_dist.runtime.router`` on a free loopback port, ``python -m
+Layout: ``python -m rpbc_dist.cli router`` on a free loopback port, ``python -m
 rpbc_dist.runtime.netem`` on a two-agent scenario (channels 0→1 and 1→0, random-walk delay
 0.05–0.1 s with slope 0.5, Bernoulli loss p = 0.2), and in this process a Zenoh client that
 publishes numbered payloads on ``out/0/1`` and subscribes ``in/1/0``.
@@ -82,7 +82,7 @@ def endpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     port = free_tcp_port()
     err = open(tmp_path_factory.mktemp("router") / "router.stderr", "wb")  # noqa: SIM115
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.runtime.router", "--listen", f"tcp/127.0.0.1:{port}"],
+        [PY, "-m", "rpbc_dist.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
         stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         line = _readline(proc, 30).strip()

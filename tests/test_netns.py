@@ -154,7 +154,7 @@ def hosts():
 
 # --------------------------------------------------------------------------- helpers
 def _launch_argv(scenario: Path, host: str, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-u", "-m", "rpbc_dist.runtime.multihost", "launch", str(scenario),
+    return [sys.executable, "-u", "-m", "rpbc_dist.cli", "launch", str(scenario),
             "--host", host, "-o", str(out), "-q", "--wait", "90", *extra]
 
 
@@ -279,7 +279,7 @@ close_session(ear)
 @pytest.mark.slow
 def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Hosts,
                                                                       tmp_path: Path) -> None:
-    from rpbc_dist.runtime.deploy import make_certs
+    from rpbc_dist.runtime.certs import make_certs
     from rpbc_dist.schemas.scenario import parse_scenario
 
     doc = yaml.safe_load(PAPER_HOSTS.read_text())
@@ -414,7 +414,7 @@ def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(hosts: Hosts,
         _wait_for(lambda: all(_started(out, i) for i in (0, 1, 2)), 60, "the agents to start")
         time.sleep(2.0)
         t0 = time.monotonic()
-        stop = hosts.run("panda-pc", [sys.executable, "-m", "rpbc_dist.runtime.multihost", "stop",
+        stop = hosts.run("panda-pc", [sys.executable, "-m", "rpbc_dist.cli", "stop",
                                       "--run", run, "--connect", f"tcp/{HUB_IP}:7447",
                                       "--timeout", "30"], timeout=60)
         rcs = _finish(procs, timeout=40)

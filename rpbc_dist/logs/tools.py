@@ -1015,9 +1015,9 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
 
 def _start_router() -> tuple[subprocess.Popen[bytes], str]:
-    """Start ``python -m rpbc_dist.runtime.router`` on a free loopback port; return (process, endpoint)."""
+    """Start ``python -m rpbc_dist.cli router`` on a free loopback port; return (process, endpoint)."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.runtime.router", "--listen", "tcp/127.0.0.1:0"],
+        [sys.executable, "-m", "rpbc_dist.cli", "router", "--listen", "tcp/127.0.0.1:0"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
     )
     assert proc.stdout is not None

@@ -1,6 +1,7 @@
 """The agent process: one agent's plant, controller and CMM in wall-clock time over Zenoh.
 
 ``rpbc-dist agent SCENARIO --id N --connect ENDPOINT --run RUN_ID [-o DIR]``
+(:func:`run_agent_process`).
 
 A thin shell around :class:`rpbc_dist.agent_proc.core.AgentCore` (the same object the
 in-process runner uses):
@@ -22,7 +23,6 @@ clocks of different processes agree.
 
 from __future__ import annotations
 
-import argparse
 import gc
 import json
 import os
@@ -41,7 +41,7 @@ from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import PacketError, RejectCounter, decode, encode, run_tag
-from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
+from rpbc_dist.schemas.scenario import Scenario
 
 MAX_WAVE = 1e3  #: plausible bound on a wave component [√W]
 #: GIL switch interval [s]: the control thread must get the GIL back promptly after sleeping
@@ -303,22 +303,29 @@ class AgentProcess:
         return close_session(self.session, timeout_s=2.0)
 
 
-def run_agent_main(args: argparse.Namespace) -> int:
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as err:
-        for line in err.problems:
-            print(f"{args.scenario}: {line}", file=sys.stderr)
-        return 2
-    if args.id not in scenario.ids:
-        print(f"--id: agent {args.id} is not in {args.scenario} (ids: {scenario.ids})",
-              file=sys.stderr)
-        return 2
-    out = Path(args.output or ".")
+def run_agent_process(
+    scenario: Scenario,
+    agent_id: int,
+    connect: str,
+    run: str,
+    out_dir: Path,
+    *,
+    clock_offset_s: float = 0.0,
+    duration_s: float | None = None,
+    log_states: bool = True,
+    rt_priority: int = 0,
+    start_timeout_s: float = 120.0,
+) -> int:
+    """The agent process (``rpbc-dist agent``): wait for the start command, run, finish the log.
+
+    SIGTERM / SIGINT stop the loop; prints ``agent-N ready run=RUN`` once the Zenoh entities are
+    declared.  Returns 0 (finished or stopped) or 1 (no start command within
+    ``start_timeout_s``); if the session close timed out the process leaves with ``os._exit``.
+    """
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    proc = AgentProcess(scenario, args.id, args.connect, args.run, out,
-                        clock_offset_s=args.clock_offset, duration_s=args.duration,
-                        log_states=not args.no_state_log, rt_priority=args.rt_priority)
+    proc = AgentProcess(scenario, agent_id, connect, run, out_dir,
+                        clock_offset_s=clock_offset_s, duration_s=duration_s,
+                        log_states=log_states, rt_priority=rt_priority)
 
     def _stop(signum, frame):  # noqa: ARG001
         proc.stop_event.set()
@@ -326,44 +333,12 @@ def run_agent_main(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    print(f"{proc.name} ready run={args.run}", flush=True)
+    print(f"{proc.name} ready run={run}", flush=True)
     rc = 1
     try:
-        rc = proc.run_loop(start_timeout_s=args.start_timeout)
+        rc = proc.run_loop(start_timeout_s=start_timeout_s)
     finally:
         clean = proc.finish()
     if not clean:
         os._exit(rc)
     return rc
-
-
-def add_agent_parser(sub) -> None:
-    a = sub.add_parser("agent", help="run one agent process (Zenoh client)")
-    a.add_argument("scenario")
-    a.add_argument("--id", type=int, required=True)
-    a.add_argument("--connect", required=True, help="router endpoint, e.g. tcp/127.0.0.1:7447")
-    a.add_argument("--run", required=True, help="run id (shared by all processes of a run)")
-    a.add_argument("-o", "--output", help="folder of the MCAP log (default .)")
-    a.add_argument("--duration", type=float, help="override duration_s [s]")
-    a.add_argument("--clock-offset", type=float, default=0.0,
-                   help="add a fixed offset to this process's clock [s] (tests)")
-    a.add_argument("--start-timeout", type=float, default=120.0,
-                   help="give up if no start command comes within this time [s]")
-    a.add_argument("--rt-priority", type=int, default=10,
-                   help="SCHED_FIFO priority of the control thread (0: normal scheduling; "
-                        "needs root or CAP_SYS_NICE, else falls back to normal)")
-    a.add_argument("--no-state-log", action="store_true",
-                   help="do not log the per-control-tick state (benchmarks)")
-    a.set_defaults(func=run_agent_main)
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="rpbc-dist")
-    sub = p.add_subparsers(dest="command", required=True)
-    add_agent_parser(sub)
-    args = p.parse_args(["agent", *(argv if argv is not None else sys.argv[1:])])
-    return args.func(args)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

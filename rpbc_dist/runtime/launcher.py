@@ -6,6 +6,9 @@ status; stops everything at the end or on Ctrl-C / SIGTERM (stop command → SIG
 so that no process is left behind even when one hangs); then recomputes ``summary.json`` from
 the processes' MCAP files.  An agent that dies mid-run is reported and recorded; the others
 keep running.
+
+Every child is ``python -m rpbc_dist.cli <verb> ...`` (:func:`cli_command`): the router, the
+netem and the agents are the same commands a user would type.
 """
 
 from __future__ import annotations
@@ -20,9 +23,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import zenoh
 
+from rpbc_dist.analysis.logsummary import summary_from_logs
 from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runner.summary import write_json
 from rpbc_dist.runtime.session import (
     client_config,
     close_session,
@@ -33,11 +39,18 @@ from rpbc_dist.runtime.session import (
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.scenario import Scenario
 
+__all__ = [
+    "STOP_GRACE_S", "Child", "Launcher", "cli_command", "is_agent", "new_run_id", "run_experiment",
+]
+
 STOP_GRACE_S = 5.0
+"""How long the workers get to obey the stop command before SIGTERM."""
 
 
 @dataclass
 class Child:
+    """One child process of a launcher: its name, command line and fate."""
+
     name: str
     argv: list[str]
     proc: subprocess.Popen | None = None
@@ -48,16 +61,29 @@ class Child:
     extra: dict = field(default_factory=dict)
 
 
-def _python_cmd(module: str, *args: str) -> list[str]:
-    return [sys.executable, "-u", "-m", module, *args]
+def cli_command(*args: str) -> list[str]:
+    """Command line of ``rpbc-dist ARGS`` in this interpreter (``python -u -m rpbc_dist.cli``)."""
+    return [sys.executable, "-u", "-m", "rpbc_dist.cli", *args]
+
+
+def is_agent(name: str) -> bool:
+    """Whether process ``name`` is an agent (``agent-<id>``)."""
+    return keys.parse_agent_name(name) is not None
 
 
 def new_run_id(s: Scenario) -> str:
+    """A fresh run id: ``<scenario name>-<date>-<time>-<pid>``."""
     return f"{keys.check_name(s.name.replace(' ', '_'), 'name') if s.name else 'run'}-" \
            f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid() % 10000}"
 
 
 class Launcher:
+    """The processes of one run on this machine: router, netem, one per agent (module docstring).
+
+    Use :meth:`start`, :meth:`wait_ready`, :meth:`go`, then always :meth:`stop` and
+    :meth:`close_log` (what :func:`run_experiment` does).
+    """
+
     def __init__(
         self,
         scenario_path: Path,
@@ -95,7 +121,7 @@ class Launcher:
         child.log_path = self.dir / f"{child.name}.log"
         fh = open(child.log_path, "wb")  # noqa: SIM115 - owned by the child's lifetime
         child.proc = subprocess.Popen(
-            child.argv, stdout=fh if child.name != "router" else subprocess.PIPE,
+            child.argv, stdout=fh if child.name != keys.ROUTER else subprocess.PIPE,
             stderr=fh, stdin=subprocess.DEVNULL, start_new_session=True,
         )
         fh.close()
@@ -110,13 +136,14 @@ class Launcher:
         return "\n".join("    " + ln for ln in lines[-n:])
 
     def _expected(self) -> set[str]:
-        names = {f"agent-{a.id}" for a in self.s.agents}
+        names = {keys.agent_name(a.id) for a in self.s.agents}
         if self.s.network.emulate:
             names.add("netem")
         return names
 
     # ------------------------------------------------------------------ start
     def start(self) -> None:
+        """Router (reading back its endpoint), own session, netem and agents; ``run.json``."""
         self.dir.mkdir(parents=True, exist_ok=True)
         self.log = McapLog(self.dir / "launcher.mcap", metadata={
             "scenario": {"name": self.s.name, "seed": str(self.s.seed),
@@ -125,8 +152,8 @@ class Launcher:
         })
         port = free_tcp_port()
         self.endpoint = tcp_endpoint(port)
-        router = Child("router", _python_cmd("rpbc_dist.runtime.router", "--listen", self.endpoint,
-                                             "-o", str(self.dir)))
+        router = Child(keys.ROUTER, cli_command("router", "--listen", self.endpoint,
+                                                "-o", str(self.dir)))
         self._spawn(router)
         line = self._read_line(router, timeout_s=20.0)
         if not line:
@@ -139,11 +166,10 @@ class Launcher:
         self.ctrl_pub = self.session.declare_publisher(keys.control_key(self.run))
         common = ["--connect", self.endpoint, "--run", self.run, "-o", str(self.dir)]
         if self.s.network.emulate:
-            self._spawn(Child("netem", _python_cmd("rpbc_dist.runtime.netem", str(self.path),
-                                                   *common)))
+            self._spawn(Child(keys.NETEM, cli_command("netem", str(self.path), *common)))
         for a in self.s.agents:
-            self._spawn(Child(f"agent-{a.id}", _python_cmd(
-                "rpbc_dist.runtime.agent", str(self.path), "--id", str(a.id), *common,
+            self._spawn(Child(keys.agent_name(a.id), cli_command(
+                "agent", str(self.path), "--id", str(a.id), *common,
                 "--duration", repr(self.duration), *self.agent_args.get(a.id, []),
             )))
         self._write_run_info()
@@ -198,6 +224,12 @@ class Launcher:
                 self._event("absent", process=name)
 
     def wait_ready(self, timeout_s: float = 90.0) -> None:
+        """Until every expected process holds its liveliness token.
+
+        Raises:
+            RuntimeError: a child exited first, or ``timeout_s`` passed.
+            KeyboardInterrupt: a stop was requested (signal) meanwhile.
+        """
         t_end = time.monotonic() + timeout_s
         want = self._expected()
         while not want <= self.present:
@@ -216,18 +248,19 @@ class Launcher:
 
     # ------------------------------------------------------------------ run
     def go(self) -> None:
+        """Publish the start command and watch until the agents finish (or stop / overrun)."""
         self.ctrl_pub.put(json.dumps({"cmd": "start", "run": self.run}))
         self.t_start = time.monotonic()
         self._event("start_sent")
         last_print = 0.0
-        agents = [c for c in self.children if c.name.startswith("agent-")]
+        agents = [c for c in self.children if is_agent(c.name)]
         while True:
             now = time.monotonic() - self.t_start
             for c in self.children:
                 if c.exit_code is None and c.proc.poll() is not None:
                     c.exit_code = c.proc.returncode
                     c.died_at_s = now
-                    normal = c.name.startswith("agent-") and c.exit_code == 0 \
+                    normal = is_agent(c.name) and c.exit_code == 0 \
                         and now >= self.duration - 0.5
                     if not normal:
                         self._event("process_died", process=c.name, exit_code=c.exit_code,
@@ -285,8 +318,6 @@ class Launcher:
         sys.stderr.flush()
 
     def _formation_error(self, zs: dict) -> float | None:
-        import numpy as np
-
         worst = 0.0
         for i, j in self.s.edges():
             if i not in zs or j not in zs or "z" not in zs[i] or "z" not in zs[j]:
@@ -306,8 +337,8 @@ class Launcher:
                 self.ctrl_pub.put(json.dumps({"cmd": "stop", "run": self.run}))
         except Exception:
             pass
-        workers = [c for c in self.children if c.name != "router"]
-        router = [c for c in self.children if c.name == "router"]
+        workers = [c for c in self.children if c.name != keys.ROUTER]
+        router = [c for c in self.children if c.name == keys.ROUTER]
         self._escalate(workers, grace_s=STOP_GRACE_S)
         if self.session is not None:
             close_session(self.session, timeout_s=2.0)
@@ -343,11 +374,13 @@ class Launcher:
             pass
 
     def close_log(self) -> None:
+        """Finish the launcher's own MCAP file."""
         if self.log is not None:
             self.log.close()
             self.log = None
 
     def process_report(self) -> dict:
+        """``{process: {"exit_code", "died_at_s"}}`` of every child (for ``summary.json``)."""
         return {
             c.name: {"exit_code": c.exit_code, "died_at_s": c.died_at_s}
             for c in self.children
@@ -363,10 +396,12 @@ def run_experiment(
     live: bool = True,
     agent_args: dict[int, list[str]] | None = None,
 ) -> tuple[dict, dict]:
-    """Run the distributed experiment; returns (summary, audit)."""
-    from rpbc_dist.analysis.logsummary import summary_from_logs
-    from rpbc_dist.runner.summary import write_json
+    """Run the distributed experiment; returns (summary, audit).
 
+    Writes ``summary.json`` (from the MCAP files) and ``timing.json`` into ``run_dir``; SIGINT /
+    SIGTERM end the run early (``summary["interrupted"]``).  ``agent_args``: extra command-line
+    arguments per agent id (benchmarks).
+    """
     la = Launcher(scenario_path, scenario, run_dir, run_id or new_run_id(scenario),
                   duration_s, live, agent_args)
     previous = {}
@@ -394,7 +429,7 @@ def run_experiment(
             signal.signal(sig, h)
     procs = la.process_report()
     died = {k: v for k, v in procs.items()
-            if k.startswith("agent-") and v["exit_code"] not in (0,)}
+            if is_agent(k) and v["exit_code"] not in (0,)}
     summary, audit = summary_from_logs(
         run_dir, scenario,
         extra={"processes": procs, "agents_died": sorted(died), "interrupted": interrupted},

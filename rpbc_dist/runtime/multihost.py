@@ -1,4 +1,4 @@
-"""``rpbc-dist launch SCENARIO --host NAME`` and ``rpbc-dist stop``: one run across several hosts.
+"""One run across several hosts: the launcher of one host (``rpbc-dist launch``).
 
 The scenario's host plan (``hosts:``, :mod:`rpbc_dist.schemas.hosts`) places every process on a
 host.  On each host one command starts exactly the processes placed there::
@@ -20,9 +20,10 @@ Protocol (all over the run's Zenoh keys, :mod:`rpbc_dist.schemas.keys`):
   ``--run`` they take the run id of the coordinator's launcher token
   (``rpbc/<run>/alive/launcher-<router host>``).
 * Every host launcher holds a token ``rpbc/<run>/alive/launcher-<host>`` and subscribes to the
-  control key: a stop command from anywhere (``rpbc-dist stop --run RUN --connect ENDPOINT``)
-  ends the whole run; Ctrl-C / SIGTERM of any host's launcher publishes the stop command too.
-  Local processes are stopped with the usual escalation (stop command → SIGTERM → SIGKILL).
+  control key: a stop command from anywhere (``rpbc-dist stop --run RUN --connect ENDPOINT``,
+  :func:`rpbc_dist.runtime.runctl.stop_run`) ends the whole run; Ctrl-C / SIGTERM of any
+  host's launcher publishes the stop command too (:func:`launch_host`).  Local processes are
+  stopped with the usual escalation (stop command → SIGTERM → SIGKILL).
 * Logs: each host writes its own processes' files into its ``-o`` folder (``agent-<id>.mcap``,
   ``netem.mcap``, ``router.mcap``, ``launcher-<host>.mcap``, ``<proc>.log``,
   ``host-<host>.json``; the coordinator also ``run.json``).  The summary needs every file in one
@@ -39,7 +40,6 @@ monotonic clock.  ``--clock-offset`` shifts the run clock of this host's agents 
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -47,12 +47,15 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rpbc_dist.analysis.logsummary import summary_from_logs
 from rpbc_dist.logs.writer import McapLog
-from rpbc_dist.runtime.deploy import LAUNCHER
-from rpbc_dist.runtime.launcher import Child, Launcher, _python_cmd, new_run_id
+from rpbc_dist.runner.summary import write_json
+from rpbc_dist.runtime.launcher import Child, Launcher, cli_command, is_agent, new_run_id
+from rpbc_dist.runtime.runctl import discover_run, launcher_name
 from rpbc_dist.runtime.session import (
     ZENOH_CONFIG_ENV,
     SessionOpenError,
@@ -61,60 +64,15 @@ from rpbc_dist.runtime.session import (
     open_session,
 )
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.hosts import NETEM, ROUTER, HostPlan
+from rpbc_dist.schemas.hosts import LAUNCHER, NETEM, ROUTER, HostPlan
 from rpbc_dist.schemas.scenario import Scenario
 
-__all__ = [
-    "HostLauncher",
-    "add_commands",
-    "cmd_launch",
-    "cmd_stop",
-    "discover_run",
-    "launcher_name",
-    "main",
-    "stop_run",
-]
+__all__ = ["OVERRUN_S", "REMOTE_GRACE_S", "HostLauncher", "launch_host"]
 
-EXIT_OK, EXIT_FAIL, EXIT_INVALID = 0, 1, 2
 OVERRUN_S = 30.0
 """A run still going this long after its duration is stopped."""
 REMOTE_GRACE_S = 20.0
 """How long the coordinator waits for the other hosts to finish after the stop command."""
-
-
-def launcher_name(host: str) -> str:
-    """Process name (liveliness token) of the launcher of ``host``."""
-    return f"{LAUNCHER}-{keys.check_name(host, 'host name')}"
-
-
-def discover_run(session: Any, router_host: str, timeout_s: float) -> str:
-    """The run id of the coordinator's launcher token ``rpbc/*/alive/launcher-<router_host>``.
-
-    Raises:
-        RuntimeError: no such token within ``timeout_s``, or several runs (give ``--run``).
-    """
-    pattern = f"{keys.PREFIX}/*/alive/{launcher_name(router_host)}"
-    t_end = time.monotonic() + timeout_s
-    while True:
-        runs: set[str] = set()
-        try:
-            for reply in session.liveliness().get(pattern, timeout=1.0):
-                if reply.ok is not None:
-                    parsed = keys.parse_alive_key(str(reply.ok.key_expr))
-                    if parsed is not None:
-                        runs.add(parsed[0])
-        except Exception:
-            pass
-        if len(runs) == 1:
-            return runs.pop()
-        if len(runs) > 1:
-            raise RuntimeError(f"several runs are being coordinated by {router_host}: "
-                               f"{', '.join(sorted(runs))}; give --run")
-        if time.monotonic() > t_end:
-            raise RuntimeError(f"no run coordinated by host {router_host!r} appeared within "
-                               f"{timeout_s:g} s (is `rpbc-dist launch --host {router_host}` "
-                               f"running?); or give --run")
-        time.sleep(0.5)
 
 
 class HostLauncher(Launcher):
@@ -143,7 +101,7 @@ class HostLauncher(Launcher):
         plan = scenario.hosts
         if plan is None:
             raise ValueError("the scenario has no host plan (hosts:)")
-        problems = plan.problems(scenario)
+        problems = plan.problems(scenario.ids, scenario.network.emulate)
         if problems:
             raise ValueError("; ".join(problems))
         if host not in plan.hosts():
@@ -202,7 +160,7 @@ class HostLauncher(Launcher):
         return {p for p in self.plan.processes() if p != ROUTER}
 
     def _agents(self) -> set[str]:
-        return {p for p in self.plan.processes() if p.startswith("agent-")}
+        return {p for p in self.plan.processes() if is_agent(p)}
 
     def _spawn(self, child: Child) -> None:
         """As :meth:`Launcher._spawn`, with the child's own environment (``extra['env']``)."""
@@ -236,8 +194,8 @@ class HostLauncher(Launcher):
         """Router (coordinator), own session, run id, then this host's processes."""
         if self.coordinator:
             self.dir.mkdir(parents=True, exist_ok=True)
-            router = Child(ROUTER, _python_cmd("rpbc_dist.runtime.router", "--listen",
-                                               self.plan.router_listen, "-o", str(self.dir)),
+            router = Child(ROUTER, cli_command("router", "--listen", self.plan.router_listen,
+                                               "-o", str(self.dir)),
                            extra={"env": self._env(ROUTER)})
             self._spawn(router)
             line = self._read_line(router, timeout_s=20.0)
@@ -271,26 +229,27 @@ class HostLauncher(Launcher):
             z.declare_subscriber(keys.control_key(self.run), self._on_control),
             z.liveliness().declare_token(keys.alive_key(self.run, self.me)),
         ]
-        common = ["--run", self.run, "-o", str(self.dir)]
         for name in self.local:
-            if name == ROUTER:
-                continue
-            ep = self.plan.endpoint_for(name)
-            if name == NETEM:
-                argv = _python_cmd("rpbc_dist.runtime.netem", str(self.path), "--connect", ep,
-                                   *common, "--open-deadline", "30")
-            else:
-                aid = int(name.split("-", 1)[1])
-                argv = _python_cmd(
-                    "rpbc_dist.runtime.agent", str(self.path), "--id", str(aid),
-                    "--connect", ep, *common, "--duration", repr(self.duration),
-                    "--start-timeout", repr(self.wait_s + 60.0),
-                    *(["--clock-offset", repr(self.clock_offset_s)]
-                      if self.clock_offset_s else []),
-                    *self.agent_args.get(aid, []),
-                )
-            self._spawn(Child(name, argv, extra={"env": self._env(name)}))
+            if name != ROUTER:
+                self._spawn(Child(name, self._argv(name), extra={"env": self._env(name)}))
         self._write_host_info()
+
+    def _argv(self, name: str) -> list[str]:
+        """Command line of local process ``name`` (netem or an agent)."""
+        ep = self.plan.endpoint_for(name)
+        common = ["--run", self.run, "-o", str(self.dir)]
+        if name == NETEM:
+            return cli_command("netem", str(self.path), "--connect", ep, *common,
+                               "--open-deadline", "30")
+        aid = keys.parse_agent_name(name)
+        assert aid is not None  # the plan's process names are checked
+        return cli_command(
+            "agent", str(self.path), "--id", str(aid),
+            "--connect", ep, *common, "--duration", repr(self.duration),
+            "--start-timeout", repr(self.wait_s + 60.0),
+            *(["--clock-offset", repr(self.clock_offset_s)] if self.clock_offset_s else []),
+            *self.agent_args.get(aid, []),
+        )
 
     def _write_host_info(self) -> None:
         info = {
@@ -314,7 +273,7 @@ class HostLauncher(Launcher):
             if c.exit_code is None and c.proc.poll() is not None:
                 c.exit_code = c.proc.returncode
                 c.died_at_s = now
-                normal = (c.exit_code == 0 and c.name.startswith("agent-") and now is not None
+                normal = (c.exit_code == 0 and is_agent(c.name) and now is not None
                           and now >= self.duration - 0.5)
                 if not normal and not self.stop_requested.is_set():
                     self.failed.append(c.name)
@@ -440,63 +399,48 @@ class HostLauncher(Launcher):
             self._event("remote_still_present", processes=left)
             print(f"!! still present after {timeout_s:g} s: {', '.join(left)}", file=sys.stderr)
 
+    # ------------------------------------------------------------------ results
+    def failed_children(self) -> list[str]:
+        """Local processes that exited with an error status."""
+        return [c.name for c in self.children if c.exit_code not in (0, None)]
 
-# --------------------------------------------------------------------------- commands
-def _load(path: str) -> Scenario | None:
-    from rpbc_dist.cli import load_or_report
+    def missing_agent_logs(self) -> list[int]:
+        """Agents whose MCAP file is not in this host's folder (they ran elsewhere)."""
+        return [a.id for a in self.s.agents if not (self.dir / keys.agent_file(a.id)).exists()]
 
-    return load_or_report(path)
+    def write_summary(self) -> tuple[dict, dict]:
+        """Coordinator: ``summary.json`` from every agent's MCAP file; returns (summary, audit).
 
-
-def _summary(la: HostLauncher, out: Path) -> int:
-    """Coordinator: summary.json if every agent's MCAP file is in ``out``; the exit code."""
-    from rpbc_dist.analysis.logsummary import summary_from_logs
-    from rpbc_dist.runner.summary import write_json
-
-    missing = [a.id for a in la.s.agents if not (out / f"agent-{a.id}.mcap").exists()]
-    if missing:
-        print(f"agent logs {', '.join(f'agent-{i}.mcap' for i in missing)} are on their hosts: "
-              f"copy every host's {out.name}/ into one folder and run `rpbc-dist analyze` "
-              f"there", file=sys.stderr)
-        return EXIT_FAIL if la.failed else EXIT_OK
-    extra = {"processes": la.process_report(), "hosts": la.plan.hosts(),
-             "interrupted": la.stopped_early,
-             "failed": la.failed}
-    try:
-        summary, audit = summary_from_logs(out, la.s, extra=extra)
-    except FileNotFoundError as exc:
-        print(f"no summary: {exc}", file=sys.stderr)
-        return EXIT_FAIL
-    write_json(out / "summary.json", summary)
-    for k in ("converged", "settling_time_s", "final_formation_error_m", "passivity"):
-        print(f"{k}: {json.dumps(summary.get(k))}")
-    for name, lp in summary.get("loop", {}).items():
-        print(f"agent {name}: lateness p50 {lp['lateness_p50_us']} us, p99 "
-              f"{lp['lateness_p99_us']} us, misses {lp['misses']} "
-              f"({lp.get('miss_fraction')})")
-    for p in audit["problems"]:
-        print(f"audit: {p}", file=sys.stderr)
-    print(f"wrote {out / 'summary.json'}")
-    return EXIT_OK if summary.get("converged") and not la.failed else EXIT_FAIL
+        Raises:
+            FileNotFoundError: a log the summary needs is missing.
+        """
+        extra = {"processes": self.process_report(), "hosts": self.plan.hosts(),
+                 "interrupted": self.stopped_early,
+                 "failed": self.failed}
+        summary, audit = summary_from_logs(self.dir, self.s, extra=extra)
+        write_json(self.dir / "summary.json", summary)
+        return summary, audit
 
 
-def cmd_launch(args: argparse.Namespace) -> int:
-    """``rpbc-dist launch SCENARIO --host NAME [--run RUN_ID] ...`` (exit code)."""
-    s = _load(args.scenario)
-    if s is None:
-        return EXIT_INVALID
-    try:
-        if args.run is not None:
-            keys.check_run_id(args.run)
-        la = HostLauncher(
-            Path(args.scenario), s, args.host, Path(args.output) if args.output else None,
-            args.run, duration_s=args.duration, live=not args.quiet,
-            zenoh_dir=Path(args.zenoh_dir) if args.zenoh_dir else None,
-            clock_offset_s=args.clock_offset, wait_s=args.wait, connect=args.connect,
-        )
-    except ValueError as exc:
-        print(f"rpbc-dist launch: {exc}", file=sys.stderr)
-        return EXIT_INVALID
+def launch_host(
+    la: HostLauncher,
+    *,
+    on_started: Callable[[HostLauncher], None] | None = None,
+    on_error: Callable[[Exception], None] | None = None,
+) -> bool:
+    """This host's part of the run: start, supervise, and always stop (``rpbc-dist launch``).
+
+    SIGINT / SIGTERM meanwhile end the whole run (the stop command goes to every host).
+
+    Args:
+        la: the host's launcher (not started).
+        on_started: called once this host's processes are started.
+        on_error: called with the error that ended the start or the supervision (a process
+            or the router could not start, the router was not reachable), before the stop.
+
+    Returns:
+        False if an error ended the run, True otherwise (finished or interrupted).
+    """
     previous = {}
 
     def _stop(signum: int, frame: Any) -> None:  # noqa: ARG001
@@ -508,134 +452,18 @@ def cmd_launch(args: argparse.Namespace) -> int:
     ok = True
     try:
         la.start()
-        print(f"host {la.host}: run {la.run}, router {la.endpoint}, processes "
-              f"{', '.join(la.local) or '-'}; logs in {la.dir}"
-              + ("" if not la.coordinator else
-                 f"\nstart the other hosts with: rpbc-dist launch {args.scenario} --host <name> "
-                 f"--run {la.run}"), file=sys.stderr)
+        if on_started is not None:
+            on_started(la)
         la.supervise()
     except KeyboardInterrupt:
         pass
     except (RuntimeError, SessionOpenError, ValueError) as exc:
         ok = False
-        print(f"rpbc-dist launch: {exc}", file=sys.stderr)
+        if on_error is not None:
+            on_error(exc)
     finally:
         la.stop()
         la.close_log()
         for sig, h in previous.items():
             signal.signal(sig, h)
-    if la.coordinator:
-        rc = _summary(la, la.dir) if la.started.is_set() else EXIT_FAIL
-        return rc if ok else EXIT_FAIL
-    bad = [c.name for c in la.children if c.exit_code not in (0, None)]
-    if bad:
-        print(f"processes that failed: {', '.join(bad)}", file=sys.stderr)
-    return EXIT_OK if ok and not bad and not la.failed else EXIT_FAIL
-
-
-def stop_run(
-    run: str, connect: str | list[str], *, zenoh_config: Path | None = None,
-    timeout_s: float = 30.0,
-) -> int:
-    """Publish the stop command of ``run`` and wait until its liveliness tokens are gone.
-
-    Returns 0 when nothing of the run is left (or the router itself went away), 1 if tokens
-    remain after ``timeout_s``.
-
-    Raises:
-        SessionOpenError: the router could not be reached.
-    """
-    keys.check_run_id(run)
-    session = open_session(client_config(connect, config_file=zenoh_config), deadline_s=10.0)
-    try:
-        session.put(keys.control_key(run), json.dumps({"cmd": "stop", "run": run}))
-        print(f"stop sent to run {run}", file=sys.stderr)
-        t_end = time.monotonic() + timeout_s
-        left: list[str] = []
-        while True:
-            names: set[str] = set()
-            try:
-                for r in session.liveliness().get(keys.alive_wildcard(run), timeout=1.0):
-                    parsed = keys.parse_alive_key(str(r.ok.key_expr)) if r.ok else None
-                    if parsed is not None:
-                        names.add(parsed[1])
-            except Exception:
-                names = set()
-            left = sorted(names)
-            if not left:
-                print(f"run {run}: every process has stopped", file=sys.stderr)
-                return EXIT_OK
-            if time.monotonic() > t_end:
-                print(f"run {run}: still present after {timeout_s:g} s: {', '.join(left)}",
-                      file=sys.stderr)
-                return EXIT_FAIL
-            time.sleep(0.3)
-    finally:
-        close_session(session, timeout_s=2.0)
-
-
-def cmd_stop(args: argparse.Namespace) -> int:
-    """``rpbc-dist stop --run RUN_ID --connect ENDPOINT [--zenoh-config FILE]`` (exit code)."""
-    try:
-        return stop_run(args.run, args.connect,
-                        zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None,
-                        timeout_s=args.timeout)
-    except ValueError as exc:
-        print(f"rpbc-dist stop: {exc}", file=sys.stderr)
-        return EXIT_INVALID
-    except SessionOpenError as exc:
-        print(f"rpbc-dist stop: {exc}", file=sys.stderr)
-        return EXIT_FAIL
-
-
-def add_commands(subparsers: Any) -> None:
-    """Register ``launch`` and ``stop`` (each with ``func(args) -> exit code``)."""
-    la = subparsers.add_parser(
-        "launch", help="start the processes that the scenario's host plan places on one host",
-        description="Start exactly the processes placed on --host by the scenario's hosts: "
-                    "plan. The router's host also starts the Zenoh router, waits for every "
-                    "process of the plan and publishes the start command.")
-    la.add_argument("scenario")
-    la.add_argument("--host", required=True, help="this host's name in the plan")
-    la.add_argument("--run", help="run id shared by every host (default: the router's host "
-                                  "makes one, the others take it from the router)")
-    la.add_argument("-o", "--output", help="folder of this host's logs (default runs/<run>)")
-    la.add_argument("--duration", type=float, help="override duration_s [s]")
-    la.add_argument("--zenoh-dir", help="folder with one Zenoh configuration per process "
-                                        "(<name>.json5, from rpbc-dist deploy certs)")
-    la.add_argument("--connect", help="router endpoint of this host's launcher session "
-                                      "(default: from the plan)")
-    la.add_argument("--clock-offset", type=float, default=0.0,
-                    help="offset added to the run clock of this host's agents [s] (tests)")
-    la.add_argument("--wait", type=float, default=600.0,
-                    help="how long to wait for the router / every process of the plan [s]")
-    la.add_argument("-q", "--quiet", action="store_true", help="no live status")
-    la.set_defaults(func=cmd_launch)
-
-    st = subparsers.add_parser("stop", help="stop a (multi-host) run from any host",
-                               description="Publish the stop command of a run and wait until "
-                                           "every process of it has left.")
-    st.add_argument("--run", required=True, help="run id")
-    st.add_argument("--connect", required=True, action="append",
-                    help="Zenoh endpoint of the run's router (repeatable)")
-    st.add_argument("--zenoh-config", help="Zenoh configuration file of this client, e.g. the "
-                                           "launcher's launcher.json5 (TLS)")
-    st.add_argument("--timeout", type=float, default=30.0,
-                    help="seconds to wait for the processes to leave")
-    st.set_defaults(func=cmd_stop)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m rpbc_dist.runtime.multihost {launch,stop} ...``."""
-    p = argparse.ArgumentParser(prog="rpbc-dist")
-    sub = p.add_subparsers(dest="command", required=True)
-    add_commands(sub)
-    args = p.parse_args(sys.argv[1:] if argv is None else argv)
-    try:
-        return int(args.func(args))
-    except KeyboardInterrupt:
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return ok

@@ -1,16 +1,15 @@
 """The run's Zenoh router: a Python session in router mode (no ``zenohd`` binary needed).
 
-Usage (``rpbc-dist router …`` or ``python -m rpbc_dist.runtime.router …``)::
+The process is ``rpbc-dist router [--listen ENDPOINT] [-o DIR] [--lease-ms MS] [-v]``
+(:func:`serve_router`; the command line is :mod:`rpbc_dist.cli.router`):
 
-    rpbc-dist router [--listen ENDPOINT] [-o DIR] [--lease-ms MS] [-v]
-
-* ``--listen`` defaults to ``tcp/127.0.0.1:0``: loopback on a port chosen by the OS. The
+* The listen endpoint defaults to ``tcp/127.0.0.1:0``: loopback on a port chosen by the OS. The
   endpoint actually listened on (read back from the router's admin space) is printed as the
   **first and only line on stdout**, flushed, so a launcher can read it and pass it to clients.
-* ``-o DIR`` logs presence events (liveliness tokens under ``rpbc/**/alive/**`` joining and
-  leaving) to ``DIR/router.mcap``, topic ``/presence``.
+* With an output folder, presence events (liveliness tokens under ``rpbc/**/alive/**`` joining
+  and leaving) are logged to ``DIR/router.mcap``, topic ``/presence``.
 * SIGINT / SIGTERM end the router cleanly within a few seconds (session close has a watchdog).
-* Diagnostics go to stderr (warnings only, ``-v`` adds presence lines): a launcher should send
+* Diagnostics go to stderr (warnings only, verbose adds presence lines): a launcher should send
   stderr to a file or ``DEVNULL`` rather than a pipe it never reads.
 
 Clients must connect in client mode (DESIGN §3: a router does not relay between peers that do
@@ -19,14 +18,13 @@ not listen), e.g. with :func:`rpbc_dist.runtime.session.client_config`.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +39,8 @@ from rpbc_dist.runtime.session import (
 )
 from rpbc_dist.schemas.keys import parse_alive_key
 
-__all__ = ["DEFAULT_LISTEN", "PRESENCE_TOPIC", "main", "run_router"]
+__all__ = ["ALIVE_PATTERN", "DEFAULT_LISTEN", "PRESENCE_SCHEMA", "PRESENCE_TOPIC", "run_router",
+           "serve_router"]
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 PRESENCE_TOPIC = "/presence"
@@ -184,31 +183,25 @@ def run_router(
     return closed
 
 
-def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="rpbc-dist router", description=__doc__.split("\n")[0])
-    p.add_argument(
-        "--listen",
-        default=DEFAULT_LISTEN,
-        help=f"Zenoh endpoint to listen on (default {DEFAULT_LISTEN}: free port)",
-    )
-    p.add_argument(
-        "-o", "--out", type=Path, default=None, help="directory for router.mcap (presence events)"
-    )
-    p.add_argument(
-        "--lease-ms",
-        type=int,
-        default=DEFAULT_LEASE_MS,
-        help=f"announced lease in ms (default {DEFAULT_LEASE_MS})",
-    )
-    p.add_argument("-v", "--verbose", action="store_true", help="log presence events to stderr")
-    return p.parse_args(argv)
+def serve_router(
+    listen: str = DEFAULT_LISTEN,
+    out_dir: Path | None = None,
+    *,
+    lease_ms: int = DEFAULT_LEASE_MS,
+    verbose: bool = False,
+) -> int:
+    """The router process (``rpbc-dist router``): serve until SIGINT / SIGTERM.
 
+    Configures logging to stderr (presence lines with ``verbose``), writes the endpoint actually
+    listened on as the only line of stdout, logs presence events to ``out_dir/router.mcap`` if
+    ``out_dir`` is given.  Returns 0 after a clean close; if the session close timed out the
+    process leaves at once with ``os._exit(1)``.
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``rpbc-dist router`` (``argv`` without the ``router`` word)."""
-    args = _parse(argv)
+    Raises:
+        RuntimeError: the router could not start (e.g. the port is in use).
+    """
     logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
+        level=logging.INFO if verbose else logging.WARNING,
         format="%(asctime)s router %(levelname)s %(message)s",
         stream=sys.stderr,
     )
@@ -224,19 +217,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.write(endpoint + "\n")
         sys.stdout.flush()
 
-    log_path = args.out / "router.mcap" if args.out is not None else None
-    try:
-        clean = run_router(args.listen, log_path, stop, on_ready=_ready, lease_ms=args.lease_ms)
-    except RuntimeError as exc:
-        print(f"rpbc-dist router: {exc}", file=sys.stderr)
-        return 2
+    log_path = out_dir / "router.mcap" if out_dir is not None else None
+    clean = run_router(listen, log_path, stop, on_ready=_ready, lease_ms=lease_ms)
     if not clean:
         _log.warning("session close timed out; exiting hard")
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(1)
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -69,7 +69,7 @@ def _apply(config: zenoh.Config, settings: Mapping[str, Any]) -> None:
             raise ValueError(f"invalid Zenoh config {key!r} = {value!r}: {exc}") from None
 
 
-# --- hook (multi-host deployment, rpbc_dist.runtime.multihost): a base configuration file -----------
+# --- hook (multi-host deployment, rpbc_dist.runtime.multihost): a base configuration file ---
 def base_config(config_file: str | os.PathLike[str] | None = None) -> zenoh.Config:
     """The configuration a session starts from, before the settings of this module.
 

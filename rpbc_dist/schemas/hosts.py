@@ -16,33 +16,32 @@ The scenario's ``hosts:`` section maps every process of a run to a host name::
   process dials (NAT, a second interface of the router host).
 * Host names and process names follow the key rules (``[A-Za-z0-9_.-]+``).
 
-Pure data: :meth:`HostPlan.problems` checks a plan against its scenario, and
-``rpbc-dist launch SCENARIO --host NAME`` (:mod:`rpbc_dist.runtime.multihost`) starts the processes
-placed on one host.
+Pure data: :meth:`HostPlan.problems` checks a plan against its scenario's agent ids (this module
+does not know the scenario model: ``schemas/scenario.py`` imports it, not the reverse), and
+``rpbc-dist launch SCENARIO --host NAME`` (:mod:`rpbc_dist.runtime.multihost`) starts the
+processes placed on one host.
 """
 
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, RootModel, field_validator, model_validator
 
-if TYPE_CHECKING:  # pragma: no cover - typing only (scenario.py imports this module)
-    from rpbc_dist.schemas.scenario import Scenario
+from rpbc_dist.schemas import keys
 
-__all__ = ["ROUTER", "NETEM", "HostPlan", "ProcessPlacement", "agent_process", "endpoint_host"]
+__all__ = ["LAUNCHER", "NETEM", "ROUTER", "HostPlan", "ProcessPlacement", "endpoint_host"]
 
-ROUTER = "router"
-NETEM = "netem"
+ROUTER = keys.ROUTER
+NETEM = keys.NETEM
+LAUNCHER = "launcher"
+"""Process name (and certificate common name) of host launchers, ``rpbc-dist stop`` and
+``rpbc-dist netem-set``; a host launcher's liveliness token is ``launcher-<host>``."""
 _NAME_RE = re.compile(r"[A-Za-z0-9_.-]+")
 _PROC_RE = re.compile(r"router|netem|agent-(0|[1-9][0-9]{0,4})")
 _ENDPOINT_RE = re.compile(r"(tcp|tls|udp|quic|ws|unixsock-stream)/[^\s]+")
-
-
-def agent_process(agent_id: int) -> str:
-    """Process name of agent ``agent_id`` (``agent-<id>``), as in keys and logs."""
-    return f"agent-{agent_id}"
 
 
 def endpoint_host(endpoint: str) -> str | None:
@@ -181,26 +180,34 @@ class HostPlan(RootModel[dict[str, ProcessPlacement]]):
                 out.append(h)
         return out
 
-    def problems(self, scenario: Scenario) -> list[str]:
-        """Mismatches between the plan and the scenario (one ``hosts.<name>: ...`` line each)."""
+    def problems(self, agent_ids: Iterable[int], emulate: bool) -> list[str]:
+        """Mismatches between the plan and its scenario (one ``hosts.<name>: ...`` line each).
+
+        Args:
+            agent_ids: the scenario's agent ids, in the scenario's order (``Scenario.ids``).
+            emulate: whether the scenario routes packets through the netem
+                (``network.emulate``), which then must be placed too.
+        """
+        ids = list(agent_ids)
         p: list[str] = []
-        wanted = {agent_process(a.id) for a in scenario.agents}
-        if scenario.network.emulate:
+        wanted = {keys.agent_name(i) for i in ids}
+        if emulate:
             wanted.add(NETEM)
         for name in sorted(wanted - set(self.root), key=_proc_order):
             p.append(f"hosts.{name}: not placed on any host")
         for name in self.root:
             if name == ROUTER:
                 continue
-            if name == NETEM and not scenario.network.emulate:
+            if name == NETEM and not emulate:
                 p.append("hosts.netem: the scenario does not emulate the network "
                          "(network.emulate is false)")
             elif name != NETEM and name not in wanted:
-                p.append(f"hosts.{name}: no such agent in the scenario (ids: {scenario.ids})")
+                p.append(f"hosts.{name}: no such agent in the scenario (ids: {ids})")
         return p
 
 
 def _proc_order(name: str) -> tuple[int, int]:
+    """Sort key: router, netem, then agents by id, then anything else."""
     if name == ROUTER:
         return (0, 0)
     if name == NETEM:

@@ -12,17 +12,48 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
+from pydantic import Field, PrivateAttr, ValidationError
 
+from rpbc_dist.schemas.agents import (
+    AGENT_KINDS,
+    Agent,
+    AgentModel,
+    DiffDriveAgent,
+    LeaderAxis,
+    Placement,
+    PointMassAgent,
+    UrdfArmAgent,
+)
+from rpbc_dist.schemas.base import AXES, Axis, StrictModel
 from rpbc_dist.schemas.hosts import HostPlan
 from rpbc_dist.schemas.network import ChannelModel, ChannelOverride
 
-AXES = ("x", "y", "z")
-Axis = Literal["x", "y", "z"]
+__all__ = [
+    "AGENT_KINDS",
+    "AXES",
+    "Agent",
+    "Axis",
+    "Cmm",
+    "Coupling",
+    "DiffDriveAgent",
+    "EdgeParams",
+    "Formation",
+    "Graph",
+    "LeaderAxis",
+    "Network",
+    "Placement",
+    "PointMassAgent",
+    "Scenario",
+    "ScenarioError",
+    "UrdfArmAgent",
+    "load_scenario",
+    "parse_scenario",
+    "scenario_dir",
+]
 
 
 class ScenarioError(Exception):
@@ -33,114 +64,14 @@ class ScenarioError(Exception):
         super().__init__("\n".join(problems))
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
-
-
-# --------------------------------------------------------------------------- agents
-class LeaderAxis(_Strict):
-    """Leader term on one task axis: τ* = K*(λ z* − r) (DESIGN §1.3, paper eq. 24)."""
-
-    ref: float = Field(description="reference z*_i on this axis [m]")
-    gain: float = Field(1.0, ge=0.0, description="leader gain K*_i [N s/m]")
-
-
-class Placement(_Strict):
-    """Rigid placement of a fixed-base robot's base in the world frame."""
-
-    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-
-class _AgentBase(_Strict):
-    id: int = Field(ge=0, description="agent id (unique, used in keys and channel names)")
-    control_rate_hz: float = Field(gt=0.0, description="local control rate [Hz]")
-    eta: float = Field(1.0, gt=0.0, description="cooperative mass η_i (Theorem 4)")
-    gamma: float = Field(0.05, ge=0.0, description="cooperative damping γ_i (Theorem 2)")
-    coop_axes: list[Axis] | None = Field(
-        None, description="task axes shared with neighbours; default: all the agent's axes"
-    )
-    leader: dict[Axis, LeaderAxis] = Field(
-        default_factory=dict, description="leader axes with reference and gain"
-    )
-
-    @property
-    def axes(self) -> tuple[str, ...]:
-        raise NotImplementedError
-
-    @property
-    def cooperative_axes(self) -> tuple[str, ...]:
-        chosen = self.axes if self.coop_axes is None else tuple(self.coop_axes)
-        return tuple(a for a in AXES if a in chosen)
-
-
-class PointMassAgent(_AgentBase):
-    """An l-dimensional point mass m z̈ = u under the r-passive law (DESIGN §1.5)."""
-
-    kind: Literal["point_mass"] = "point_mass"
-    dim: int = Field(2, ge=1, le=3, description="number of task axes (x, y, z in order)")
-    mass: float = Field(1.0, gt=0.0, description="physical mass m [kg]")
-    z0: list[float] = Field(description="initial position [m]")
-    v0: list[float] | None = Field(None, description="initial velocity [m/s]; default 0")
-
-    @property
-    def axes(self) -> tuple[str, ...]:
-        return AXES[: self.dim]
-
-
-class UrdfArmAgent(_AgentBase):
-    """A fixed-base manipulator; z = end-effector position in the world frame."""
-
-    kind: Literal["urdf_arm"] = "urdf_arm"
-    robot: str = Field(
-        "panda", description="example-robot-data name (panda, ur5, xarm7) or a URDF file path"
-    )
-    ee_frame: str | None = Field(None, description="end-effector frame; default per robot")
-    base: Placement = Field(default_factory=Placement)
-    q0: list[float] | None = Field(None, description="initial joint positions [rad]")
-    kappa: float = Field(0.05, ge=0.0, description="null-space joint damping κ [N m s/rad]")
-    joint_limit_gain: float = Field(
-        1.0, ge=0.0, description="stiffness of the mid-range joint potential [N m/rad]"
-    )
-    torque_limit_scale: float = Field(
-        1.0, gt=0.0, description="fraction of the model's effort limits used for saturation"
-    )
-
-    @property
-    def axes(self) -> tuple[str, ...]:
-        return AXES
-
-
-class DiffDriveAgent(_AgentBase):
-    """A differential-drive robot (Elisa-3 class) linearised at its hand point."""
-
-    kind: Literal["diff_drive"] = "diff_drive"
-    pose0: tuple[float, float, float] = Field(description="initial (x [m], y [m], θ [rad])")
-    hand_offset_m: float = Field(0.02, gt=0.0, description="hand-point offset L [m]")
-    wheel_separation_m: float = Field(0.0408, gt=0.0)
-    wheel_speed_limit: float = Field(0.6, gt=0.0, description="wheel speed limit [m/s]")
-    mass: float = Field(0.039, gt=0.0, description="[kg]")
-    yaw_inertia: float = Field(1.2187e-5, gt=0.0, description="[kg m²]")
-    position_noise_std_m: float = Field(0.0, ge=0.0, description="camera noise σ [m]")
-    noise_seed: int | None = Field(None, description="seed of the camera noise stream")
-
-    @property
-    def axes(self) -> tuple[str, ...]:
-        return ("x", "y")
-
-
-Agent = Annotated[PointMassAgent | UrdfArmAgent | DiffDriveAgent, Field(discriminator="kind")]
-AGENT_KINDS = ("point_mass", "urdf_arm", "diff_drive")
-
-
 # --------------------------------------------------------------------------- graph, formation
-class EdgeParams(_Strict):
+class EdgeParams(StrictModel):
     between: tuple[int, int] = Field(description="the two agent ids of the edge")
     K: float | None = Field(None, ge=0.0, description="edge gain K_ij")
     b: float | None = Field(None, gt=0.0, description="wave impedance b_ij")
 
 
-class Graph(_Strict):
+class Graph(StrictModel):
     topology: Literal["explicit", "ring", "complete"] = "explicit"
     edges: list[tuple[int, int]] = Field(default_factory=list, description="explicit edges")
     K: float = Field(1.5, ge=0.0, description="default edge gain K_ij")
@@ -148,7 +79,7 @@ class Graph(_Strict):
     overrides: list[EdgeParams] = Field(default_factory=list, description="per-edge K and b")
 
 
-class Formation(_Strict):
+class Formation(StrictModel):
     """Desired inter-agent offsets z*_ij = −z*_ji (objective z_j − z_i → z*_ij)."""
 
     kind: Literal["consensus", "circle", "positions", "offsets"] = "consensus"
@@ -163,7 +94,7 @@ class Formation(_Strict):
     )
 
 
-class Coupling(_Strict):
+class Coupling(StrictModel):
     """Edge coupling φ (DESIGN §1.2): quadratic, or the navigation function of Table 1."""
 
     kind: Literal["quadratic", "navigation"] = "quadratic"
@@ -174,7 +105,7 @@ class Coupling(_Strict):
     max_iter: int = Field(60, ge=1, description="solver iteration limit")
 
 
-class Cmm(_Strict):
+class Cmm(StrictModel):
     """Communication Management Module options (DESIGN §1.4)."""
 
     reconstruction: Literal["zero", "hold", "wvm"] = "wvm"
@@ -185,7 +116,7 @@ class Cmm(_Strict):
     )
 
 
-class Network(_Strict):
+class Network(StrictModel):
     rate_hz: float = Field(100.0, gt=0.0, description="network rate f_N [Hz]")
     emulate: bool = Field(True, description="route packets through the netem router")
     default: ChannelModel = Field(default_factory=ChannelModel)
@@ -194,7 +125,7 @@ class Network(_Strict):
     )
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     name: str = "scenario"
     seed: int = 0
     duration_s: float = Field(20.0, gt=0.0)
@@ -216,7 +147,7 @@ class Scenario(_Strict):
     _source: Path | None = PrivateAttr(None)
 
     # ------------------------------------------------------------------ derived quantities
-    def agent(self, agent_id: int) -> PointMassAgent | UrdfArmAgent | DiffDriveAgent:
+    def agent(self, agent_id: int) -> AgentModel:
         for a in self.agents:
             if a.id == agent_id:
                 return a
@@ -308,57 +239,81 @@ class Scenario(_Strict):
 
 # --------------------------------------------------------------------------- semantic checks
 def _semantic_problems(s: Scenario) -> list[str]:
+    """What pydantic cannot check: cross-references between sections, in a fixed order."""
+    p = _agents_problems(s)
+    id_problems = _graph_id_problems(s)
+    p += id_problems
+    if id_problems or len(set(s.ids)) != len(s.agents):
+        return p  # the checks below assume valid, unique ids
+    return [*p, *_graph_problems(s), *_formation_problems(s), *_network_problems(s)]
+
+
+def _agents_problems(s: Scenario) -> list[str]:
+    """``agents``: unique ids, control rates, axes, initial states."""
     p: list[str] = []
-    ids = s.ids
     seen: dict[int, int] = {}
     for n, a in enumerate(s.agents):
         if a.id in seen:
             p.append(f"agents[{n}].id: duplicate agent id {a.id} (also agents[{seen[a.id]}])")
         seen.setdefault(a.id, n)
-        ratio = a.control_rate_hz / s.network.rate_hz
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
-            p.append(
-                f"agents[{n}].control_rate_hz: {a.control_rate_hz:g} Hz is not an integer "
-                f"multiple of network.rate_hz {s.network.rate_hz:g} Hz"
-            )
-        if a.coop_axes is not None:
-            for ax in a.coop_axes:
-                if ax not in a.axes:
-                    p.append(
-                        f"agents[{n}].coop_axes: agent kind {a.kind} has no axis '{ax}' "
-                        f"(its axes: {', '.join(a.axes)})"
-                    )
-        for ax in a.leader:
+        p += _agent_problems(n, a, s.network.rate_hz)
+    return p
+
+
+def _agent_problems(n: int, a: AgentModel, network_rate_hz: float) -> list[str]:
+    """Problems of agent ``agents[n]`` on its own."""
+    p: list[str] = []
+    ratio = a.control_rate_hz / network_rate_hz
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
+        p.append(
+            f"agents[{n}].control_rate_hz: {a.control_rate_hz:g} Hz is not an integer "
+            f"multiple of network.rate_hz {network_rate_hz:g} Hz"
+        )
+    if a.coop_axes is not None:
+        for ax in a.coop_axes:
             if ax not in a.axes:
                 p.append(
-                    f"agents[{n}].leader.{ax}: agent kind {a.kind} has no axis '{ax}' "
+                    f"agents[{n}].coop_axes: agent kind {a.kind} has no axis '{ax}' "
                     f"(its axes: {', '.join(a.axes)})"
                 )
-        if isinstance(a, PointMassAgent):
-            if len(a.z0) != a.dim:
-                p.append(f"agents[{n}].z0: expected {a.dim} values (dim), got {len(a.z0)}")
-            if a.v0 is not None and len(a.v0) != a.dim:
-                p.append(f"agents[{n}].v0: expected {a.dim} values (dim), got {len(a.v0)}")
-    # edges
-    g = s.graph
-    n_before_ids = len(p)
+    for ax in a.leader:
+        if ax not in a.axes:
+            p.append(
+                f"agents[{n}].leader.{ax}: agent kind {a.kind} has no axis '{ax}' "
+                f"(its axes: {', '.join(a.axes)})"
+            )
+    if isinstance(a, PointMassAgent):
+        if len(a.z0) != a.dim:
+            p.append(f"agents[{n}].z0: expected {a.dim} values (dim), got {len(a.z0)}")
+        if a.v0 is not None and len(a.v0) != a.dim:
+            p.append(f"agents[{n}].v0: expected {a.dim} values (dim), got {len(a.v0)}")
+    return p
+
+
+def _graph_id_problems(s: Scenario) -> list[str]:
+    """``graph``: explicit edges and overrides name existing agents; no self-loops."""
+    p: list[str] = []
+    g, ids = s.graph, set(s.ids)
     if g.topology == "explicit":
-        if not g.edges and len(ids) > 1:
+        if not g.edges and len(s.ids) > 1:
             p.append("graph.edges: explicit topology needs at least one edge")
         for n, (a, b) in enumerate(g.edges):
             for k, v in enumerate((a, b)):
-                if v not in seen:
+                if v not in ids:
                     p.append(f"graph.edges[{n}][{k}]: unknown agent id {v}")
             if a == b:
                 p.append(f"graph.edges[{n}]: self-loop on agent {a}")
     for n, o in enumerate(g.overrides):
         for k, v in enumerate(o.between):
-            if v not in seen:
+            if v not in ids:
                 p.append(f"graph.overrides[{n}].between[{k}]: unknown agent id {v}")
-    if len(p) > n_before_ids or len(seen) != len(s.agents):
-        return p  # the graph checks below assume valid, unique ids
-    edges = s.edges()
-    # connectivity
+    return p
+
+
+def _graph_problems(s: Scenario) -> list[str]:
+    """``graph`` (valid ids): connected, and every edge joins agents sharing an axis."""
+    p: list[str] = []
+    ids, edges = s.ids, s.edges()
     if len(ids) > 1:
         reach = {ids[0]}
         frontier = [ids[0]]
@@ -378,48 +333,26 @@ def _semantic_problems(s: Scenario) -> list[str]:
     for a, b in edges:
         if not s.edge_axes(a, b):
             where = "graph"
-            if g.topology == "explicit":
-                n = next(k for k, e in enumerate(g.edges) if set(e) == {a, b})
+            if s.graph.topology == "explicit":
+                n = next(k for k, e in enumerate(s.graph.edges) if set(e) == {a, b})
                 where = f"graph.edges[{n}]"
             p.append(
                 f"{where}: edge {a}-{b} joins agents that share no cooperative axis "
                 f"({list(s.agent(a).cooperative_axes)} vs {list(s.agent(b).cooperative_axes)})"
             )
-    # formation
-    f = s.formation
-    if f.kind == "offsets":
-        for key, v in f.offsets.items():
-            try:
-                i, j = (int(x) for x in key.split("-"))
-            except ValueError:
-                p.append(f"formation.offsets.{key}: key must be 'i-j' with agent ids")
-                continue
-            if i not in seen or j not in seen:
-                p.append(f"formation.offsets.{key}: unknown agent id")
-                continue
-            if (min(i, j), max(i, j)) not in edges:
-                p.append(f"formation.offsets.{key}: {i}-{j} is not an edge of the graph")
-                continue
-            dim = len(s.edge_axes(i, j))
-            if len(v) != dim:
-                p.append(
-                    f"formation.offsets.{key}: expected {dim} values for axes "
-                    f"{list(s.edge_axes(i, j))}, got {len(v)}"
-                )
-                continue
-            rev = f.offsets.get(f"{j}-{i}")
-            if rev is not None and len(rev) == len(v):
-                if any(abs(x + y) > 1e-12 for x, y in zip(v, rev)):
-                    p.append(
-                        f"formation.offsets.{key}: z*_{i}{j} = {v} is not −z*_{j}{i} = "
-                        f"{[-x for x in rev]}"
-                    )
+    return p
+
+
+def _formation_problems(s: Scenario) -> list[str]:
+    """``formation``: offsets on edges, a position per agent, circle axes."""
+    f, ids = s.formation, s.ids
+    p = _offsets_problems(s) if f.kind == "offsets" else []
     if f.kind == "positions":
         for aid in ids:
             if aid not in f.positions:
                 p.append(f"formation.positions: no target position for agent {aid}")
         for aid in f.positions:
-            if aid not in seen:
+            if aid not in ids:
                 p.append(f"formation.positions.{aid}: unknown agent id")
     if f.kind == "circle" and not 1 <= len(f.axes) <= 2:
         p.append("formation.axes: a circle needs one or two axes")
@@ -431,7 +364,45 @@ def _semantic_problems(s: Scenario) -> list[str]:
                     f"formation.axes: agent {a.id} (agents[{n}]) has no cooperative axis "
                     f"{', '.join(missing)} (its cooperative axes: {list(a.cooperative_axes)})"
                 )
-    # network
+    return p
+
+
+def _offsets_problems(s: Scenario) -> list[str]:
+    """``formation.offsets``: keys are edges, lengths match the edge axes, z*_ij = −z*_ji."""
+    p: list[str] = []
+    offsets, ids, edges = s.formation.offsets, s.ids, s.edges()
+    for key, v in offsets.items():
+        try:
+            i, j = (int(x) for x in key.split("-"))
+        except ValueError:
+            p.append(f"formation.offsets.{key}: key must be 'i-j' with agent ids")
+            continue
+        if i not in ids or j not in ids:
+            p.append(f"formation.offsets.{key}: unknown agent id")
+            continue
+        if (min(i, j), max(i, j)) not in edges:
+            p.append(f"formation.offsets.{key}: {i}-{j} is not an edge of the graph")
+            continue
+        dim = len(s.edge_axes(i, j))
+        if len(v) != dim:
+            p.append(
+                f"formation.offsets.{key}: expected {dim} values for axes "
+                f"{list(s.edge_axes(i, j))}, got {len(v)}"
+            )
+            continue
+        rev = offsets.get(f"{j}-{i}")
+        if rev is not None and len(rev) == len(v):
+            if any(abs(x + y) > 1e-12 for x, y in zip(v, rev)):
+                p.append(
+                    f"formation.offsets.{key}: z*_{i}{j} = {v} is not −z*_{j}{i} = "
+                    f"{[-x for x in rev]}"
+                )
+    return p
+
+
+def _network_problems(s: Scenario) -> list[str]:
+    """``network.channels``: every override names a directed channel of the graph."""
+    p: list[str] = []
     for key in s.network.channels:
         try:
             i, j = (int(x) for x in key.split("-"))

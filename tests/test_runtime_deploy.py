@@ -1,29 +1,20 @@
-"""``deploy acl`` / ``deploy certs``, the deploy/zenoh configurations, and what Zenoh 1.10 really
-enforces with them (real router and client sessions over mutual TLS on 127.0.0.1)."""
+"""The generated access control (rpbc_dist.runtime.deploy), the deploy/zenoh configurations,
+and what Zenoh 1.10 really enforces with them (real router and client sessions over mutual TLS
+on 127.0.0.1, certificates from rpbc_dist.runtime.certs)."""
 
 from __future__ import annotations
 
 import json
-import stat
 import threading
 import time
 from pathlib import Path
 
 import pytest
 import zenoh
-from cryptography import x509
-from cryptography.x509.oid import NameOID
 
-from rpbc_dist.runtime.deploy import (
-    acl_config,
-    dump_json5,
-    main,
-    make_certs,
-    process_names,
-)
+from rpbc_dist.runtime.certs import make_certs
+from rpbc_dist.runtime.deploy import acl_config
 from rpbc_dist.runtime.session import (
-    ZENOH_CONFIG_ENV,
-    base_config,
     client_config,
     close_session,
     free_tcp_port,
@@ -108,68 +99,7 @@ def test_deploy_zenoh_files_are_valid_zenoh_configurations(name: str) -> None:
         assert json.loads(c.get_json("transport/link/tls/enable_mtls")) is True
 
 
-def test_base_config_hook(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    f = tmp_path / "z.json5"
-    f.write_text("// comment\n{ transport: { link: { tls: { root_ca_certificate: '/x/ca.pem' "
-                 "} } } }")
-    c = client_config("tcp/127.0.0.1:1", config_file=f)
-    assert json.loads(c.get_json("transport/link/tls/root_ca_certificate")) == "/x/ca.pem"
-    assert json.loads(c.get_json("mode")) == "client"  # our settings win over the file's
-    monkeypatch.setenv(ZENOH_CONFIG_ENV, str(f))
-    r = router_config("tcp/127.0.0.1:0")
-    assert json.loads(r.get_json("transport/link/tls/root_ca_certificate")) == "/x/ca.pem"
-    monkeypatch.setenv(ZENOH_CONFIG_ENV, "")
-    assert json.loads(base_config().get_json("transport/link/tls/root_ca_certificate")) is None
-    bad = tmp_path / "bad.json5"
-    bad.write_text("{ transport: { bogus: 1 } }")
-    with pytest.raises(ValueError, match="bad.json5"):
-        client_config("tcp/127.0.0.1:1", config_file=bad)
-    with pytest.raises(ValueError, match="missing.json5"):
-        base_config(tmp_path / "missing.json5")
-
-
 # --------------------------------------------------------------------------- certificates
-def test_make_certs_files_chain_names_and_reuse(tmp_path: Path) -> None:
-    s = load_scenario(PAPER_HOSTS)
-    d = tmp_path / "certs"
-    res = make_certs(s, d, sans=["hub.local"], days=2)
-    assert not res.ca_reused
-    names = ["router", *process_names(s)]
-    assert res.issued == names
-    ca = x509.load_pem_x509_certificate((d / "ca.pem").read_bytes())
-    for n in names:
-        cert = x509.load_pem_x509_certificate((d / f"{n}.pem").read_bytes())
-        cert.verify_directly_issued_by(ca)
-        assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == n
-        assert stat.S_IMODE((d / f"{n}.key").stat().st_mode) == 0o600
-    assert stat.S_IMODE((d / "ca.key").stat().st_mode) == 0o600
-    router = x509.load_pem_x509_certificate((d / "router.pem").read_bytes())
-    san = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
-    assert "hub.local" in san.get_values_for_type(x509.DNSName)
-    assert {str(a) for a in san.get_values_for_type(x509.IPAddress)} >= {"10.77.0.1",
-                                                                          "127.0.0.1"}
-    for cfg in res.configs:
-        zenoh.Config.from_file(str(d / cfg))
-    again = make_certs(s, d)
-    assert again.ca_reused and again.issued == [] and again.kept == names
-    forced = make_certs(s, d, force=True)
-    assert forced.ca_reused and forced.issued == names
-    (x509.load_pem_x509_certificate((d / "agent-1.pem").read_bytes())
-     .verify_directly_issued_by(ca))
-
-
-def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["acl", str(PAPER_HOSTS)]) == 0
-    text = capsys.readouterr().out
-    assert text.startswith("//")
-    assert json.loads(text[text.index("{"):])["access_control"]["default_permission"] == "deny"
-    assert main(["acl", str(PAPER_HOSTS), "--run", "x y"]) == 2
-    assert main(["certs", str(PAPER_HOSTS), str(tmp_path / "c")]) == 0
-    assert (tmp_path / "c" / "router.json5").exists()
-    assert main(["acl", str(tmp_path / "missing.yaml")]) == 2
-    assert "// a\n{" in dump_json5({}, "a")
-
-
 # --------------------------------------------------------------------------- enforcement
 class _Box:
     def __init__(self) -> None:

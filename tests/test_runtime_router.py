@@ -21,12 +21,10 @@ from mcap.reader import make_reader
 
 from rpbc_dist.runtime.router import PRESENCE_TOPIC
 from rpbc_dist.runtime.session import (
-    SessionOpenError,
     client_config,
     close_session,
     free_tcp_port,
     open_session,
-    router_config,
     tcp_endpoint,
 )
 from rpbc_dist.schemas import keys
@@ -37,8 +35,8 @@ pytestmark = pytest.mark.timeout(90)
 
 @contextmanager
 def router_proc(*args: str, log_dir: Path | None = None) -> Iterator[tuple[subprocess.Popen, str]]:
-    """Start ``python -m rpbc_dist.runtime.router ARGS``; yield (process, announced endpoint)."""
-    cmd = [sys.executable, "-m", "rpbc_dist.runtime.router", *args]
+    """Start ``python -m rpbc_dist.cli router ARGS``; yield (process, announced endpoint)."""
+    cmd = [sys.executable, "-m", "rpbc_dist.cli", "router", *args]
     if log_dir is not None:
         cmd += ["-o", str(log_dir)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -166,14 +164,6 @@ def test_default_listen_picks_a_free_port_and_sigint() -> None:
         assert proc.wait(15) == 0
 
 
-def test_open_session_fails_clearly_after_deadline() -> None:
-    endpoint = tcp_endpoint(free_tcp_port())
-    t0 = time.monotonic()
-    with pytest.raises(SessionOpenError, match="router"):
-        open_session(client_config(endpoint), deadline_s=0.5)
-    assert time.monotonic() - t0 < 10
-
-
 def test_open_session_waits_for_a_late_router() -> None:
     endpoint = tcp_endpoint(free_tcp_port())
     holder: dict[str, subprocess.Popen] = {}
@@ -181,7 +171,7 @@ def test_open_session_waits_for_a_late_router() -> None:
     def start_late() -> None:
         time.sleep(1.0)
         holder["p"] = subprocess.Popen(
-            [sys.executable, "-m", "rpbc_dist.runtime.router", "--listen", endpoint],
+            [sys.executable, "-m", "rpbc_dist.cli", "router", "--listen", endpoint],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
@@ -196,23 +186,6 @@ def test_open_session_waits_for_a_late_router() -> None:
         p = holder["p"]
         p.terminate()
         assert p.wait(15) == 0
-
-
-def test_config_keys_exist_in_this_zenoh() -> None:
-    c = client_config("tcp/127.0.0.1:7447")
-    assert json.loads(c.get_json("mode")) == "client"
-    assert json.loads(c.get_json("transport/link/tx/lease")) == 1000
-    assert json.loads(c.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
-    r = router_config("tcp/127.0.0.1:0", lease_ms=500)
-    assert json.loads(r.get_json("mode")) == "router"
-    assert json.loads(r.get_json("transport/link/tx/lease")) == 500
-    assert json.loads(r.get_json("adminspace/enabled")) is True
-    c2 = client_config("tcp/127.0.0.1:1", {"transport/link/tx/keep_alive": 4})
-    assert json.loads(c2.get_json("transport/link/tx/keep_alive")) == 4
-    with pytest.raises(ValueError, match="invalid Zenoh config"):
-        client_config("tcp/127.0.0.1:1", {"transport/link/tx/no_such_key": 1})
-    assert tcp_endpoint(1234) == "tcp/127.0.0.1:1234"
-    assert tcp_endpoint(1, "::1") == "tcp/[::1]:1"
 
 
 _FROZEN_CHILD = textwrap.dedent(

@@ -1,0 +1,51 @@
+"""``rpbc-dist sweep SCENARIO``: the robustness study over delay bounds and loss (paper Fig. 6)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from rpbc_dist.cli.common import (
+    EXIT_INVALID,
+    EXIT_OK,
+    default_run_dir,
+    load_scenario_or_exit,
+    print_error,
+)
+from rpbc_dist.runner.sweep import parse_grid, run_sweep
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run the sweep (CSV + PNG in the output folder); exit 2 on a malformed grid."""
+    s = load_scenario_or_exit(args.scenario)
+    out = Path(args.output) if args.output else default_run_dir(s, "sweep")
+    try:
+        delays = parse_grid(args.delays) if args.delays else []
+        losses = parse_grid(args.losses) if args.losses else []
+    except ValueError as err:
+        print_error("sweep", err)
+        return EXIT_INVALID
+    run_sweep(
+        s, out, delays=delays, losses=losses, duration_s=args.duration, jobs=args.jobs,
+        base_delay=(args.loss_delay_min, args.loss_delay_max),
+    )
+    return EXIT_OK
+
+
+def add_commands(subparsers: Any) -> None:
+    """Register ``sweep``."""
+    sw = subparsers.add_parser("sweep", help="robustness study over delay bounds and loss (Fig. 6)")
+    sw.add_argument("scenario")
+    sw.add_argument(
+        "--delays",
+        help="delay lower bounds [s] as START:STOP:STEP or a,b,c; each run uses "
+        "[d, d + 0.2] s random-walk delays without loss",
+    )
+    sw.add_argument("--losses", help="loss probabilities as START:STOP:STEP or a,b,c")
+    sw.add_argument("--loss-delay-min", type=float, default=0.2)
+    sw.add_argument("--loss-delay-max", type=float, default=0.4)
+    sw.add_argument("--duration", type=float, help="override duration_s [s]")
+    sw.add_argument("-j", "--jobs", type=int, default=None, help="worker processes")
+    sw.add_argument("-o", "--output")
+    sw.set_defaults(func=cmd_sweep)

@@ -305,9 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tracemalloc", action="store_true",
                     help="also measure the Python-heap peak of the analysis (slower)")
     ap.add_argument("--what-if", action="store_true",
-                    help="also time summary_from_logs with the faster readers of "
-                    "rpbc_dist.logs.tools patched in (iter_json, file_metadata) and the "
-                    "cyclic GC off while reading")
+                    help="also time summary_from_logs with the cyclic GC off while reading")
     ap.add_argument("--real", action="store_true",
                     help="make the folder with a real rpbc-dist run (takes --duration seconds)")
     a = ap.parse_args(argv)
@@ -347,37 +345,28 @@ def main(argv: list[str] | None = None) -> int:
                                run_dir, figdir)
 
     if a.what_if:
-        from rpbc_dist.analysis import logsummary
-        from rpbc_dist.logs import tools
-
-        saved = (logsummary.read_records, logsummary.read_metadata)
-        logsummary.read_records = tools.iter_json
-        logsummary.read_metadata = tools.file_metadata
         try:
-            print("what if logsummary used the tools' readers:")
-            _timed("summary_from_logs (iter_json, file_metadata)",
-                   logsummary.summary_from_logs, run_dir)
             gc.disable()
-            _timed("  ... and gc disabled while reading", logsummary.summary_from_logs,
-                   run_dir)
+            _timed("summary_from_logs, gc disabled while reading", summary_from_logs, run_dir)
         finally:
             gc.enable()
-            logsummary.read_records, logsummary.read_metadata = saved
 
     if a.tools:
-        from rpbc_dist.logs import tools
+        from rpbc_dist.logs.merge import merge_files
+        from rpbc_dist.logs.recover import recover_file
+        from rpbc_dist.logs.survey import survey
 
         print("tools:")
-        _timed("info (survey of every file)", lambda: [tools.survey(f) for f in files])
+        _timed("info (survey of every file)", lambda: [survey(f) for f in files])
         torn = run_dir.parent / "torn-agent-0.mcap"
         src = run_dir / "agent-0.mcap"
         with open(src, "rb") as fi, open(torn, "wb") as fo:
             fo.write(fi.read(int(src.stat().st_size * 0.7)))
-        rep, _, _ = _timed("recover (torn 70 % of agent-0.mcap)", tools.recover_file, torn,
+        rep, _, _ = _timed("recover (torn 70 % of agent-0.mcap)", recover_file, torn,
                            run_dir.parent / "recovered.mcap")
         print(f"    kept {rep.messages} messages, {rep.scan.bytes_after_last_chunk} bytes lost")
         merged = run_dir.parent / "all.mcap"
-        rep, _, _ = _timed("merge (whole folder, --clock log)", tools.merge_files, [run_dir],
+        rep, _, _ = _timed("merge (whole folder, --clock log)", merge_files, [run_dir],
                            merged)
         print(f"    {rep.messages_out} messages, {merged.stat().st_size / 2**20:.0f} MB")
         for p in (torn, run_dir.parent / "recovered.mcap", merged):

@@ -35,7 +35,7 @@ from typing import Any
 
 import zenoh
 
-from rpbc_dist.logs.writer import read_metadata, read_records
+from rpbc_dist.logs.scan import read_metadata, read_records
 from rpbc_dist.runtime.netem import query_status
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys

@@ -208,7 +208,7 @@ def test_a_process_failing_before_the_start_stops_the_whole_run(tmp_path: Path) 
 
 
 def test_stop_command_ends_every_host(tmp_path: Path) -> None:
-    from rpbc_dist.logs.writer import read_records
+    from rpbc_dist.logs.scan import read_records
     from rpbc_dist.runtime.multihost import stop_run
 
     port = free_tcp_port()

@@ -24,7 +24,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from rpbc_dist.logs.writer import b64_field
+from rpbc_dist.logs.encoding import b64_field
 from rpbc_dist.runtime.netem import build_override, query_status
 from rpbc_dist.runtime.session import client_config, close_session, free_tcp_port, open_session
 from rpbc_dist.schemas import keys

@@ -29,7 +29,8 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 
-from rpbc_dist.logs.writer import b64_field, read_records
+from rpbc_dist.logs.encoding import b64_field
+from rpbc_dist.logs.scan import read_records
 
 ROOT = Path(__file__).resolve().parents[1]
 IP = shutil.which("ip")

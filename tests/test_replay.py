@@ -66,7 +66,7 @@ def test_replay_until_and_output(sim_run, tmp_path: Path) -> None:
     r = replay(out, 0, until_s=2.0, out_mcap=tmp_path / "replay.mcap")
     assert r.max_abs_diff == 0.0
     assert r.t_end <= 2.0 + 0.01 and r.ticks < 200 * 2.1
-    from rpbc_dist.logs.writer import read_records
+    from rpbc_dist.logs.scan import read_records
 
     assert sum(1 for _ in read_records(tmp_path / "replay.mcap")) == r.ticks
 

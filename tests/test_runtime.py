@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from rpbc_dist.logs.writer import read_records
+from rpbc_dist.logs.scan import read_records
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import WavePacket, encode, run_tag

@@ -37,13 +37,15 @@ import json
 import math
 import os
 import re
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from rpbc_dist.logs.tools import McapScan, Msg, file_metadata, iter_json
+from rpbc_dist.analysis.logsummary import summary_from_logs
+from rpbc_dist.logs.scan import McapScan, Msg, read_metadata, read_records
 from rpbc_dist.schemas.scenario import Scenario, parse_scenario
 
 __all__ = ["FIGURES", "write_figures"]
@@ -92,7 +94,7 @@ def agent_label(scenario: Scenario, agent_id: int) -> str:
 
 def _read_agent(path: Path, scenario: Scenario, agent_id: int) -> _AgentSeries:
     s = _AgentSeries(agent_id, agent_label(scenario, agent_id), scenario.agent(agent_id).axes)
-    for topic, _lt, _pt, _seq, obj in iter_json(path, {"/agent/tick", "/events"}):
+    for topic, _lt, _pt, _seq, obj in read_records(path, {"/agent/tick", "/events"}):
         if topic == "/agent/tick":
             try:
                 k = int(obj["period"])
@@ -138,7 +140,7 @@ def _netem_fields(data: bytes, out: bool) -> tuple[str, float, float | None] | N
 def _read_netem(path: Path) -> _NetemSeries:
     n = _NetemSeries()
     try:
-        n.t0_monotonic_ns = int(file_metadata(path).get("netem", {})["t0_monotonic_ns"])
+        n.t0_monotonic_ns = int(read_metadata(path).get("netem", {})["t0_monotonic_ns"])
     except (KeyError, ValueError, OSError):
         pass
     scan = McapScan(path, {"/netem/out", "/netem/drop"})
@@ -170,7 +172,7 @@ def _scenario(run_dir: Path) -> Scenario:
     only the files' metadata records, not their chunks)."""
     for f in sorted(run_dir.glob("*.mcap")):
         try:
-            meta = file_metadata(f)
+            meta = read_metadata(f)
         except Exception:
             continue
         if "json" in meta.get("scenario", {}):
@@ -228,8 +230,6 @@ def _arrow(key: str) -> str:
 
 
 def _no_data(ax: Any, text: str) -> None:
-    import textwrap
-
     ax.text(0.5, 0.5, textwrap.fill(text, 70), ha="center", va="center",
             transform=ax.transAxes, fontsize=10, color="0.3")
     ax.set_xticks([])
@@ -466,8 +466,6 @@ def write_figures(
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
-
-    from rpbc_dist.analysis.logsummary import summary_from_logs
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     sc = scenario or _scenario(run_dir)

@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.logs.tools import file_metadata as read_metadata
-from rpbc_dist.logs.tools import iter_json as read_records
+from rpbc_dist.logs.scan import read_metadata, read_records
 from rpbc_dist.runner.summary import ChannelStats, build_summary
 from rpbc_dist.schemas.scenario import Scenario, parse_scenario
 

@@ -20,11 +20,11 @@ import numpy as np
 
 from rpbc_dist.agent_proc.core import AgentCore, receive_packet
 from rpbc_dist.analysis.logsummary import scenario_from_run
+from rpbc_dist.logs.agent_layout import STATE_FIELDS as FIELDS
 from rpbc_dist.logs.agent_layout import decode_state_block
-from rpbc_dist.logs.writer import McapLog, read_records
+from rpbc_dist.logs.scan import read_records
+from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.schemas.packet import decode
-
-FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
 
 
 @dataclass

@@ -145,7 +145,7 @@ def add_commands(sub) -> None:
     rp.add_argument("--out", help="write the replayed trajectory to this MCAP file")
     rp.set_defaults(func=_replay)
 
-    for mod in ("rpbc_dist.logs.tools", "rpbc_dist.runtime.multihost", "rpbc_dist.runtime.deploy"):
+    for mod in ("rpbc_dist.cli.mcap", "rpbc_dist.runtime.multihost", "rpbc_dist.runtime.deploy"):
         try:
             module = __import__(mod, fromlist=["add_commands"])
         except ImportError:

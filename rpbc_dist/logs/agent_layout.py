@@ -28,16 +28,19 @@ of ``/net/rx`` with their ``drained_period`` in file order, ``t_consume_ns`` of 
 
 from __future__ import annotations
 
+import base64
 import math
 import os
 from typing import Any
 
 import numpy as np
 
-from rpbc_dist.logs.foxglove import FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.schemas.packet import WavePacket
+from rpbc_dist.schemas.scenario import Scenario
+from rpbc_dist.schemas.topics import AGENT_POSE, AGENT_STATE, FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME
 
+#: the fields of an ``/agent/state`` row, in column order (the one list: replay uses it too)
 STATE_FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
 
 
@@ -53,9 +56,8 @@ def state_layout(ps, rec: Any) -> dict[str, list[int]]:
 
 
 def decode_state_block(obj: dict) -> tuple[int, np.ndarray, dict[str, list[int]]]:
-    """(first tick, rows, layout) of an ``/agent/state`` record."""
-    import base64
-
+    """(first tick, rows, layout) of an ``/agent/state`` record: rows are float64, one per
+    control tick, columns as in ``layout`` (:func:`state_layout`)."""
     layout = obj["layout"]
     width = max(v[1] for v in layout.values())
     rows = np.frombuffer(base64.b64decode(obj["data"]), dtype="<f8").reshape(-1, width)
@@ -70,7 +72,7 @@ class AgentLogger:
         self.core = core
         self.states = states
         self._pos_idx = [core.axes.index(a) if a in core.axes else None for a in "xyz"]
-        log.register("/agent/pose", FOXGLOVE_POSE_SCHEMA, name=POSE_SCHEMA_NAME)
+        log.register(AGENT_POSE, FOXGLOVE_POSE_SCHEMA, name=POSE_SCHEMA_NAME)
         self._heading = core.cfg.kind == "diff_drive"
         self.layout: dict[str, list[int]] | None = None  # from the first tick
         self._rows = np.empty((0, 0))
@@ -145,7 +147,7 @@ class AgentLogger:
         """Write the buffered ticks (called when the period's block is full, and at the end)."""
         if self._m == 0:
             return
-        self.log.log_bytes("/agent/state", self._rows[: self._m].tobytes(), self._t0_ns,
+        self.log.log_bytes(AGENT_STATE, self._rows[: self._m].tobytes(), self._t0_ns,
                            sequence=self._tick0, fields={
                                "tick0": self._tick0, "count": self._m,
                                "t0": self._tick0 * self.core.dt, "layout": self.layout,
@@ -154,6 +156,8 @@ class AgentLogger:
 
 
 def scenario_metadata(scenario: Scenario, run: str, proc: str, extra: dict | None = None) -> dict:
+    """The metadata records of a process's MCAP file: ``scenario`` (name, seed, the scenario as
+    JSON) and ``run`` (run id, process name, pid, plus ``extra``)."""
     return {
         "scenario": {
             "name": scenario.name,

@@ -1,27 +1,15 @@
-"""Foxglove compatibility: schema / message checks and the ``foxglove.PoseInFrame`` helper.
+"""Foxglove readiness of our logs: message and whole-file checks, and ``foxglove.PoseInFrame``.
 
-Rules checked (Foxglove's open-source JSON-schema parser, ``parseJsonSchema`` of
-``@foxglove/mcap-support``, and DESIGN §3):
+Messages must be UTF-8 JSON objects without ``NaN`` / ``Infinity`` literals
+(:func:`check_json_message`); channels must use message encoding ``json`` with schema encoding
+``jsonschema`` and schemas that pass :func:`rpbc_dist.logs.jsonschema.schema_problems`
+(:func:`check_foxglove_file` checks all of it on a file, torn ones too).
 
-* the root is ``{"type": "object", "properties": {...}}``;
-* every property has exactly one ``type``, a string among ``boolean``, ``string``, ``number``,
-  ``integer``, ``object``, ``array`` (a type list such as ``["number", "null"]``, ``"null"`` or a
-  missing type is rejected);
-* no ``$ref`` / ``$defs`` / ``definitions`` / ``anyOf`` / ``allOf`` / ``prefixItems``;
-  ``oneOf`` only as an enum of numeric ``const`` alternatives (each with a ``title``:
-  Foxglove names the constants after it);
-* an object has ``properties``; an array has a single ``items`` schema whose type is not
-  ``array`` (no nested arrays) and not a base64 string;
-* a string's ``contentEncoding`` is absent or ``base64``;
-* no NaN / Infinity anywhere (JSON cannot carry them).
+Poses for Foxglove's 3D panel: register :data:`~rpbc_dist.schemas.topics.FOXGLOVE_POSE_SCHEMA`
+under the well-known schema name ``foxglove.PoseInFrame`` (:func:`register_pose`) and log
+:func:`pose_record` dicts::
 
-Messages must be UTF-8 JSON objects without ``NaN`` / ``Infinity`` literals; channels must use
-message encoding ``json`` with schema encoding ``jsonschema``.
-
-Poses for Foxglove's 3D panel: register ``FOXGLOVE_POSE_SCHEMA`` under the well-known schema name
-``foxglove.PoseInFrame`` and log :func:`pose_record` dicts::
-
-    log.register("/agent/pose", FOXGLOVE_POSE_SCHEMA, name=POSE_SCHEMA_NAME)
+    register_pose(log, "/agent/pose")
     log.log("/agent/pose", pose_record("world", z_xyz, quat_from_yaw(theta), t_ns), t_ns)
 """
 
@@ -29,160 +17,27 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist.logs.writer import SchemaError, check_flat
+from mcap.records import Channel, Schema
+
+from rpbc_dist.logs.jsonschema import schema_problems
+from rpbc_dist.logs.scan import McapScan, Msg
+from rpbc_dist.schemas.topics import FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME, POSE_TOPIC
 
 __all__ = [
-    "FOXGLOVE_POSE_SCHEMA",
-    "POSE_SCHEMA_NAME",
-    "POSE_TOPIC",
     "check_foxglove_file",
-    "check_foxglove_schema",
     "check_json_message",
     "pose_record",
     "quat_from_yaw",
     "register_pose",
 ]
 
-POSE_SCHEMA_NAME = "foxglove.PoseInFrame"
-POSE_TOPIC = "/agent/pose"
-TYPES = ("boolean", "string", "number", "integer", "object", "array")
-FORBIDDEN = ("$ref", "$defs", "definitions", "anyOf", "allOf", "prefixItems")
-
-
-def _vec(title: str, desc: str, names: Sequence[str]) -> dict[str, Any]:
-    return {
-        "title": title,
-        "description": desc,
-        "type": "object",
-        "properties": {n: {"type": "number", "description": f"{n} value"} for n in names},
-        "required": list(names),
-    }
-
-
-#: JSON schema of Foxglove's well-known ``foxglove.PoseInFrame`` message (the core fields of
-#: ``schemas/jsonschema/PoseInFrame.json`` in foxglove/schemas).
-FOXGLOVE_POSE_SCHEMA: dict[str, Any] = {
-    "title": POSE_SCHEMA_NAME,
-    "description": "A timestamped pose for an object or reference frame in 3D space",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-            },
-            "description": "Timestamp of pose",
-        },
-        "frame_id": {
-            "type": "string",
-            "description": "Frame of reference for pose position and orientation",
-        },
-        "pose": {
-            "title": "foxglove.Pose",
-            "description": "Pose in 3D space",
-            "type": "object",
-            "properties": {
-                "position": _vec("foxglove.Vector3", "Point denoting position in 3D space",
-                                 ("x", "y", "z")),
-                "orientation": _vec("foxglove.Quaternion",
-                                    "Quaternion denoting orientation in 3D space",
-                                    ("x", "y", "z", "w")),
-            },
-            "required": ["position", "orientation"],
-        },
-    },
-    "required": ["timestamp", "frame_id", "pose"],
-}
-
-
-# --------------------------------------------------------------------------------------------
-# schema checks
-
-
-def check_foxglove_schema(schema: Any) -> list[str]:
-    """Problems that would make Foxglove reject (or mis-read) this JSON schema; ``[]`` if none.
-
-    A superset of :func:`rpbc_dist.logs.writer.check_flat`, reported as a list (one string per
-    problem, each starting with the JSON path, ``$`` = root) instead of an exception.
-    """
-    problems: list[str] = []
-
-    def walk(node: Any, path: str, root: bool) -> None:
-        if not isinstance(node, Mapping):
-            problems.append(f"{path}: schema is not an object ({type(node).__name__})")
-            return
-        for bad in FORBIDDEN:
-            if bad in node:
-                problems.append(f"{path}: forbidden keyword {bad!r}")
-        if "oneOf" in node and not root:
-            alts = node["oneOf"]
-            if not isinstance(alts, list) or not alts or not all(
-                isinstance(a, Mapping) and isinstance(a.get("const"), int | float)
-                and not isinstance(a.get("const"), bool) for a in alts
-            ):
-                problems.append(f"{path}: oneOf is allowed only as numeric const alternatives")
-            else:
-                for n, a in enumerate(alts):
-                    if not isinstance(a.get("title"), str):
-                        problems.append(f"{path}.oneOf[{n}]: const alternative without a title")
-            return  # Foxglove reads such a field as an enum and ignores its type
-        typ = node.get("type")
-        if typ is None:
-            problems.append(f"{path}: missing 'type'")
-            return
-        if isinstance(typ, list):
-            problems.append(f"{path}: type list {typ!r} (one type per property; drop 'null')")
-            return
-        if typ not in TYPES:
-            problems.append(f"{path}: unsupported type {typ!r} (one of {', '.join(TYPES)})")
-            return
-        if root and typ != "object":
-            problems.append(f"{path}: the root must be an object schema, got {typ!r}")
-        if typ == "object":
-            props = node.get("properties")
-            if not isinstance(props, Mapping):
-                problems.append(f"{path}: object without 'properties'")
-                return
-            for k, v in props.items():
-                walk(v, f"{path}.{k}", False)
-        elif typ == "array":
-            items = node.get("items")
-            if not isinstance(items, Mapping):
-                problems.append(f"{path}: array without a single 'items' schema")
-                return
-            ityp = items.get("type")
-            if ityp == "array":
-                problems.append(f"{path}: nested arrays are not supported")
-            if ityp == "string" and items.get("contentEncoding") is not None:
-                problems.append(f"{path}: arrays of base64 strings are not supported")
-            walk(items, f"{path}[]", False)
-        elif typ == "string":
-            enc = node.get("contentEncoding")
-            if enc not in (None, "base64"):
-                problems.append(f"{path}: contentEncoding {enc!r} (only base64 is supported)")
-
-    walk(schema, "$", True)
-    try:
-        json.dumps(schema, allow_nan=False)
-    except ValueError:
-        problems.append("$: NaN/Infinity in the schema")
-    except TypeError as exc:
-        problems.append(f"$: not JSON-serialisable ({exc})")
-    if not problems and isinstance(schema, Mapping):
-        try:
-            check_flat(schema)
-        except SchemaError as exc:  # safety net: anything check_flat knows and we don't
-            problems.append(str(exc))
-    return problems
-
 
 def _reject_constant(name: str) -> Any:
+    """``parse_constant`` of :func:`json.loads` that refuses NaN / Infinity."""
     raise ValueError(f"{name} literal")
 
 
@@ -211,11 +66,8 @@ def check_json_message(data: bytes | bytearray | memoryview | str) -> list[str]:
 def check_foxglove_file(path: str | Path, messages: bool = True,
                         max_problems: int = 50) -> list[str]:
     """All Foxglove problems of an MCAP file (torn files too): schema encodings and contents,
-    channel message encodings and, with ``messages``, every JSON message."""
-    from mcap.records import Channel, Schema
-
-    from rpbc_dist.logs.tools import McapScan, Msg
-
+    channel message encodings and, with ``messages``, every JSON message (at most
+    ``max_problems`` lines, then a count)."""
     problems: list[str] = []
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -241,7 +93,7 @@ def check_foxglove_file(path: str | Path, messages: bool = True,
             except ValueError as exc:
                 problems.append(f"schema {rec.name!r}: invalid JSON ({exc})")
                 continue
-            problems.extend(f"schema {rec.name!r}: {p}" for p in check_foxglove_schema(doc))
+            problems.extend(f"schema {rec.name!r}: {p}" for p in schema_problems(doc))
         elif isinstance(rec, Channel) and rec.id not in channels:
             channels[rec.id] = rec
             if rec.message_encoding != "json":
@@ -302,5 +154,6 @@ def quat_from_yaw(theta: float) -> tuple[float, float, float, float]:
 
 
 def register_pose(log: Any, topic: str = POSE_TOPIC) -> None:
-    """Declare ``topic`` of an :class:`rpbc_dist.logs.writer.McapLog` as ``foxglove.PoseInFrame``."""
+    """Declare ``topic`` of a :class:`~rpbc_dist.logs.writer.McapLog` as
+    ``foxglove.PoseInFrame``."""
     log.register(topic, FOXGLOVE_POSE_SCHEMA, name=POSE_SCHEMA_NAME)

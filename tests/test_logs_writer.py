@@ -1,4 +1,5 @@
-"""Asynchronous MCAP log: read-back, indexed reader after close, crash recovery, flat schemas."""
+"""McapLog: read-back, indexed reader after close, bounded queue, bad records, flush, SIGKILL +
+recovery."""
 
 from __future__ import annotations
 
@@ -10,26 +11,19 @@ import sys
 import textwrap
 import threading
 import time
-from enum import Enum
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from pydantic import BaseModel
+from test_logs_jsonschema import Rec  # tests/ is on sys.path (rootdir import mode)
 
-from rpbc_dist.logs.writer import (
-    McapLog,
-    SchemaError,
-    b64_field,
-    check_flat,
-    flatten_schema,
-    infer_schema,
-    read_metadata,
-    read_records,
-    recover,
-)
+from rpbc_dist.logs.encoding import b64_field
+from rpbc_dist.logs.jsonschema import check_schema
+from rpbc_dist.logs.recover import recover_file
+from rpbc_dist.logs.scan import read_metadata, read_records
+from rpbc_dist.logs.writer import McapLog
 
 
 def _no_nan_json(data: bytes) -> Any:
@@ -91,7 +85,7 @@ def test_fast_loop_roundtrip(tmp_path: Path) -> None:
     schemas = {s.name: json.loads(s.data) for s in summary.schemas.values()}
     for s in summary.schemas.values():
         assert s.encoding == "jsonschema"
-        check_flat(json.loads(s.data))
+        check_schema(json.loads(s.data))
         assert b"$ref" not in s.data and b"anyOf" not in s.data and b"prefixItems" not in s.data
     assert schemas["/agent/rx"]["properties"]["data"] == {
         "type": "string",
@@ -112,79 +106,10 @@ def test_fast_loop_roundtrip(tmp_path: Path) -> None:
     assert obj["k"] == 0
 
 
-class Mode(str, Enum):
-    A = "a"
-    B = "b"
-
-
-class Inner(BaseModel):
-    x: float
-    y: float | None = None
-
-
-class Node(BaseModel):
-    name: str
-    children: list[Node] = []
-
-
-class Rec(BaseModel):
-    t: int
-    inner: Inner
-    opt_inner: Inner | None = None
-    tup: tuple[float, float, float]
-    mixed: tuple[int, str]
-    items: list[Inner]
-    mode: Mode
-    lit: Literal["x", "y"]
-    maybe: float | None
-    num: int | float
-    mat: list[list[float]]
-    anything: Any
-    d: dict[str, float]
-    tree: Node
-    inf_default: float = math.inf
-
-
-def test_flatten_pydantic_schema() -> None:
-    raw = Rec.model_json_schema()
-    with pytest.raises(SchemaError):
-        check_flat(raw)
-    flat = flatten_schema(raw)
-    check_flat(flat)
-    text = json.dumps(flat, allow_nan=False)
-    for bad in ("$ref", "$defs", "anyOf", "allOf", "prefixItems", "Infinity", "NaN"):
-        assert bad not in text
-    p = flat["properties"]
-    assert p["inner"]["properties"]["y"]["type"] == "number"
-    assert p["opt_inner"]["type"] == "object"
-    assert p["tup"]["items"] == {"type": "number"}
-    assert p["items"]["items"]["properties"]["x"]["type"] == "number"
-    assert p["mode"]["type"] == "string" and p["mode"]["enum"] == ["a", "b"]
-    assert p["maybe"]["type"] == "number" and p["num"]["type"] == "number"
-    assert p["d"] == {"title": "D", "type": "object", "properties": {}}
-    assert "children" not in p["tree"]["properties"]  # recursion cut
-    for dropped in ("mixed", "mat", "anything"):  # not representable for Foxglove
-        assert dropped not in p
-    assert "default" not in p["inf_default"]
-    assert flatten_schema(flat) == flat  # idempotent
-
-
-def test_check_flat_rejects() -> None:
-    for bad in (
-        {"type": "array", "items": {"type": "number"}},
-        {"type": "object"},
-        {"type": "object", "properties": {"a": {"type": ["number", "null"]}}},
-        {"type": "object", "properties": {"a": {}}},
-        {"type": "object", "properties": {"a": {"type": "array", "items": {"type": "array"}}}},
-    ):
-        with pytest.raises(SchemaError):
-            check_flat(bad)
-
-
 def test_register_and_infer(tmp_path: Path) -> None:
     path = tmp_path / "r.mcap"
     with McapLog(path) as log:
-        log.register("/rec", Rec.model_json_schema())
+        log.register("/rec", Rec.model_json_schema())  # pydantic: flattened
         log.log("/rec", {"t": 1}, 10)
         log.log("/free", {"a": 1, "b": None, "c": [[1.0]], "d": [1, 2.5], "e": b"\x00"}, 11)
     summary, _ = _indexed(path)
@@ -192,11 +117,6 @@ def test_register_and_infer(tmp_path: Path) -> None:
     assert schemas["Rec"]["properties"]["t"] == {"title": "T", "type": "integer"}
     free = schemas["/free"]["properties"]
     assert set(free) == {"a", "d", "e"} and free["d"]["items"] == {"type": "number"}
-    assert infer_schema({"x": 1.0}, title="T") == {
-        "title": "T",
-        "type": "object",
-        "properties": {"x": {"type": "number"}},
-    }
 
 
 def test_bounded_queue_drops_and_closed_log(tmp_path: Path) -> None:
@@ -301,7 +221,7 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
     assert read_metadata(path) == {"run": {"id": "killed"}}
 
     fixed = tmp_path / "fixed.mcap"
-    assert recover(path, fixed) == len(recs)
+    assert recover_file(path, fixed).messages == len(recs)
     summary, msgs = _indexed(fixed)
     assert summary.statistics.message_count == len(recs)
     assert [m[2]["i"] for m in msgs] == seqs

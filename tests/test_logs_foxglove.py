@@ -1,5 +1,5 @@
-"""Foxglove readiness: schema rules, JSON messages, the ``foxglove.PoseInFrame`` helper, and every
-schema / message of a real run's MCAP files."""
+"""Foxglove readiness: JSON messages, the ``foxglove.PoseInFrame`` helper, and every schema /
+message of a real run's MCAP files (the schema rules: test_logs_jsonschema.py)."""
 
 from __future__ import annotations
 
@@ -12,74 +12,21 @@ from mcap.reader import make_reader
 from test_figures import tiny_run  # tests/ is on sys.path (rootdir import mode)
 
 from rpbc_dist.logs.foxglove import (
-    FOXGLOVE_POSE_SCHEMA,
-    POSE_SCHEMA_NAME,
     check_foxglove_file,
-    check_foxglove_schema,
     check_json_message,
     pose_record,
     quat_from_yaw,
     register_pose,
 )
-from rpbc_dist.logs.tools import merge_files
-from rpbc_dist.logs.writer import McapLog, flatten_schema
+from rpbc_dist.logs.jsonschema import schema_problems
+from rpbc_dist.logs.merge import merge_files
+from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.schemas.topics import FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tiny_run(tmp_path_factory)
-
-
-def _obj(**props: object) -> dict:
-    return {"type": "object", "properties": props}
-
-
-@pytest.mark.parametrize(
-    ("schema", "needle"),
-    [
-        (_obj(a={"$ref": "#/$defs/A"}), "'$ref'"),
-        (_obj(a={"anyOf": [{"type": "number"}, {"type": "null"}]}), "'anyOf'"),
-        (_obj(a={"allOf": [{"type": "number"}]}), "'allOf'"),
-        (_obj(a={"oneOf": [{"type": "number"}, {"type": "string"}]}), "oneOf"),
-        (_obj(a={"oneOf": [{"const": 1}, {"const": 2}]}), "without a title"),
-        (_obj(a={"type": "array", "prefixItems": [{"type": "number"}]}), "'prefixItems'"),
-        (_obj(a={"type": ["number", "null"]}), "type list"),
-        (_obj(a={}), "missing 'type'"),
-        (_obj(a={"type": "null"}), "unsupported type"),
-        (_obj(a={"type": "array"}), "without a single 'items'"),
-        (_obj(a={"type": "array", "items": {"type": "array", "items": {"type": "number"}}}),
-         "nested arrays"),
-        (_obj(a={"type": "array", "items": {"type": "string", "contentEncoding": "base64"}}),
-         "base64"),
-        (_obj(a={"type": "string", "contentEncoding": "gzip"}), "contentEncoding"),
-        (_obj(a={"type": "object"}), "without 'properties'"),
-        (_obj(a={"type": "number", "default": math.nan}), "NaN"),
-        ({"type": "array", "items": {"type": "number"}}, "root must be an object"),
-        ({"$defs": {}, **_obj()}, "'$defs'"),
-    ],
-)
-def test_schema_problems_are_reported(schema: dict, needle: str) -> None:
-    problems = check_foxglove_schema(schema)
-    assert problems and any(needle in p for p in problems), problems
-
-
-def test_good_schemas_pass() -> None:
-    ok = _obj(
-        t={"type": "number"},
-        n={"type": "integer"},
-        s={"type": "string"},
-        raw={"type": "string", "contentEncoding": "base64"},
-        v={"type": "array", "items": {"type": "number"}},
-        objs={"type": "array", "items": _obj(x={"type": "boolean"})},
-        e={"oneOf": [{"title": "A", "const": 0}, {"title": "B", "const": 1}]},
-        nested=_obj(inner=_obj(q={"type": "number"})),
-    )
-    assert check_foxglove_schema(ok) == []
-    assert check_foxglove_schema(FOXGLOVE_POSE_SCHEMA) == []
-    # a pydantic-style schema is fine once flattened
-    pyd = {"type": "object", "properties": {"x": {"anyOf": [{"type": "number"},
-                                                          {"type": "null"}]}}}
-    assert check_foxglove_schema(pyd) and check_foxglove_schema(flatten_schema(pyd)) == []
 
 
 @pytest.mark.parametrize(
@@ -120,7 +67,7 @@ def test_pose_record_and_schema_as_foxglove_expects(tmp_path: Path) -> None:
         assert schema.encoding == "jsonschema"
         assert channel.message_encoding == "json"
         doc = json.loads(schema.data)
-        assert check_foxglove_schema(doc) == []
+        assert schema_problems(doc) == []
         assert doc["title"] == "foxglove.PoseInFrame"
         props = doc["properties"]
         assert set(props["timestamp"]["properties"]) == {"sec", "nsec"}
@@ -163,7 +110,7 @@ def test_every_schema_and_message_of_a_real_run_is_foxglove_ready(run_dir: Path,
         assert summary is not None, f
         for s in summary.schemas.values():
             assert s.encoding == "jsonschema", (f.name, s.name)
-            assert check_foxglove_schema(json.loads(s.data)) == [], (f.name, s.name)
+            assert schema_problems(json.loads(s.data)) == [], (f.name, s.name)
             n_schemas += 1
         for c in summary.channels.values():
             assert c.message_encoding == "json", (f.name, c.topic)
@@ -171,7 +118,7 @@ def test_every_schema_and_message_of_a_real_run_is_foxglove_ready(run_dir: Path,
         assert check_foxglove_file(f) == [], f.name
         pose = [s for s in summary.schemas.values() if s.name == POSE_SCHEMA_NAME]
         for s in pose:  # agents that log their pose use the well-known schema
-            assert check_foxglove_schema(json.loads(s.data)) == []
+            assert schema_problems(json.loads(s.data)) == []
     assert n_schemas >= 10
     merged = tmp_path / "all.mcap"
     merge_files([run_dir], merged)

@@ -1,0 +1,82 @@
+"""JSON encoding of log records (Foxglove-compatible).
+
+* NaN / ±Infinity never appear in the JSON: they are written as ``null``;
+* ``bytes`` values (e.g. raw packets from :meth:`rpbc_dist.logs.writer.McapLog.log_bytes`) are
+  written as **base64** strings (declared in the schema as ``{"type": "string",
+  "contentEncoding": "base64"}``, which Foxglove decodes to a byte array); :func:`b64_field`
+  decodes them back;
+* numpy arrays / scalars are converted with ``tolist()`` / ``item()``; pydantic models with
+  ``model_dump(mode="json")``; dataclasses with :func:`dataclasses.asdict`; sets to lists.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import json
+import math
+from typing import Any
+
+__all__ = ["b64_field", "json_default", "sanitize", "to_json"]
+
+
+def json_default(o: Any) -> Any:
+    """``json`` fallback: bytes → base64 text, numpy → lists/scalars, models → dicts.
+
+    Raises:
+        TypeError: ``o`` has no JSON representation.
+    """
+    if isinstance(o, bytes | bytearray | memoryview):
+        return base64.b64encode(bytes(o)).decode("ascii")
+    tolist = getattr(o, "tolist", None)  # numpy arrays and scalars
+    if callable(tolist):
+        return tolist()
+    dump = getattr(o, "model_dump", None)  # pydantic
+    if callable(dump):
+        return dump(mode="json")
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return dataclasses.asdict(o)
+    if isinstance(o, set | frozenset):
+        return list(o)
+    raise TypeError(f"object of type {type(o).__name__} is not JSON serialisable")
+
+
+def sanitize(o: Any, depth: int = 0) -> Any:
+    """``o`` with every non-finite float replaced by ``None`` (recursively, through containers
+    and whatever :func:`json_default` converts).
+
+    Raises:
+        ValueError: nested deeper than 64 levels (a circular reference?).
+    """
+    if depth > 64:
+        raise ValueError("object nested too deeply (circular reference?)")
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, str | int | bool) or o is None:
+        return o
+    if isinstance(o, dict):
+        return {str(k): sanitize(v, depth + 1) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [sanitize(v, depth + 1) for v in o]
+    return sanitize(json_default(o), depth + 1)
+
+
+_STRICT = json.JSONEncoder(default=json_default, allow_nan=False, separators=(",", ":"))
+
+
+def to_json(obj: Any) -> bytes:
+    """Compact UTF-8 JSON of ``obj``, non-finite floats as ``null`` (fast path without them).
+
+    Raises:
+        TypeError: something in ``obj`` has no JSON representation.
+        ValueError: nested too deeply.
+    """
+    try:
+        return _STRICT.encode(obj).encode("utf-8")
+    except ValueError:  # NaN/inf somewhere
+        return _STRICT.encode(sanitize(obj)).encode("utf-8")
+
+
+def b64_field(value: str) -> bytes:
+    """Decode a base64 field written for a ``bytes`` value (e.g. by ``McapLog.log_bytes``)."""
+    return base64.b64decode(value)

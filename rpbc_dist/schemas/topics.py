@@ -1,0 +1,171 @@
+"""Every MCAP topic name of the project, and the JSON schemas declared for them.
+
+One file per process (``RUN_DIR/<proc>.mcap``); message encoding ``json``, schema encoding
+``jsonschema`` (see :mod:`rpbc_dist.logs.jsonschema` for the rules a schema must follow).
+
+Agent (``agent-<id>.mcap``, layout in :mod:`rpbc_dist.logs.agent_layout`): :data:`AGENT_STATE`,
+:data:`AGENT_TICK`, :data:`AGENT_POSE`, :data:`NET_TX`, :data:`NET_RX`, :data:`NET_REJECTED`,
+:data:`LOOP_SUMMARY`, :data:`EVENTS`.  Netem (``netem.mcap``): :data:`NETEM_IN`,
+:data:`NETEM_OUT`, :data:`NETEM_DROP`, :data:`NETEM_DUP`, :data:`NETEM_CONFIG`,
+:data:`NETEM_REJECTED`, :data:`EVENTS`.  Launcher: :data:`LAUNCHER_EVENTS`.  Router:
+:data:`PRESENCE`.
+
+Poses for Foxglove's 3D panel use the well-known schema :data:`POSE_SCHEMA_NAME`
+(:data:`FOXGLOVE_POSE_SCHEMA`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+__all__ = [
+    "AGENT_POSE",
+    "AGENT_STATE",
+    "AGENT_TICK",
+    "EVENTS",
+    "FOXGLOVE_POSE_SCHEMA",
+    "LAUNCHER_EVENTS",
+    "LOOP_SUMMARY",
+    "NETEM_CONFIG",
+    "NETEM_DROP",
+    "NETEM_DUP",
+    "NETEM_IN",
+    "NETEM_OUT",
+    "NETEM_REJECTED",
+    "NETEM_SCHEMAS",
+    "NET_REJECTED",
+    "NET_RX",
+    "NET_TX",
+    "POSE_SCHEMA_NAME",
+    "POSE_TOPIC",
+    "PRESENCE",
+    "PRESENCE_SCHEMA",
+]
+
+# ---- agent -------------------------------------------------------------------------------
+#: every network tick: the period's control ticks as one float64 block
+AGENT_STATE = "/agent/state"
+#: every network tick: task state, consumed packets, energy ledger
+AGENT_TICK = "/agent/tick"
+#: every network tick: ``foxglove.PoseInFrame`` of the task coordinates
+AGENT_POSE = "/agent/pose"
+#: each packet sent (raw, base64)
+NET_TX = "/net/tx"
+#: each packet drained into the controller (raw, base64)
+NET_RX = "/net/rx"
+#: each received packet that failed validation (raw, base64, reason)
+NET_REJECTED = "/net/rejected"
+#: once, at the end: loop timing, rejects, ledgers, events
+LOOP_SUMMARY = "/loop/summary"
+#: lifecycle events (agent and netem)
+EVENTS = "/events"
+
+# ---- netem -------------------------------------------------------------------------------
+NETEM_IN = "/netem/in"
+NETEM_OUT = "/netem/out"
+NETEM_DROP = "/netem/drop"
+NETEM_DUP = "/netem/dup"
+NETEM_CONFIG = "/netem/config"
+NETEM_REJECTED = "/netem/rejected"
+
+
+
+def _obj(title: str, **props: dict[str, Any]) -> dict[str, Any]:
+    return {"title": title, "type": "object", "properties": props}
+
+
+_I: dict[str, Any] = {"type": "integer"}
+_N: dict[str, Any] = {"type": "number"}
+_S: dict[str, Any] = {"type": "string"}
+_B64: dict[str, Any] = {"type": "string", "contentEncoding": "base64"}
+
+#: schema of each netem topic (times ``t_in`` / ``t_s`` / ``*_s`` in s, ``n`` = packet number)
+NETEM_SCHEMAS: dict[str, dict[str, Any]] = {
+    NETEM_IN: _obj("rpbc.netem.In", data=_B64, len=_I, src=_I, dst=_I, n=_I, t_in=_N),
+    NETEM_OUT: _obj(
+        "rpbc.netem.Out", src=_I, dst=_I, n=_I, copy=_I, t_in=_N, scheduled_s=_N,
+        actual_s=_N, delay_s=_N, error_s=_N,
+    ),
+    NETEM_DROP: _obj("rpbc.netem.Drop", src=_I, dst=_I, n=_I, t_in=_N, reason=_S),
+    NETEM_DUP: _obj("rpbc.netem.Dup", src=_I, dst=_I, n=_I, t_in=_N, scheduled_s=_N),
+    NETEM_CONFIG: _obj(
+        "rpbc.netem.Config", channel=_S, src=_I, dst=_I, source=_S, id=_S, t_s=_N,
+        override_json=_S, model_json=_S,
+    ),
+    NETEM_REJECTED: _obj(
+        "rpbc.netem.Rejected", kind=_S, key=_S, reason=_S, t_s=_N, data=_B64, len=_I,
+    ),
+    EVENTS: _obj("rpbc.Event", event=_S, detail=_S, t_s=_N),
+}
+
+# ---- launcher, router --------------------------------------------------------------------
+LAUNCHER_EVENTS = "/launcher/events"
+PRESENCE = "/presence"
+
+#: schema of the router's :data:`PRESENCE` topic (liveliness tokens joining / leaving)
+PRESENCE_SCHEMA: dict[str, Any] = {
+    "title": "rpbc.Presence",
+    "type": "object",
+    "properties": {
+        "event": {"type": "string", "description": "joined | left"},
+        "key": {"type": "string"},
+        "run": {"type": "string"},
+        "proc": {"type": "string"},
+        "alive": {"type": "integer", "description": "number of live tokens after the event"},
+    },
+}
+
+# ---- Foxglove pose -------------------------------------------------------------------------
+POSE_SCHEMA_NAME = "foxglove.PoseInFrame"
+#: the topic an agent logs its pose on
+POSE_TOPIC = AGENT_POSE
+
+
+def _vec(title: str, desc: str, names: Sequence[str]) -> dict[str, Any]:
+    return {
+        "title": title,
+        "description": desc,
+        "type": "object",
+        "properties": {n: {"type": "number", "description": f"{n} value"} for n in names},
+        "required": list(names),
+    }
+
+
+#: JSON schema of Foxglove's well-known ``foxglove.PoseInFrame`` message (the core fields of
+#: ``schemas/jsonschema/PoseInFrame.json`` in foxglove/schemas); position in m, timestamp in
+#: s + ns.
+FOXGLOVE_POSE_SCHEMA: dict[str, Any] = {
+    "title": POSE_SCHEMA_NAME,
+    "description": "A timestamped pose for an object or reference frame in 3D space",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "title": "time",
+            "properties": {
+                "sec": {"type": "integer", "minimum": 0},
+                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+            },
+            "description": "Timestamp of pose",
+        },
+        "frame_id": {
+            "type": "string",
+            "description": "Frame of reference for pose position and orientation",
+        },
+        "pose": {
+            "title": "foxglove.Pose",
+            "description": "Pose in 3D space",
+            "type": "object",
+            "properties": {
+                "position": _vec("foxglove.Vector3", "Point denoting position in 3D space",
+                                 ("x", "y", "z")),
+                "orientation": _vec("foxglove.Quaternion",
+                                    "Quaternion denoting orientation in 3D space",
+                                    ("x", "y", "z", "w")),
+            },
+            "required": ["position", "orientation"],
+        },
+    },
+    "required": ["timestamp", "frame_id", "pose"],
+}

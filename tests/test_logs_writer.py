@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import json
 import math
+import random
 import signal
 import subprocess
 import sys
 import textwrap
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +24,7 @@ from test_logs_jsonschema import Rec  # tests/ is on sys.path (rootdir import mo
 from rpbc_dist.logs.encoding import b64_field
 from rpbc_dist.logs.jsonschema import check_schema
 from rpbc_dist.logs.recover import recover_file
-from rpbc_dist.logs.scan import read_metadata, read_records
+from rpbc_dist.logs.scan import McapScan, read_metadata, read_records
 from rpbc_dist.logs.writer import McapLog
 
 
@@ -227,3 +229,135 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
     assert [m[2]["i"] for m in msgs] == seqs
     with open(fixed, "rb") as f:
         assert dict(make_reader(f).get_summary().metadata_indexes[0].__dict__)["name"] == "run"
+
+
+# ---- integrity under load (issue 9, point 3) -------------------------------------------------
+
+
+def _stated_and_readable(path: Path) -> tuple[Counter, Counter, int]:
+    """Per topic: messages the summary states, messages readable; and the corrupt chunks."""
+    with open(path, "rb") as f:
+        s = make_reader(f).get_summary()
+    assert s is not None and s.statistics is not None
+    stated = Counter({s.channels[c].topic: n
+                      for c, n in s.statistics.channel_message_counts.items()})
+    assert sum(stated.values()) == s.statistics.message_count
+    readable = Counter(t for t, *_ in read_records(path))
+    scan = McapScan(path)
+    for _ in scan.records():
+        pass
+    return stated, readable, len(scan.report.corrupt_chunks)
+
+
+_FLOOD_TOPICS = ("/agent/tick", "/net/tx", "/net/rx", "/net/rejected")
+
+
+def _flood_worker(log: McapLog, w: int, n: int, sent: Counter, start: threading.Barrier) -> None:
+    """``n`` records of thread ``w``: four shared topics, new topics from half-way on, raw
+    packets, and on ``/net/rx`` now and then a hostile packet's time stamp as publish time."""
+    rng = random.Random(w)
+    start.wait()
+    for k in range(n):
+        topic = _FLOOD_TOPICS[k % 4]
+        if k >= n // 2 and k % 5 == 0:
+            topic = f"/late/{w}/{k % 3}"  # registered mid-flood
+        t = time.monotonic_ns()
+        if k % 4 == 3:
+            log.log_bytes(topic, rng.randbytes(50), t, fields={"reason": "run", "w": w})
+        else:
+            hostile = topic == "/net/rx" and k % 40 == 2
+            pub = -rng.randint(1, 1 << 63) if hostile else None  # i64 on the wire
+            log.log(topic, {"w": w, "k": k, "z": [0.1 * k, -1.0]}, t, pub,
+                    k - (1 << 40) if hostile else k)
+        sent[topic] += 1
+
+
+@pytest.mark.timeout(120)
+def test_flood_from_threads_every_stated_message_is_readable(tmp_path: Path) -> None:
+    """4 threads × 30 000 records into one McapLog (shared topics, new topics and a schema
+    registered mid-flood, flushes all along, hostile time stamps): the file states exactly the
+    records it holds, per topic, and every one of them is readable."""
+    path = tmp_path / "flood.mcap"
+    log = McapLog(path, chunk_size=16 * 1024)
+    n_threads, n = 4, 30_000
+    start = threading.Barrier(n_threads + 1)
+    sent = [Counter() for _ in range(n_threads)]
+    workers = [threading.Thread(target=_flood_worker, args=(log, w, n, sent[w], start))
+               for w in range(n_threads)]
+    done = threading.Event()
+
+    def flusher() -> None:
+        start.wait()
+        i = 0
+        while not done.is_set():
+            assert log.flush(30.0)
+            if i == 0:
+                log.register("/registered", {"type": "object",
+                                             "properties": {"a": {"type": "integer"}}})
+                log.log("/registered", {"a": i}, time.monotonic_ns())
+            i += 1
+            time.sleep(0.005)
+
+    fl = threading.Thread(target=flusher)
+    for th in (*workers, fl):
+        th.start()
+    for th in workers:
+        th.join()
+    done.set()
+    fl.join()
+    assert log.close()
+    expected = sum(sent, Counter())
+    expected["/registered"] = 1
+    st = log.stats()
+    assert st["errors"] == 0 and st["dropped"] == 0 and st["written"] == n * n_threads + 1
+    assert st["clamped"] == n_threads * len(range(2, n, 40))  # the hostile ones
+    assert st["flushes"] >= 3
+    stated, readable, corrupt = _stated_and_readable(path)
+    assert corrupt == 0
+    assert stated == readable == expected
+
+
+def test_out_of_range_header_fields_do_not_corrupt_the_chunk(tmp_path: Path) -> None:
+    """The library packs times as u64 and the sequence as u32 field by field into the open
+    chunk: a value out of range used to leave half a record there (every later record of the
+    chunk unreadable, the summary still counting them).  Times are clamped, sequences wrapped,
+    a non-string topic is refused; nothing else is lost."""
+    path = tmp_path / "h.mcap"
+    with McapLog(path) as log:
+        for i in range(200):
+            log.log("/x", {"i": i}, 1_000 + i, sequence=i)
+            if i == 50:
+                log.log_bytes("/net/rx", b"\x01" * 40, 2_000, -5, 7)  # negative t_send_ns
+                log.log("/x", {"i": -1}, -3, 2**70, -1)
+                log.log("/x", {"i": -2}, 4_000, sequence=2**40 + 3)
+                log.log(17, {"i": -3}, 5_000)  # type: ignore[arg-type]
+                log.log("/x", {"i": -4}, float("nan"))
+    assert log.errors == 2 and log.clamped == 2 and log.records_written == 203
+    stated, readable, corrupt = _stated_and_readable(path)
+    assert corrupt == 0 and stated == readable == Counter({"/x": 202, "/net/rx": 1})
+    recs = {(r[0], r[4].get("i")): r for r in read_records(path)}
+    assert recs[("/net/rx", None)][1:4] == (2_000, 0, 7)
+    assert recs[("/x", -1)][1:4] == (0, (1 << 64) - 1, (1 << 32) - 1)
+    assert recs[("/x", -2)][3] == 3
+    assert [r[4]["i"] for r in read_records(path, {"/x"}) if r[4]["i"] >= 0] == list(range(200))
+
+
+def test_a_failing_library_stops_the_writer_without_a_corrupt_file(tmp_path: Path) -> None:
+    path = tmp_path / "f.mcap"
+    log = McapLog(path, flush_interval_s=60.0)
+    for i in range(100):
+        log.log("/x", {"i": i}, i)
+    assert log.flush()
+
+    def broken(**_kw: Any) -> None:
+        raise OSError("disk full")
+
+    log._writer.add_message = broken  # type: ignore[method-assign]
+    log.log("/x", {"i": 100}, 100)
+    assert log.close(timeout_s=10)
+    assert log.log("/x", {"i": 101}, 101) is False  # counted as dropped
+    assert [r[4]["i"] for r in read_records(path)] == list(range(100))
+    scan = McapScan(path)
+    for _ in scan.records():
+        pass
+    assert not scan.report.corrupt_chunks and scan.report.torn

@@ -13,12 +13,24 @@ loses at most ~``flush_interval_s`` + one polling interval of log.  Such a torn 
 summary/footer, so the indexed reader rejects it, but :func:`rpbc_dist.logs.scan.read_records`
 reads it and :func:`rpbc_dist.logs.recover.recover_file` rewrites it as a valid, indexed file.
 
+Integrity: the mcap library writes a record into the open chunk field by field, so a record
+that fails half-way (e.g. a negative time, which ``struct`` cannot pack as u64) would leave a
+partial record in the chunk — every later record of that chunk becomes unreadable while the
+summary still counts them.  The writer thread therefore checks everything the library will
+pack *before* handing it over: log/publish times outside the u64 range are clamped (counted in
+:attr:`McapLog.clamped`), sequence numbers are taken modulo 2³², a non-string topic or an
+unencodable record is refused (counted in :attr:`McapLog.errors`).  If the library fails
+anyway, its state is unknown: the writer thread stops (the file is then a torn file that ends at
+the last complete chunk) instead of writing a corrupt one.
+
 Schemas written into the file are flat (:mod:`rpbc_dist.logs.jsonschema`): registered ones are
 flattened, otherwise one is inferred from a topic's first record.
 
 The caller hands over ownership of ``obj``: do not mutate it after :meth:`McapLog.log` (build a
 fresh dict per record, which is what a loop naturally does).
 
+:meth:`McapLog.sampled` rate-limits a high-volume topic
+(:class:`~rpbc_dist.logs.sampled.SampledTopic`: every call is counted, a sample is written).
 """
 
 from __future__ import annotations
@@ -38,12 +50,16 @@ from mcap.writer import CompressionType, Writer
 
 from rpbc_dist.logs.encoding import to_json
 from rpbc_dist.logs.jsonschema import flatten_schema, infer_schema
+from rpbc_dist.logs.sampled import SampledTopic
 
 __all__ = ["COMPRESSION", "McapLog"]
 
 _log = logging.getLogger(__name__)
 
 _CTRL = object()  # topic marker of control items in the queue
+_U64 = (1 << 64) - 1
+_U32_MASK = (1 << 32) - 1
+_MAX_IDS = 0xFFFF  # schema and channel ids are u16
 
 #: chunk compression by name
 COMPRESSION = {
@@ -71,8 +87,9 @@ class McapLog:
         profile: MCAP profile string of the header.
 
     Counters (read any time, approximate while running): :attr:`records_written`,
-    :attr:`dropped`, :attr:`errors` (records that could not be encoded),
-    :attr:`max_queue_depth`; :meth:`stats` returns them all.
+    :attr:`dropped`, :attr:`errors` (records that could not be encoded), :attr:`clamped`
+    (records whose times had to be clamped), :attr:`max_queue_depth`; :meth:`stats` returns
+    them all.
     """
 
     def __init__(
@@ -109,12 +126,15 @@ class McapLog:
         self._poll_interval_s = poll_interval_s
         self._channels: dict[str, int] = {}
         self._pending_schemas: dict[str, tuple[str, dict[str, Any]]] = {}
+        self._samplers: dict[str, SampledTopic] = {}
+        self._samplers_lock = threading.Lock()
         self._closed = False
         self._finished = threading.Event()
 
         self.records_written = 0
         self.dropped = 0
         self.errors = 0
+        self.clamped = 0
         self.max_queue_depth = 0
         self.flushes = 0
 
@@ -167,6 +187,15 @@ class McapLog:
             obj.update(fields)
         return self.log(topic, obj, log_time_ns, publish_time_ns, sequence)
 
+    def sampled(self, topic: str, max_per_s: float, burst: int | None = None) -> SampledTopic:
+        """The :class:`SampledTopic` of ``topic`` (created on first use with ``max_per_s`` and
+        ``burst``; later calls return the same one)."""
+        with self._samplers_lock:
+            s = self._samplers.get(topic)
+            if s is None:
+                s = self._samplers[topic] = SampledTopic(self, topic, max_per_s, burst)
+            return s
+
     # ---- control ---------------------------------------------------------------------------
 
     def register(self, topic: str, schema: Mapping[str, Any], name: str | None = None) -> None:
@@ -217,15 +246,22 @@ class McapLog:
         return len(self._q)
 
     def stats(self) -> dict[str, int]:
-        """Counters: written, dropped, errors, max_queue_depth, queue_depth, flushes."""
+        """Counters: written, dropped, errors, clamped, max_queue_depth, queue_depth, flushes."""
         return {
             "written": self.records_written,
             "dropped": self.dropped,
             "errors": self.errors,
+            "clamped": self.clamped,
             "max_queue_depth": self.max_queue_depth,
             "queue_depth": len(self._q),
             "flushes": self.flushes,
         }
+
+    def sampling(self) -> dict[str, dict[str, int]]:
+        """Per sampled topic: :meth:`SampledTopic.counts`."""
+        with self._samplers_lock:
+            samplers = list(self._samplers.values())
+        return {s.topic: s.counts() for s in samplers}
 
     # ---- writer thread ---------------------------------------------------------------------
 
@@ -234,7 +270,15 @@ class McapLog:
             _log.warning("%s: " + what, self.path, *args)
 
     def _channel(self, topic: Any, first: Any) -> int:
-        """The channel id of ``topic``, registering it (and its schema) on first use."""
+        """The channel id of ``topic``, registering it (and its schema) on first use.
+
+        Everything that could make the library fail half-way through a record is checked
+        before it is called (``ValueError``/``TypeError``: the record is refused).
+        """
+        if type(topic) is not str:
+            raise TypeError(f"topic must be a str, got {type(topic).__name__}")
+        if len(self._channels) >= _MAX_IDS:
+            raise ValueError(f"more than {_MAX_IDS} topics")
         pending = self._pending_schemas.pop(topic, None)
         if pending is not None:
             name, schema = pending
@@ -250,25 +294,37 @@ class McapLog:
         self._channels[topic] = cid
         return cid
 
+    def _header(self, t_log: Any, t_pub: Any, seq: Any) -> tuple[int, int, int]:
+        """(log time, publish time, sequence) as the library can pack them (u64, u64, u32)."""
+        t_log = int(t_log)
+        t_pub = t_log if t_pub is None else int(t_pub)
+        seq = int(seq) & _U32_MASK
+        if not (0 <= t_log <= _U64 and 0 <= t_pub <= _U64):
+            self.clamped += 1
+            self._warn("time out of the u64 range clamped (log %d, publish %d)", self.clamped,
+                       t_log, t_pub)
+            t_log = min(max(t_log, 0), _U64)
+            t_pub = min(max(t_pub, 0), _U64)
+        return t_log, t_pub, seq
+
     def _write(self, item: tuple[Any, Any, int, int | None, int]) -> bool:
-        """Write one record; ``False`` if it could not be (counted in :attr:`errors`)."""
+        """Write one record; ``False`` if it was refused (counted in :attr:`errors`).
+
+        An exception of the library itself propagates: the writer thread stops.
+        """
         topic, obj, t_log, t_pub, seq = item
         try:
-            cid = self._channels.get(topic)
+            cid = self._channels.get(topic) if type(topic) is str else None
             if cid is None:
                 cid = self._channel(topic, obj)
             data = to_json(obj)
-            self._writer.add_message(
-                channel_id=cid,
-                log_time=int(t_log),
-                data=data,
-                publish_time=int(t_log if t_pub is None else t_pub),
-                sequence=int(seq),
-            )
+            t_log, t_pub, seq = self._header(t_log, t_pub, seq)
         except Exception as exc:  # never let one bad record kill the writer
             self.errors += 1
             self._warn("cannot log a record on %r: %s", self.errors, topic, exc)
             return False
+        self._writer.add_message(channel_id=cid, log_time=t_log, data=data, publish_time=t_pub,
+                                 sequence=seq)
         self.records_written += 1
         return True
 
@@ -340,6 +396,7 @@ class McapLog:
                     last_flush = now
                     dirty = False
             self._writer.finish()
+            self.dropped += len(self._q)  # logged while closing, after the stop item
         except Exception:
             self._closed = True  # further log() calls are counted as dropped
             _log.exception("%s: MCAP writer thread failed", self.path)

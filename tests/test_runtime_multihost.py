@@ -13,7 +13,7 @@ import pytest
 import yaml
 from test_hosts import PLAN, _doc  # tests/ is on sys.path (rootdir import mode)
 
-from rpbc_dist.logs.writer import read_records
+from rpbc_dist.logs.scan import read_records
 from rpbc_dist.runtime.multihost import HostLauncher
 from rpbc_dist.runtime.runctl import launcher_name, stop_run
 from rpbc_dist.runtime.session import free_tcp_port

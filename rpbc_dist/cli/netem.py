@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, report_scenario_error
 from rpbc_dist.netem.reconfig import CHANNEL_PATTERN, SetLimits
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
@@ -31,7 +32,6 @@ from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.scenario import ScenarioError, load_scenario
 
-EXIT_OK, EXIT_FAIL, EXIT_INVALID = 0, 1, 2
 VERBS = ("add", "update", "remove", "list", "set")
 
 
@@ -49,8 +49,7 @@ def cmd_netem(args: argparse.Namespace) -> int:
         print(f"rpbc-dist netem: {exc}", file=sys.stderr)
         return EXIT_INVALID
     except ScenarioError as err:
-        for line in err.problems:
-            print(f"{args.scenario}: {line}", file=sys.stderr)
+        report_scenario_error(args.scenario, err)
         return EXIT_INVALID
     if not scenario.network.emulate:
         print("rpbc-dist netem: warning: the scenario has network.emulate = false; agents will "

@@ -1,8 +1,8 @@
 """What the netem writes to its MCAP file: one layout for the runtime netem process and the sim.
 
 Every record is built here from plain values, so the runtime (:mod:`rpbc_dist.runtime.netem`)
-and the in-process runner produce the same bytes for the same packet sequence.  The topic
-schemas are kept here for now (they move to :mod:`rpbc_dist.schemas.topics` with the others).
+and the in-process runner produce the same bytes for the same packet sequence.  Topic names
+and schemas: :mod:`rpbc_dist.schemas.topics`.
 
 ====================  ===========================================================================
 ``/netem/in``         every accepted packet: raw bytes (base64), len, src, dst, n (per-channel
@@ -35,36 +35,19 @@ from collections.abc import Sequence
 from typing import Any
 
 from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.schemas.topics import (
+    EVENTS,
+    NETEM_CONFIG,
+    NETEM_DROP,
+    NETEM_DUP,
+    NETEM_IN,
+    NETEM_OUT,
+    NETEM_REJECTED,
+    NETEM_SCHEMAS,
+)
 
-
-def _obj(title: str, **props: dict[str, Any]) -> dict[str, Any]:
-    return {"title": title, "type": "object", "properties": props}
-
-
-_I: dict[str, Any] = {"type": "integer"}
-_N: dict[str, Any] = {"type": "number"}
-_S: dict[str, Any] = {"type": "string"}
-_B64: dict[str, Any] = {"type": "string", "contentEncoding": "base64"}
-
-SCHEMAS: dict[str, dict[str, Any]] = {
-    "/netem/in": _obj("rpbc.netem.In", data=_B64, len=_I, src=_I, dst=_I, n=_I, t_in=_N),
-    "/netem/out": _obj(
-        "rpbc.netem.Out", src=_I, dst=_I, n=_I, copy=_I, t_in=_N, scheduled_s=_N,
-        actual_s=_N, delay_s=_N, error_s=_N,
-    ),
-    "/netem/drop": _obj("rpbc.netem.Drop", src=_I, dst=_I, n=_I, t_in=_N, reason=_S,
-                        impairment=_S),
-    "/netem/dup": _obj("rpbc.netem.Dup", src=_I, dst=_I, n=_I, t_in=_N, scheduled_s=_N),
-    "/netem/config": _obj(
-        "rpbc.netem.Config", channel=_S, src=_I, dst=_I, source=_S, id=_S, t_s=_N,
-        override_json=_S, model_json=_S,
-    ),
-    "/netem/rejected": _obj(
-        "rpbc.netem.Rejected", kind=_S, key=_S, reason=_S, t_s=_N, data=_B64, len=_I,
-    ),
-    "/events": _obj("rpbc.Event", event=_S, detail=_S, t_s=_N),
-}
-"""JSON schema of every netem topic."""
+SCHEMAS: dict[str, dict[str, Any]] = NETEM_SCHEMAS
+"""JSON schema of every netem topic (:data:`rpbc_dist.schemas.topics.NETEM_SCHEMAS`)."""
 
 REJECTED_DATA_BYTES = 1024
 """At most this many bytes of a rejected payload are logged (``len`` gives the full size)."""
@@ -92,15 +75,15 @@ class NetemLayout:
         after the first (``arrivals`` [s]: the scheduled times of its copies)."""
         t_in = t_in_ns * 1e-9
         log = self.log.log
-        log("/netem/in", {"data": data, "len": len(data), "src": src, "dst": dst, "n": n,
+        log(NETEM_IN, {"data": data, "len": len(data), "src": src, "dst": dst, "n": n,
                           "t_in": t_in}, t_in_ns)
         if not arrivals:
-            log("/netem/drop", {"src": src, "dst": dst, "n": n, "t_in": t_in,
+            log(NETEM_DROP, {"src": src, "dst": dst, "n": n, "t_in": t_in,
                                 "reason": reason or "loss", "impairment": dropped_by or ""},
                 t_in_ns)
             return
         for scheduled in arrivals[1:]:
-            log("/netem/dup", {"src": src, "dst": dst, "n": n, "t_in": t_in,
+            log(NETEM_DUP, {"src": src, "dst": dst, "n": n, "t_in": t_in,
                                "scheduled_s": scheduled}, t_in_ns)
 
     def forwarded(self, t_ns: int, src: int, dst: int, n: int, copy: int, t_in_ns: int,
@@ -108,7 +91,7 @@ class NetemLayout:
         """Copy ``copy`` of packet ``n`` of ``src → dst`` left at ``actual_s`` [s] (log time
         ``t_ns`` [ns]), scheduled for ``scheduled_s`` [s]: ``/netem/out``."""
         t_in = t_in_ns * 1e-9
-        self.log.log("/netem/out", {
+        self.log.log(NETEM_OUT, {
             "src": src, "dst": dst, "n": n, "copy": copy, "t_in": t_in,
             "scheduled_s": scheduled_s, "actual_s": actual_s, "delay_s": actual_s - t_in,
             "error_s": actual_s - scheduled_s,
@@ -117,7 +100,7 @@ class NetemLayout:
     def config(self, t_ns: int, channel: str, src: int, dst: int, source: str,
                request_id: str, change_json: str, model_json: str) -> None:
         """The model of channel ``channel`` from ``t_ns`` [ns] on: ``/netem/config``."""
-        self.log.log("/netem/config", {
+        self.log.log(NETEM_CONFIG, {
             "channel": channel, "src": src, "dst": dst, "source": source, "id": request_id,
             "t_s": t_ns * 1e-9, "override_json": change_json, "model_json": model_json,
         }, t_ns)
@@ -125,11 +108,11 @@ class NetemLayout:
     def rejected(self, t_ns: int, kind: str, key: str, reason: str, data: bytes) -> None:
         """A rejected packet or message (``data`` is cut to :data:`REJECTED_DATA_BYTES`; the
         caller bounds ``key`` and ``reason``): ``/netem/rejected``."""
-        self.log.log("/netem/rejected", {
+        self.log.log(NETEM_REJECTED, {
             "kind": kind, "key": key, "reason": reason, "t_s": t_ns * 1e-9,
             "data": data[:REJECTED_DATA_BYTES], "len": len(data),
         }, t_ns)
 
     def event(self, t_ns: int, event: str, detail: str = "") -> None:
         """A lifecycle event: ``/events``."""
-        self.log.log("/events", {"event": event, "detail": detail, "t_s": t_ns * 1e-9}, t_ns)
+        self.log.log(EVENTS, {"event": event, "detail": detail, "t_s": t_ns * 1e-9}, t_ns)

@@ -87,7 +87,8 @@ NETEM_SCHEMAS: dict[str, dict[str, Any]] = {
         "rpbc.netem.Out", src=_I, dst=_I, n=_I, copy=_I, t_in=_N, scheduled_s=_N,
         actual_s=_N, delay_s=_N, error_s=_N,
     ),
-    NETEM_DROP: _obj("rpbc.netem.Drop", src=_I, dst=_I, n=_I, t_in=_N, reason=_S),
+    NETEM_DROP: _obj("rpbc.netem.Drop", src=_I, dst=_I, n=_I, t_in=_N, reason=_S,
+                     impairment=_S),
     NETEM_DUP: _obj("rpbc.netem.Dup", src=_I, dst=_I, n=_I, t_in=_N, scheduled_s=_N),
     NETEM_CONFIG: _obj(
         "rpbc.netem.Config", channel=_S, src=_I, dst=_I, source=_S, id=_S, t_s=_N,

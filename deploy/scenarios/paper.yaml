@@ -13,10 +13,6 @@ name: paper
 seed: 2020
 duration_s: 40.0
 lambda: 1.0
-# Common origin of the outputs r = zdot + lambda (z - origin): near the formation, so that the
-# waves (which carry r) are small and a lost or late packet costs little energy (README:
-# "Wave origin"); near the centroid of the initial positions, (0.385, -0.01).
-origin: [0.35, 0.0, 0.3]
 network:
   rate_hz: 100
   emulate: true
@@ -25,7 +21,6 @@ network:
     loss: {kind: bernoulli, p: 0.05}
 cmm:
   reconstruction: wvm
-  energy_recovery: true
 coupling:
   kind: navigation
   R_w: 30.0

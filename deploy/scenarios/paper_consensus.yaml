@@ -5,10 +5,6 @@ name: paper_consensus
 seed: 2020
 duration_s: 60.0
 lambda: 1.0
-# Common origin of the outputs r = zdot + lambda (z - origin): near the formation, so that the
-# waves (which carry r) are small and a lost or late packet costs little energy (README:
-# "Wave origin"); here the centroid of the initial positions.
-origin: [0.40, 0.125, 0.3]
 network:
   rate_hz: 100
   emulate: true
@@ -17,7 +13,6 @@ network:
     loss: {kind: bernoulli, p: 0.05}
 cmm:
   reconstruction: wvm
-  energy_recovery: true
 coupling:
   kind: navigation
   R_w: 30.0

@@ -1,11 +1,12 @@
 """The agent core: plant, local controller and CMM of one agent, with explicit time.
 
 The same object runs inside the in-process runner (virtual time) and the agent process (wall
-clock).  Tick structure with M = control_rate / network_rate control ticks per network period::
+clock); both hand it integer-nanosecond times of the agent's own clock.  Tick structure with
+M = control_rate / network_rate control ticks per network period::
 
-    network tick k (t = k T_N):  packets = finish_period(k - 1)   → send on every edge
-                                 deliver(...)                     ← packets received so far
-                                 consume(t)                       ZOH of the newest wave
+    network tick k (t = k T_N):  packets = finish_period(t)  → encode, send on every edge
+                                 receive(src, packet, t_recv) ← every packet decoded since
+                                 consume(t)                   playout: the wave of the due slot
     control ticks n = kM … kM+M−1:  control_tick()
 """
 
@@ -21,11 +22,16 @@ from rpbc_dist.schemas.packet import WavePacket
 from rpbc_dist.schemas.scenario import Scenario
 from rpbc_dist.wvm.cmm import Cmm
 from rpbc_dist.wvm.coupling import Coupling, NavigationCoupling, QuadraticCoupling
-from rpbc_dist.wvm.edge import EdgeSide, OutPacket
+from rpbc_dist.wvm.edge import ChannelParams, EdgeSide
+from rpbc_dist.wvm.playout import PlayoutConfig
 from rpbc_dist.wvm.scattering import side_sign
+
+MAX_WAVE = 1e3
+"""Plausible bound on a wave component [√W] (packets beyond it are rejected)."""
 
 
 def build_coupling(scenario: Scenario) -> Coupling:
+    """The edge coupling of the scenario (quadratic, or the navigation function of Table 1)."""
     c = scenario.coupling
     if c.kind == "navigation":
         return NavigationCoupling(
@@ -37,6 +43,46 @@ def build_coupling(scenario: Scenario) -> Coupling:
             max_iter=c.max_iter,
         )
     return QuadraticCoupling()
+
+
+def delay_spread_s(scenario: Scenario, src: int, dst: int) -> float | None:
+    """max − min of the emulated delay of channel src → dst [s], None when unknown (real
+    network, or a delay trace)."""
+    if not scenario.network.emulate:
+        return None
+    d = scenario.channel_model(src, dst).delay
+    if d.kind == "constant":
+        return 0.0
+    if d.kind in ("uniform", "random_walk"):
+        return d.max_s - d.min_s
+    return None
+
+
+def channel_params(scenario: Scenario, src: int, dst: int, max_abs: float) -> ChannelParams:
+    """What the receiver dst of channel src → dst needs: period, R, β and its playout."""
+    T_N = 1.0 / scenario.network.rate_hz
+    po = scenario.cmm.playout
+    margin = T_N if po.margin_s is None else po.margin_s
+    spread = delay_spread_s(scenario, src, dst)
+    if po.depth_s != "auto":
+        depth, known = float(po.depth_s), True
+    elif spread is not None:
+        depth, known = spread + margin, True
+    else:
+        depth, known = margin, False
+    adaptive = (not known) if po.adaptive is None else po.adaptive
+    ns = 1e9
+    cfg = PlayoutConfig(
+        period_ns=int(round(T_N * ns)),
+        depth_ns=int(round(depth * ns)),
+        margin_ns=int(round(margin * ns)),
+        adaptive=adaptive,
+        max_depth_ns=int(round(max(po.max_depth_s, depth) * ns)),
+        drift_ppm=po.drift_ppm,
+        newest=po.mode == "newest",
+    )
+    return ChannelParams(period_s=T_N, redundancy=scenario.cmm.redundancy,
+                         credit_j=scenario.cmm.credit_j, playout=cfg, max_abs=max_abs)
 
 
 @dataclass(slots=True)
@@ -51,11 +97,20 @@ class TickRecord:
 
 
 class AgentCore:
+    """One agent: plant, r-passive local controller and CMM (pure; explicit ns time).
+
+    ``run_tag`` and ``incarnation`` are stamped on every outgoing packet; ``max_abs`` is the
+    largest admissible wave component [√W] (it bounds E_cum jumps on incoming channels).
+    """
+
     def __init__(
         self,
         scenario: Scenario,
         agent_id: int,
         dynamics: tuple[Plant, LocalController] | None = None,
+        run_tag: int = 0,
+        incarnation: int = 1,
+        max_abs: float = MAX_WAVE,
     ) -> None:
         self.scenario = scenario
         self.id = agent_id
@@ -82,11 +137,12 @@ class AgentCore:
                 sigma=side_sign(agent_id, j),
                 b=b,
                 K=K,
-                period_s=self.period_s,
                 coupling=coupling,
+                channel=channel_params(scenario, j, agent_id, max_abs),
                 policy=scenario.cmm.reconstruction,
                 delay_gain=scenario.cmm.delay_gain,
-                energy_recovery=scenario.cmm.energy_recovery,
+                run_tag=run_tag,
+                incarnation=incarnation,
             )
         lead_axes = [a for a in self.axes if a in self.cfg.leader]
         self.leader_idx = np.array([self.axes.index(a) for a in lead_axes], dtype=int)
@@ -108,23 +164,20 @@ class AgentCore:
         self.period = 0  # network ticks done
 
     # ------------------------------------------------------------------ network tick
-    def finish_period(self) -> dict[int, OutPacket]:
-        """Outgoing packets of the period that just ended (one per neighbour)."""
-        return self.cmm.finish_period(self.period - 1)
+    def finish_period(self, t_ns: int) -> dict[int, WavePacket]:
+        """Outgoing packets of the period that just ended (one per neighbour), stamped with
+        the send time ``t_ns`` [ns]."""
+        return self.cmm.finish_period(self.period - 1, t_ns)
 
-    def receive(
-        self,
-        src: int,
-        seq: int,
-        wave: np.ndarray,
-        t_send: float,
-        t_recv: float,
-        prev_wave: np.ndarray | None = None,
-    ) -> str:
-        return self.edges[src].receive(seq, wave, t_send, t_recv, prev_wave)
+    def receive(self, src: int, pkt: WavePacket, t_recv_ns: int) -> str:
+        """Hand a decoded packet from neighbour ``src`` to its edge side; returns its status
+        (see :meth:`EdgeSide.receive`)."""
+        return self.edges[src].receive(pkt, t_recv_ns)
 
-    def consume(self, t: float) -> dict[int, int | None]:
-        used = self.cmm.consume(t)
+    def consume(self, t_ns: int) -> dict[int, int | None]:
+        """Network tick at ``t_ns`` [ns]: every edge takes its due slot; returns the slot
+        played per neighbour (None: reconstructed, gap or start-up)."""
+        used = self.cmm.consume(t_ns)
         self.period += 1
         return used
 
@@ -150,14 +203,3 @@ class AgentCore:
     def events(self) -> dict[str, int]:
         return {**self.plant.events, **self.controller.events}
 
-
-def wave_packet(tag: int, src: int, j: int, t_send_ns: int, pkt) -> WavePacket:
-    """The wire packet of an :class:`rpbc_dist.wvm.edge.OutPacket`."""
-    return WavePacket(tag, src, j, pkt.seq, t_send_ns, max(pkt.period, 0),
-                      tuple(pkt.wave.tolist()), pkt.energy, tuple(pkt.prev_wave.tolist()))
-
-
-def receive_packet(core: AgentCore, pkt: WavePacket, t_recv_ns: int) -> str:
-    """Hand a validated packet to the CMM (times in seconds from integer ns, as in replay)."""
-    return core.receive(pkt.src, pkt.seq, np.array(pkt.wave), pkt.t_send_ns * 1e-9,
-                        t_recv_ns * 1e-9, np.array(pkt.prev_wave))

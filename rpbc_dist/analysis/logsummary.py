@@ -26,7 +26,7 @@ import numpy as np
 
 from rpbc_dist.logs.tools import file_metadata as read_metadata
 from rpbc_dist.logs.tools import iter_json as read_records
-from rpbc_dist.runner.summary import ChannelStats, build_summary
+from rpbc_dist.runner.summary import ChannelFigures, build_summary
 from rpbc_dist.schemas.scenario import Scenario, parse_scenario
 
 AGENT_FILE = re.compile(r"^agent-(\d+)\.mcap$")
@@ -82,7 +82,7 @@ def read_agent_log(path: Path, agent_id: int) -> AgentLog:
         elif topic == "/net/tx":
             j = int(obj["dst"])
             a.tx_seq.setdefault(j, []).append(int(obj["seq"]))
-            a.tx_e.setdefault(j, []).append(float(obj["e_sent"]))
+            a.tx_e.setdefault(j, []).append(float(obj["e_cum"]))
         elif topic == "/net/rx":
             s = int(obj["src"])
             a.rx_count[s] = a.rx_count.get(s, 0) + 1
@@ -203,17 +203,18 @@ def summary_from_logs(
             )
         margins[key] = np.asarray(m, dtype=float)
     # network figures
-    stats: dict[str, ChannelStats] = {}
+    stats: dict[str, ChannelFigures] = {}
     for s_, d_ in scenario.directed_channels():
         key = f"{s_}-{d_}"
-        st = ChannelStats()
+        st = ChannelFigures()
         if s_ in logs:
             st.sent = len(logs[s_].tx_seq.get(d_, []))
+            st.startup_j = float(logs[s_].last_ledger.get(d_, {}).get("startup", 0.0))
         if d_ in logs:
             st.delivered = logs[d_].rx_count.get(s_, 0)
             led = logs[d_].last_ledger.get(s_, {})
-            st.stale = int(led.get("stale", 0))
-            st.reconstructed = int(led.get("reconstructed", 0))
+            st.late = int(led.get("late", 0))
+            st.reconstructed = int(led.get("lost", 0)) + int(led.get("gaps", 0))
         if netem is not None:
             st.dropped = netem.dropped.get(key, 0)
             st.duplicated = netem.duplicated.get(key, 0)

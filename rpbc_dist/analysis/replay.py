@@ -12,17 +12,16 @@ tick, then that period's control ticks), so memory stays flat on long runs.
 from __future__ import annotations
 
 import base64
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.agent_proc.core import AgentCore, receive_packet
+from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
 from rpbc_dist.analysis.logsummary import scenario_from_run
 from rpbc_dist.logs.agent_layout import decode_state_block
-from rpbc_dist.logs.writer import McapLog, read_records
-from rpbc_dist.schemas.packet import decode
+from rpbc_dist.logs.writer import McapLog, read_metadata, read_records
+from rpbc_dist.schemas.packet import decode, run_tag
 
 FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
 
@@ -52,7 +51,9 @@ def replay(
     scenario = scenario_from_run(run_dir)
     if agent_id not in scenario.ids:
         raise ReplayError(f"agent {agent_id} is not in the run's scenario (ids {scenario.ids})")
-    core = AgentCore(scenario, agent_id)
+    run_id = read_metadata(path).get("run", {}).get("run_id", "")
+    tag = run_tag(run_id)
+    core = AgentCore(scenario, agent_id, run_tag=tag)
     dims = {j: e.dim for j, e in core.edges.items()}
     res = ReplayResult(agent_id, per_field={f: 0.0 for f in FIELDS})
     pending: list[tuple[int, dict]] = []
@@ -71,17 +72,17 @@ def replay(
                     raise ReplayError(f"log has tick {k} where replay expected {core.period}")
                 if until_s is not None and k * core.period_s > until_s:
                     break
-                core.finish_period()
+                core.finish_period(int(obj["t_consume_ns"]))
                 for kk, rx in pending:
                     if kk != k:
                         raise ReplayError(f"packet drained at period {kk} logged before tick {k}")
                     raw = base64.b64decode(rx["data"])
-                    tag = struct.unpack_from("<I", raw, 1)[0]
-                    pkt = decode(raw, run_tag=tag, src=int(rx["src"]), dst=agent_id,
-                                 dim=dims[int(rx["src"])], max_abs=float("inf"))
-                    receive_packet(core, pkt, int(rx["t_recv_ns"]))
+                    src = int(rx["src"])
+                    pkt = decode(raw, run_tag=tag, src=src, dst=agent_id, dim=dims[src],
+                                 max_abs=MAX_WAVE, period_s=core.period_s)
+                    core.receive(src, pkt, int(rx["t_recv_ns"]))
                 pending = []
-                core.consume(int(obj["t_consume_ns"]) * 1e-9)
+                core.consume(int(obj["t_consume_ns"]))
                 res.periods += 1
                 saw_tick = True
             elif topic == "/agent/state":

@@ -78,13 +78,16 @@ class AgentLogger:
         self._tick0 = 0
         self._t0_ns = 0
 
-    def tx(self, t_ns: int, j: int, wp: WavePacket, raw: bytes, period: int) -> None:
-        self.log.log_bytes("/net/tx", raw, t_ns, wp.t_send_ns, wp.seq, fields={
-            "dst": j, "seq": wp.seq, "period": period, "energy": wp.energy,
-            "e_sent": self.core.edges[j].ledger.sent_j,
+    def tx(self, t_ns: int, j: int, pkt: WavePacket, raw: bytes, period: int) -> None:
+        """A packet sent to neighbour j (raw bytes; E_cum and whether it is a start-up wave)."""
+        led = self.core.edges[j].ledger
+        self.log.log_bytes("/net/tx", raw, t_ns, pkt.t_send_ns, pkt.seq, fields={
+            "dst": j, "seq": pkt.seq, "period": period, "e_cum": pkt.e_cum,
+            "e_startup": led.startup_j, "incarnation": pkt.incarnation,
         })
 
     def rx(self, t_recv_ns: int, pkt: WavePacket, raw: bytes, period: int, status: str) -> None:
+        """A decoded packet handed to the CMM at network tick ``period`` with its status."""
         self.log.log_bytes("/net/rx", raw, t_recv_ns, pkt.t_send_ns, pkt.seq, fields={
             "src": pkt.src, "seq": pkt.seq, "t_recv_ns": t_recv_ns, "drained_period": period,
             "status": status,
@@ -104,15 +107,13 @@ class AgentLogger:
             "zdot": ts.zdot.tolist(),
             "consumed": {str(j): v for j, v in consumed.items()},
             "drained": drained,
-            "ledger": {str(j): {"sent": e.ledger.sent_j, "arrived": e.ledger.arrived_j,
-                                "used": e.ledger.used_j, "highest_seq": e.highest_seq,
-                                "stale": e.ledger.stale, "duplicate": e.ledger.duplicate,
-                                "reconstructed": e.ledger.reconstructed,
-                                "recovered": e.ledger.recovered,
-                                "clipped": e.ledger.reservoir_clipped}
-                       for j, e in core.edges.items()},
+            "ledger": {str(j): edge_record(e) for j, e in core.edges.items()},
             "events": core.events(),
         }, t_ns, sequence=k)
+        self._pose(t_ns, k, ts)
+
+    def _pose(self, t_ns: int, k: int, ts: Any) -> None:
+        core = self.core
         p = [float(ts.z[i]) if i is not None else 0.0 for i in self._pos_idx]
         qz, qw = 0.0, 1.0
         if self._heading:  # diff drive: q = (x, y, θ) — a 3D panel shows its heading
@@ -162,3 +163,17 @@ def scenario_metadata(scenario: Scenario, run: str, proc: str, extra: dict | Non
         },
         "run": {"run_id": run, "process": proc, "pid": str(os.getpid()), **(extra or {})},
     }
+
+
+def edge_record(e: Any) -> dict[str, Any]:
+    """The ``/agent/tick`` ledger entry of one edge side: energies [J], playout counters and
+    the energy flows of the period just closed (for the port audit)."""
+    lg, pr, pl = e.ledger, e.last_period, e.playout
+    return {"sent": lg.sent_j, "startup": lg.startup_j, "arrived": lg.arrived_j,
+            "used": lg.used_j, "credit": lg.credit_j, "highest_seq": e.highest_seq,
+            "played": lg.played, "lost": lg.lost, "gaps": lg.gaps, "late": lg.late,
+            "duplicate": lg.duplicate, "rejected": lg.rejected,
+            "clipped": lg.reservoir_clipped, "skipped": pl.skipped,
+            "delay_ns": pl.delay_ns, "depth_ns": pl.depth_ns,
+            "period": {"e_send": pr.e_send, "e_in": pr.e_in, "port": pr.port,
+                       "startup": pr.startup}}

@@ -1,7 +1,13 @@
 """In-process runner: every agent in one process, in virtual time, deterministic.
 
-Uses exactly the core objects of the distributed runtime (:class:`AgentCore`, the CMM and the
-netem channel models); only the transport differs: a priority queue of arrival times.
+Uses exactly the objects and the packet path of the distributed runtime — :class:`AgentCore`
+(plant, controller, CMM), :func:`rpbc_dist.schemas.packet.encode` / ``decode`` and the netem
+channel models; only the transport differs: a priority queue of arrival times instead of Zenoh.
+Every time handed to an agent is an integer number of nanoseconds of that agent's clock, as in
+the agent process and in replay, so a replay of a sim run is bit-exact.
+
+Agent clocks (``clocks``): agent i reads t_i = t·(1 + ppm_i·1e-6) + offset_i, so a clock
+offset or a rate difference between hosts can be emulated; ticks stay in lock-step.
 """
 
 from __future__ import annotations
@@ -13,18 +19,33 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.agent_proc.core import AgentCore, wave_packet
+from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
 from rpbc_dist.logs.agent_layout import AgentLogger, scenario_metadata
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.runner.progress import Progress
-from rpbc_dist.runner.summary import ChannelStats, build_summary, write_json
-from rpbc_dist.schemas.packet import encode, run_tag
+from rpbc_dist.runner.summary import ChannelFigures, build_summary, write_json
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.packet import decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, scenario_dir
+
+
+@dataclass(frozen=True)
+class AgentClock:
+    """An agent's clock relative to virtual time: t_i = t·(1 + rate_ppm·1e-6) + offset_s."""
+
+    offset_s: float = 0.0
+    rate_ppm: float = 0.0
+
+    def ns(self, t_s: float) -> int:
+        """The agent's clock reading [ns] at virtual time ``t_s`` [s]."""
+        return int(round((t_s * (1.0 + self.rate_ppm * 1e-6) + self.offset_s) * 1e9))
 
 
 @dataclass
 class SimResult:
+    """What :func:`simulate` returns: the summary, sampled trajectories and margins."""
+
     summary: dict
     t: np.ndarray
     z: dict[int, np.ndarray]
@@ -34,132 +55,150 @@ class SimResult:
     agents: dict[int, AgentCore] = field(repr=False, default_factory=dict)
 
 
-def simulate(
-    scenario: Scenario,
-    duration_s: float | None = None,
-    progress: bool = False,
-    on_tick=None,
-    mcap_dir: Path | None = None,
-) -> SimResult:
-    """Run ``scenario`` for ``duration_s`` (default: the scenario's) of virtual time.
+@dataclass(order=True)
+class _Arrival:
+    t: float
+    n: int
+    src: int = field(compare=False)
+    dst: int = field(compare=False)
+    raw: bytes = field(compare=False)
+    t_send: float = field(compare=False)
+    copy: int = field(compare=False)
+    n_pkt: int = field(compare=False)
 
-    With ``mcap_dir`` every agent writes ``agent-<id>.mcap`` and the channels ``netem.mcap``,
-    with the topics of the distributed runtime (virtual time as log time).  Times handed to
-    the CMM are integer nanoseconds converted to seconds, as in the agent process and in
-    replay, so that a replay of a sim run is bit-exact.
-    """
-    duration = scenario.duration_s if duration_s is None else duration_s
-    T_N = 1.0 / scenario.network.rate_hz
-    n_periods = int(round(duration / T_N))
-    agents = {a.id: AgentCore(scenario, a.id) for a in scenario.agents}
-    axes = {i: ag.axes for i, ag in agents.items()}
-    base = scenario_dir(scenario)
-    channels = {
-        (s, d): Channel(scenario.channel_model(s, d), scenario.seed, s, d, base_dir=base)
-        for s, d in scenario.directed_channels()
-    }
-    stats = {f"{s}-{d}": ChannelStats() for s, d in channels}
-    heap: list[tuple] = []
-    counter = 0
-    t_s = np.empty(n_periods + 1)
-    zs = {i: np.empty((n_periods + 1, len(axes[i]))) for i in agents}
-    zds = {i: np.empty((n_periods + 1, len(axes[i]))) for i in agents}
-    margins = {k: np.empty(n_periods + 1) for k in stats}
-    bar = Progress(duration, label=f"sim {scenario.name}", enabled=progress)
-    run_id = f"sim-{scenario.name}"
-    tag = run_tag(run_id)
-    logs: list[McapLog] = []
-    alogs: dict[int, AgentLogger] = {}
-    nlog = None
-    if mcap_dir is not None:
-        for i, ag in agents.items():
-            lg = McapLog(Path(mcap_dir) / f"agent-{i}.mcap",
-                         metadata=scenario_metadata(scenario, run_id, f"agent-{i}",
-                                                    {"agent_id": str(i), "runner": "sim"}))
-            logs.append(lg)
-            alogs[i] = AgentLogger(lg, ag)
-        nlog = McapLog(Path(mcap_dir) / "netem.mcap",
-                       metadata=scenario_metadata(scenario, run_id, "netem", {"runner": "sim"}))
-        logs.append(nlog)
-    wall0 = time.perf_counter()
-    order = sorted(agents)
-    n_pkt = 0
-    # cumulative energy sent per channel, by sequence number (seq n at index n − 1)
-    cum_sent: dict[tuple[int, int], list[float]] = {c: [] for c in channels}
-    for k in range(n_periods + 1):
-        t = k * T_N
+
+class _Sim:
+    """One in-process run (state of :func:`simulate`)."""
+
+    def __init__(self, scenario: Scenario, duration: float, mcap_dir: Path | None,
+                 clocks: dict[int, AgentClock] | None) -> None:
+        self.s = scenario
+        self.T_N = 1.0 / scenario.network.rate_hz
+        self.n_periods = int(round(duration / self.T_N))
+        self.run_id = f"sim-{scenario.name}"
+        self.tag = run_tag(self.run_id)
+        self.agents = {a.id: AgentCore(scenario, a.id, run_tag=self.tag)
+                       for a in scenario.agents}
+        self.order = sorted(self.agents)
+        self.clocks = {i: (clocks or {}).get(i, AgentClock()) for i in self.order}
+        base = scenario_dir(scenario)
+        self.channels = {(s, d): Channel(scenario.channel_model(s, d), scenario.seed, s, d,
+                                         base_dir=base)
+                         for s, d in scenario.directed_channels()}
+        self.stats = {f"{s}-{d}": ChannelFigures() for s, d in self.channels}
+        self.heap: list[_Arrival] = []
+        self.n_pkt = 0
+        self._order = 0  # insertion counter: ties in arrival time keep send order
+        n1 = self.n_periods + 1
+        self.t_s = np.empty(n1)
+        self.z = {i: np.empty((n1, len(ag.axes))) for i, ag in self.agents.items()}
+        self.zdot = {i: np.empty((n1, len(ag.axes))) for i, ag in self.agents.items()}
+        self.margins = {k: np.empty(n1) for k in self.stats}
+        #: cumulative energy sent per channel, by sequence number (seq n at index n − 1)
+        self.cum_sent: dict[tuple[int, int], list[float]] = {c: [] for c in self.channels}
+        self.logs: list[McapLog] = []
+        self.alogs: dict[int, AgentLogger] = {}
+        self.nlog: McapLog | None = None
+        if mcap_dir is not None:
+            self._open_logs(Path(mcap_dir))
+
+    def _open_logs(self, d: Path) -> None:
+        for i, ag in self.agents.items():
+            name = keys.agent_name(i)
+            lg = McapLog(d / keys.agent_file(i), metadata=scenario_metadata(
+                self.s, self.run_id, name, {"agent_id": str(i), "runner": "sim"}))
+            self.logs.append(lg)
+            self.alogs[i] = AgentLogger(lg, ag)
+        self.nlog = McapLog(d / "netem.mcap", metadata=scenario_metadata(
+            self.s, self.run_id, keys.NETEM, {"runner": "sim"}))
+        self.logs.append(self.nlog)
+
+    # ------------------------------------------------------------------ one network tick
+    def close_periods(self, k: int, t: float) -> None:
+        """Every agent closes period k − 1: one packet per directed channel, into netem."""
+        for i in self.order:
+            t_ns = self.clocks[i].ns(t)
+            for j, pkt in self.agents[i].finish_period(t_ns).items():
+                raw = encode(pkt)
+                self.n_pkt += 1
+                self.stats[f"{i}-{j}"].sent += 1
+                self.cum_sent[(i, j)].append(pkt.e_cum)
+                if i in self.alogs:
+                    self.alogs[i].tx(t_ns, j, pkt, raw, k)
+                self._transmit(i, j, raw, t)
+
+    def _transmit(self, i: int, j: int, raw: bytes, t: float) -> None:
+        arrivals = self.channels[(i, j)].transmit(t)
+        st = self.stats[f"{i}-{j}"]
+        nl = self.nlog
         t_ns = int(round(t * 1e9))
-        # 1. close the previous period: one packet per directed channel, through netem
-        for i in order:
-            for j, pkt in agents[i].finish_period().items():
-                wp = wave_packet(tag, i, j, t_ns, pkt) if nlog is not None else None
-                raw = encode(wp) if wp is not None else b""
-                st = stats[f"{i}-{j}"]
-                st.sent += 1
-                n_pkt += 1
-                cum_sent[(i, j)].append(agents[i].edges[j].ledger.sent_j)
-                arrivals = channels[(i, j)].transmit(t)
-                if nlog is not None:
-                    alogs[i].tx(t_ns, j, wp, raw, k)
-                    nlog.log("/netem/in", {"data": raw, "len": len(raw), "src": i, "dst": j,
-                                           "n": n_pkt, "t_in": t}, t_ns)
-                    if not arrivals:
-                        nlog.log("/netem/drop", {"src": i, "dst": j, "n": n_pkt, "t_in": t,
-                                                 "reason": "loss"}, t_ns)
-                    elif len(arrivals) > 1:
-                        nlog.log("/netem/dup", {"src": i, "dst": j, "n": n_pkt, "t_in": t,
-                                                "scheduled_s": arrivals[1]}, t_ns)
-                if not arrivals:
-                    st.dropped += 1
-                st.duplicated += max(0, len(arrivals) - 1)
-                for c, ta in enumerate(arrivals):
-                    heapq.heappush(heap, (ta, counter, i, j, pkt, wp, raw, n_pkt, c, t_ns))
-                    counter += 1
-        # 2. deliver everything that has arrived by now
-        drained: dict[int, list] = {i: [] for i in order}
-        while heap and heap[0][0] <= t + 1e-12:
-            ta, _, i, j, pkt, wp, raw, n, c, ts_ns = heapq.heappop(heap)
-            st = stats[f"{i}-{j}"]
+        if nl is not None:
+            nl.log("/netem/in", {"data": raw, "len": len(raw), "src": i, "dst": j,
+                                 "n": self.n_pkt, "t_in": t}, t_ns)
+            if not arrivals:
+                nl.log("/netem/drop", {"src": i, "dst": j, "n": self.n_pkt, "t_in": t,
+                                       "reason": "loss"}, t_ns)
+            elif len(arrivals) > 1:
+                nl.log("/netem/dup", {"src": i, "dst": j, "n": self.n_pkt, "t_in": t,
+                                      "scheduled_s": arrivals[1]}, t_ns)
+        if not arrivals:
+            st.dropped += 1
+        st.duplicated += max(0, len(arrivals) - 1)
+        for c, ta in enumerate(arrivals):
+            heapq.heappush(self.heap, _Arrival(ta, self._order, i, j, raw, t, c, self.n_pkt))
+            self._order += 1
+
+    def deliver(self, k: int, t: float) -> dict[int, list]:
+        """Hand every packet that has arrived by ``t`` to its receiver (decode, receive)."""
+        drained: dict[int, list] = {i: [] for i in self.order}
+        while self.heap and self.heap[0].t <= t + 1e-12:
+            a = heapq.heappop(self.heap)
+            st = self.stats[f"{a.src}-{a.dst}"]
             st.delivered += 1
-            delay = ta - ts_ns * 1e-9
-            st.delays.append(delay)
-            t_recv_ns = int(round(ta * 1e9))
-            # the same values the agent process hands over (receive_packet): seconds from ns
-            status = agents[j].receive(i, pkt.seq, pkt.wave, ts_ns * 1e-9, t_recv_ns * 1e-9,
-                                       pkt.prev_wave)
-            drained[j].append({"src": i, "seq": pkt.seq})
-            if nlog is not None:
-                nlog.log("/netem/out", {"src": i, "dst": j, "n": n, "copy": c,
-                                        "t_in": ts_ns * 1e-9, "scheduled_s": ta,
-                                        "actual_s": ta, "delay_s": delay,
-                                        "error_s": 0.0}, t_recv_ns)
-                alogs[j].rx(t_recv_ns, wp, raw, k, status)
-        # 3. network tick: zero-order hold of the newest wave
-        for i in order:
-            consumed = agents[i].consume(t_ns * 1e-9)
-            if nlog is not None:
-                alogs[i].tick(t_ns, k, t_ns, consumed, drained[i])
-        # 4. sample
-        t_s[k] = t
-        for i in order:
-            ts_ = agents[i].task_state()
-            zs[i][k] = ts_.z
-            zds[i][k] = ts_.zdot
-        # passivity margin, causal form (as the cross-process audit): energy the sender had sent
-        # up to the newest packet the receiver has seen, minus the energy the receiver used
-        for s_, d in channels:
-            rx = agents[d].edges[s_]
+            st.delays.append(a.t - a.t_send)
+            rcv = self.agents[a.dst]
+            t_recv_ns = self.clocks[a.dst].ns(a.t)
+            pkt = decode(a.raw, run_tag=self.tag, src=a.src, dst=a.dst,
+                         dim=rcv.edges[a.src].dim, max_abs=MAX_WAVE, period_s=self.T_N)
+            status = rcv.receive(a.src, pkt, t_recv_ns)
+            drained[a.dst].append({"src": a.src, "seq": pkt.seq})
+            if self.nlog is not None:
+                t_ns = int(round(a.t * 1e9))
+                self.nlog.log("/netem/out", {"src": a.src, "dst": a.dst, "n": a.n_pkt,
+                                             "copy": a.copy, "t_in": a.t_send,
+                                             "scheduled_s": a.t, "actual_s": a.t,
+                                             "delay_s": a.t - a.t_send, "error_s": 0.0}, t_ns)
+                self.alogs[a.dst].rx(t_recv_ns, pkt, a.raw, k, status)
+        return drained
+
+    def consume(self, k: int, t: float, drained: dict[int, list]) -> None:
+        """Network tick of every agent: playout takes the due slot."""
+        for i in self.order:
+            t_ns = self.clocks[i].ns(t)
+            consumed = self.agents[i].consume(t_ns)
+            if i in self.alogs:
+                self.alogs[i].tick(t_ns, k, t_ns, consumed, drained[i])
+
+    def sample(self, k: int, t: float) -> None:
+        """Record positions and the causal passivity margin of every channel at tick k:
+        the energy the sender had sent up to the newest packet the receiver accepted, minus
+        the energy the receiver used (the cross-process audit's form)."""
+        self.t_s[k] = t
+        for i, ag in self.agents.items():
+            ts = ag.task_state()
+            self.z[i][k] = ts.z
+            self.zdot[i][k] = ts.zdot
+        for s_, d in self.channels:
+            rx = self.agents[d].edges[s_]
             h = rx.highest_seq
-            sent = cum_sent[(s_, d)][h - 1] if h >= 1 else 0.0
-            margins[f"{s_}-{d}"][k] = sent - rx.ledger.used_j
-        if on_tick is not None:
-            on_tick(k, t, agents)
-        if k == n_periods:
-            break
-        # 5. control ticks of period k
-        for i in order:
-            ag = agents[i]
-            al = alogs.get(i)
+            sent = self.cum_sent[(s_, d)][h - 1] if h >= 1 else 0.0
+            self.margins[f"{s_}-{d}"][k] = sent - rx.ledger.used_j
+
+    def control(self) -> None:
+        """The M control ticks of every agent in the current period."""
+        for i in self.order:
+            ag = self.agents[i]
+            al = self.alogs.get(i)
             if al is None:
                 tick = ag.control_tick
                 for _ in range(ag.M):
@@ -168,35 +207,75 @@ def simulate(
             for _ in range(ag.M):
                 n = ag.tick
                 rec = ag.control_tick()
-                al.state(int(round(n * ag.dt * 1e9)), n, rec)
-        if progress and k % 50 == 0:
-            bar.update(t, f"t={t:.1f}/{duration:g} s")
-    bar.update(duration, f"t={duration:g}/{duration:g} s")
-    for al in alogs.values():
-        al.flush_states()
-    for lg in logs:
-        lg.close()
-    wall = time.perf_counter() - wall0
-    for (s, d), _ in channels.items():
-        lg = agents[d].edges[s].ledger
-        stats[f"{s}-{d}"].stale = lg.stale
-        stats[f"{s}-{d}"].reconstructed = lg.reconstructed
-    summary = build_summary(
-        scenario,
-        t_s,
-        zs,
-        zds,
-        axes,
-        margins,
-        stats,
-        events={i: ag.events() for i, ag in agents.items()},
-        extra={"runner": "sim"},
-    )
-    return SimResult(summary, t_s, zs, zds, margins, wall, agents)
+                al.state(self.clocks[i].ns(n * ag.dt), n, rec)
+
+    # ------------------------------------------------------------------ the run
+    def run(self, progress: bool, on_tick) -> float:
+        """Run every period; returns the wall time [s]."""
+        duration = self.n_periods * self.T_N
+        bar = Progress(duration, label=f"sim {self.s.name}", enabled=progress)
+        wall0 = time.perf_counter()
+        for k in range(self.n_periods + 1):
+            t = k * self.T_N
+            self.close_periods(k, t)
+            drained = self.deliver(k, t)
+            self.consume(k, t, drained)
+            self.sample(k, t)
+            if on_tick is not None:
+                on_tick(k, t, self.agents)
+            if k == self.n_periods:
+                break
+            self.control()
+            if progress and k % 50 == 0:
+                bar.update(t, f"t={t:.1f}/{duration:g} s")
+        bar.update(duration, f"t={duration:g}/{duration:g} s")
+        for al in self.alogs.values():
+            al.flush_states()
+        for lg in self.logs:
+            lg.close()
+        return time.perf_counter() - wall0
+
+    def summary(self) -> dict:
+        """summary.json of the run."""
+        for s, d in self.channels:
+            lg = self.agents[d].edges[s].ledger
+            st = self.stats[f"{s}-{d}"]
+            st.late = lg.late
+            st.reconstructed = lg.lost + lg.gaps
+            st.startup_j = self.agents[s].edges[d].ledger.startup_j
+        return build_summary(
+            self.s, self.t_s, self.z, self.zdot, {i: ag.axes for i, ag in self.agents.items()},
+            self.margins, self.stats,
+            events={i: ag.events() for i, ag in self.agents.items()},
+            extra={"runner": "sim"},
+        )
+
+
+def simulate(
+    scenario: Scenario,
+    duration_s: float | None = None,
+    progress: bool = False,
+    on_tick=None,
+    mcap_dir: Path | None = None,
+    clocks: dict[int, AgentClock] | None = None,
+) -> SimResult:
+    """Run ``scenario`` for ``duration_s`` (default: the scenario's) of virtual time.
+
+    With ``mcap_dir`` every agent writes ``agent-<id>.mcap`` and the channels ``netem.mcap``,
+    with the topics of the distributed runtime (virtual time as log time).  ``clocks`` gives
+    agents a clock offset or rate (:class:`AgentClock`); ``on_tick(k, t, agents)`` is called
+    after every network tick.
+    """
+    duration = scenario.duration_s if duration_s is None else duration_s
+    sim = _Sim(scenario, duration, mcap_dir, clocks)
+    wall = sim.run(progress, on_tick)
+    return SimResult(sim.summary(), sim.t_s, sim.z, sim.zdot, sim.margins, wall, sim.agents)
 
 
 def run_sim(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
             progress: bool = True, mcap: bool = True) -> SimResult:
+    """:func:`simulate` into ``out_dir``: summary.json, timing.json, trajectory.npz and (with
+    ``mcap``) the MCAP logs."""
     out_dir.mkdir(parents=True, exist_ok=True)
     res = simulate(scenario, duration_s, progress=progress,
                    mcap_dir=out_dir if mcap else None)

@@ -18,28 +18,34 @@ from rpbc_dist.schemas.scenario import Scenario
 CONVERGED_POS_M = 2e-3  #: formation and leader error bound over the last second [m]
 CONVERGED_SPEED = 1e-3  #: cooperative speed bound over the last second [m/s]
 SETTLING_M = 0.02  #: settling threshold on the largest formation error [m] (paper §5)
-VIOLATION_J = -1e-12  #: passivity margin below which a tick counts as a violation [J]
+VIOLATION_TOL_J = 1e-12  #: float slack of the passivity check [J]
 
 
 @dataclass
-class ChannelStats:
+class ChannelFigures:
+    """What summary.json reports of one directed channel: packet counts, the realised delays
+    [s], the slots reconstructed at the receiver and the sender's start-up energy [J]."""
+
     sent: int = 0
     delivered: int = 0
     dropped: int = 0
     duplicated: int = 0
-    stale: int = 0
+    late: int = 0
     reconstructed: int = 0
+    startup_j: float = 0.0
     delays: list[float] = field(default_factory=list)
 
     def as_dict(self) -> dict:
+        """The JSON form (delay statistics instead of the list)."""
         d = np.asarray(self.delays)
         return {
             "sent": self.sent,
             "delivered": self.delivered,
             "dropped": self.dropped,
             "duplicated": self.duplicated,
-            "stale": self.stale,
+            "late": self.late,
             "reconstructed": self.reconstructed,
+            "startup_j": self.startup_j,
             "delay_min_s": float(d.min()) if d.size else None,
             "delay_mean_s": float(d.mean()) if d.size else None,
             "delay_max_s": float(d.max()) if d.size else None,
@@ -88,7 +94,7 @@ def build_summary(
     zdot: dict[int, np.ndarray],
     axes: dict[int, tuple[str, ...]],
     margins: dict[str, np.ndarray],
-    network: dict[str, ChannelStats],
+    network: dict[str, ChannelFigures],
     events: dict[int, dict[str, int]] | None = None,
     extra: dict | None = None,
 ) -> dict:
@@ -110,10 +116,11 @@ def build_summary(
     settling = float(t[above[-1]]) if above.size else 0.0
     if above.size and above[-1] == n - 1:
         settling = None  # never settled within the run
-    # the first tick (t = 0: nothing sent, nothing used) has margin 0 by construction and
-    # would hide the informative minimum
+    # margin = E_sent_j(through the newest packet seen) − E_used_i ≥ −β is the criterion
+    # E_used ≤ E_sent + β; the first tick (nothing sent, nothing used) would hide the minimum
+    beta = scenario.cmm.credit_j
     mins = [float(np.min(m[1:])) for m in margins.values() if len(m) > 1]
-    violations = int(sum(int(np.sum(m < VIOLATION_J)) for m in margins.values()))
+    violations = int(sum(int(np.sum(m < -beta - VIOLATION_TOL_J)) for m in margins.values()))
     out = {
         "scenario": scenario.name,
         "seed": scenario.seed,
@@ -124,7 +131,8 @@ def build_summary(
         "final_leader_error_m": float(lmax[-1]),
         "final_coop_speed_max": float(smax[-1]),
         "final_positions": {str(i): [float(v) for v in z[i][-1]] for i in z},
-        "passivity": {"min_margin_j": min(mins) if mins else 0.0, "violations": violations},
+        "passivity": {"credit_j": beta, "min_margin_j": min(mins) if mins else 0.0,
+                      "violations": violations},
         "network": {k: v.as_dict() for k, v in sorted(network.items())},
         "events": {str(i): dict(sorted(e.items())) for i, e in (events or {}).items()},
     }

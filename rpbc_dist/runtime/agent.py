@@ -35,15 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
-from rpbc_dist.agent_proc.core import AgentCore, receive_packet, wave_packet
+from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
 from rpbc_dist.logs.agent_layout import AgentLogger, scenario_metadata
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import PacketError, RejectCounter, decode, encode, run_tag
+from rpbc_dist.schemas.packet import REASONS, PacketError, RejectCounter, decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
 
-MAX_WAVE = 1e3  #: plausible bound on a wave component [√W]
 #: GIL switch interval [s]: the control thread must get the GIL back promptly after sleeping
 #: while the MCAP writer and Zenoh callback threads run (Python's default is 5 ms).
 SWITCH_INTERVAL_S = 2e-4
@@ -72,10 +71,10 @@ class AgentProcess:
         self.id = agent_id
         self.run = keys.check_run_id(run)
         self.name = proc_name(agent_id)
-        self.core = AgentCore(scenario, agent_id)
+        self.tag = run_tag(run)
+        self.core = AgentCore(scenario, agent_id, run_tag=self.tag)
         self.duration = scenario.duration_s if duration_s is None else duration_s
         self.offset_ns = int(round(clock_offset_s * 1e9))
-        self.tag = run_tag(run)
         self.period_s = self.core.period_s
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
         self.inbox: deque = deque()
@@ -241,20 +240,23 @@ class AgentProcess:
         return 0
 
     def _network_tick(self, t_run_ns: int) -> None:
+        """Send the closed period's packets, hand the received ones to the CMM, take the due
+        slot (the same sequence as the in-process runner and replay)."""
         core, alog = self.core, self.alog
         k = core.period
-        for j, pkt in core.finish_period().items():
-            wp = wave_packet(self.tag, self.id, j, t_run_ns, pkt)
-            raw = encode(wp)
+        for j, pkt in core.finish_period(t_run_ns).items():
+            raw = encode(pkt)
             self.pubs[j].put(raw)
-            alog.tx(t_run_ns, j, wp, raw, k)
+            alog.tx(t_run_ns, j, pkt, raw, k)
         drained = []
         while self.inbox:
             t_recv, pkt, raw = self.inbox.popleft()
-            status = receive_packet(core, pkt, t_recv)
+            status = core.receive(pkt.src, pkt, t_recv)
+            if status in REASONS:  # failed the channel-history checks
+                self.rejects.add(status)
             drained.append({"src": pkt.src, "seq": pkt.seq})
             alog.rx(t_recv, pkt, raw, k, status)
-        consumed = core.consume(t_run_ns * 1e-9)
+        consumed = core.consume(t_run_ns)
         lat = self.lateness_ns[-1] if self.lateness_ns else 0
         alog.tick(t_run_ns, k, t_run_ns, consumed, drained,
                   loop={"lateness_us": lat / 1e3, "misses": self.misses})

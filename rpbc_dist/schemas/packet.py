@@ -1,38 +1,36 @@
-"""Wire format of the wave-variable packets exchanged between agents (and through netem).
+"""Wire format v2 of the wave-variable packets (docs/design.md §1.4b).
 
-Fixed, compact, little-endian layout built with :mod:`struct` (no pickling, no self-describing
-serialisation; ``zenoh.ext.z_serialize`` is slower and encodes ints as int32, DESIGN §3)::
+One packet per directed channel j → i and network period, fixed little-endian layout
+(:mod:`struct` for the header, the waves as one float64 block)::
 
-    offset size  field       type     meaning
-    0      1     version     u8       wire version, currently 1
-    1      4     run_tag     u32      zlib.crc32 of the run id string (see :func:`run_tag`)
-    5      2     src         u16      sending agent id
-    7      2     dst         u16      receiving agent id
-    9      4     seq         u32      per-channel sequence number
-    13     8     t_send_ns   i64      sender's clock at transmission [ns]
-    21     4     period      u32      network period index
-    25     1     dim         u8       number of wave components
-    26     8*dim wave        f64[dim] wave values s
-    26+8d  8*dim prev_wave   f64[dim] the sender's wave of the previous period (seq − 1)
-    26+16d 8     energy      f64      claimed packet energy e = ½|s|²·T_N
+    offset  size        field        type      meaning
+    0       1           version      u8        wire version, 2
+    1       4           run_tag      u32       zlib.crc32 of the run id (see :func:`run_tag`)
+    5       2           src          u16       sending agent id j
+    7       2           dst          u16       receiving agent id i
+    9       4           incarnation  u32       sender's process incarnation (1 for the first)
+    13      4           seq          u32       per-channel sequence number k (1, 2, ...)
+    17      8           t_send_ns    i64       sender's run clock at transmission [ns]
+    25      4           period       u32       sender's network period index
+    29      1           dim          u8        wave components per wave
+    30      1           n_prev       u8        previous waves carried (redundancy depth used)
+    31      8           e_cum        f64       E_cum: energy sent on j → i through seq k [J]
+    39      8·dim·(1+n) waves        f64[]     s_k, s_{k−1}, …, s_{k−n} (row m = wave of seq k−m)
+    end−16  16          tag          bytes     authentication tag over all preceding bytes
 
-Total size ``34 + 16*dim`` bytes.  ``prev_wave`` is redundancy: when packet seq − 1 is lost,
-the receiver credits its energy to the reservoir from this copy (each sequence number at most
-once), so isolated losses no longer starve the reservoir (README, "Energy recovery").
+Size: ``55 + 8·dim·(1 + n_prev)`` bytes — with the default redundancy R = 16 a full packet is
+327 bytes for dim 2 and 463 bytes for dim 3 (the first R packets are shorter).
 
-:func:`decode` validates everything against what the receiver expects and raises only
-:class:`PacketError` (for *any* bytes input), whose ``reason`` is one of :data:`REASONS`:
+``e_cum`` replaces per-packet energy booking: the receiver books E_arr ← max(E_arr, E_cum), so
+the energy of every lost packet is credited by the next packet that arrives, whatever the
+burst length.  The tag is produced by a :class:`Signer` (HMAC-SHA256 truncated to 128 bits,
+keyed per channel) or left zero when the run has no key.
 
-``"size"``       buffer too short / not exactly the size implied by ``dim`` / not bytes-like
-``"version"``    unknown wire version
-``"run"``        run tag of another run (stale process, replayed capture)
-``"src"``        source id is not the expected peer
-``"dst"``        destination id is not this agent
-``"dim"``        number of wave components differs from the edge's dimension
-``"nonfinite"``  NaN or ±inf in a (previous) wave component or in the energy
-``"magnitude"``  a (previous) wave component exceeds ``max_abs`` in absolute value
-``"energy"``     negative energy, or (when ``period_s`` is given) energy that is not
-                 ½|s|²·period_s within 1e-9 relative
+:func:`decode` validates everything a single packet can show and raises only
+:class:`PacketError` (for *any* input), whose ``reason`` is one of :data:`REASONS`.  Checks
+that need the channel's history (E_cum monotone and consistent with the carried waves,
+sequence window, incarnation) are made by the receiving edge side
+(:meth:`rpbc_dist.wvm.edge.EdgeSide.receive`) and reported with the same reasons.
 """
 
 from __future__ import annotations
@@ -42,11 +40,13 @@ import struct
 import threading
 import zlib
 from dataclasses import dataclass
-from functools import lru_cache
+
+import numpy as np
 
 __all__ = [
     "HEADER_SIZE",
     "REASONS",
+    "TAG_SIZE",
     "VERSION",
     "PacketError",
     "RejectCounter",
@@ -56,12 +56,14 @@ __all__ = [
     "packet_energy",
     "packet_size",
     "run_tag",
+    "wave_energies",
 ]
 
-VERSION = 1
-"""Current wire version."""
+VERSION = 2
+"""Current wire version (version 1 packets are rejected with reason ``version``)."""
 
 REASONS: tuple[str, ...] = (
+    "key",
     "size",
     "version",
     "run",
@@ -71,24 +73,38 @@ REASONS: tuple[str, ...] = (
     "nonfinite",
     "magnitude",
     "energy",
+    "auth",
+    "seq",
+    "incarnation",
 )
-"""The fixed set of rejection reasons, in the order the checks are applied."""
+"""Rejection reasons, in the order the checks are applied:
 
-_HEADER = struct.Struct("<BIHHIqIB")
-HEADER_SIZE = _HEADER.size  # 26
-_TRAILER_SIZE = 8  # energy f64
+``key``          the Zenoh key is not one of this receiver's channels (counted by the process)
+``size``         not bytes-like, shorter than a header, or not the size implied by dim/n_prev
+``version``      unknown wire version (e.g. a v1 packet)
+``run``          run tag of another run (stale process, replayed capture)
+``src``/``dst``  ids differ from the channel the key names
+``dim``          number of wave components differs from the edge's dimension
+``nonfinite``    NaN or ±inf in a wave or in e_cum
+``magnitude``    a wave component exceeds the receiver's bound
+``energy``       e_cum negative or smaller than the carried waves' energies; (edge side) E_cum
+                 not monotone, or its increment not equal to the carried waves' energies
+``auth``         authentication tag wrong (forged or altered packet)
+``seq``          (edge side) sequence number beyond what the elapsed time allows
+``incarnation``  (edge side) a packet of an older incarnation of the sender
+"""
+
+_HEADER = struct.Struct("<BIHHIIqIBBd")
+HEADER_SIZE = _HEADER.size  # 39
+TAG_SIZE = 16
+ZERO_TAG = bytes(TAG_SIZE)
 ENERGY_REL_TOL = 1e-9
-"""Relative tolerance of the energy check when ``period_s`` is given."""
+"""Relative tolerance of energy comparisons (float rounding of sums of squares)."""
 
 
-@lru_cache(maxsize=64)
-def _struct_for(dim: int) -> struct.Struct:
-    return struct.Struct(f"<BIHHIqIB{2 * dim}dd")
-
-
-def packet_size(dim: int) -> int:
-    """Size in bytes of a packet carrying ``dim`` wave components."""
-    return HEADER_SIZE + 16 * dim + _TRAILER_SIZE
+def packet_size(dim: int, n_prev: int) -> int:
+    """Size in bytes of a packet with ``dim`` components and ``n_prev`` previous waves."""
+    return HEADER_SIZE + 8 * dim * (1 + n_prev) + TAG_SIZE
 
 
 def run_tag(run_id: str) -> int:
@@ -96,12 +112,15 @@ def run_tag(run_id: str) -> int:
     return zlib.crc32(run_id.encode("utf-8")) & 0xFFFFFFFF
 
 
-def packet_energy(wave: tuple[float, ...] | list[float], period_s: float) -> float:
-    """Energy carried by a packet: e = ½ |s|² · T_N (DESIGN §1.4).
+def packet_energy(wave: np.ndarray, period_s: float) -> float:
+    """Energy carried by one wave over one network period: e = ½ |s|² · T_N [J]."""
+    w = np.asarray(wave, dtype=float)
+    return 0.5 * float(np.dot(w, w)) * period_s
 
-    Senders should use this function so that receivers checking with ``period_s`` agree.
-    """
-    return 0.5 * math.fsum(w * w for w in wave) * period_s
+
+def wave_energies(waves: np.ndarray, period_s: float) -> np.ndarray:
+    """½ |s_m|² · T_N of every row of ``waves`` [J]."""
+    return 0.5 * np.einsum("ij,ij->i", waves, waves) * period_s
 
 
 class PacketError(ValueError):
@@ -109,7 +128,8 @@ class PacketError(ValueError):
 
     Attributes:
         reason: one of :data:`REASONS` (stable, use it for counting).
-        detail: human-readable detail (not stable).
+        detail: human-readable detail (not stable; may quote the input — truncate before
+            logging).
     """
 
     def __init__(self, reason: str, detail: str) -> None:
@@ -118,69 +138,89 @@ class PacketError(ValueError):
         self.detail = detail
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class WavePacket:
-    """One wave-variable packet of the directed channel ``src → dst``.
+    """One wave-variable packet of the directed channel ``src → dst`` (wire v2).
 
     Attributes:
         run_tag: :func:`run_tag` of the run id.
-        src: sending agent id (u16).
-        dst: receiving agent id (u16).
-        seq: per-channel sequence number (u32).
-        t_send_ns: sender's clock at transmission, ns (i64).
-        period: network period index (u32).
-        wave: the transmitted wave vector s (len ≤ 255).
-        energy: claimed energy ½|s|²·T_N (see :func:`packet_energy`).
-        prev_wave: the sender's wave of the previous period (zeros if none; default: zeros).
+        src: sending agent id j (u16).
+        dst: receiving agent id i (u16).
+        incarnation: sender's incarnation (u32, ≥ 1).
+        seq: per-channel sequence number k (u32, ≥ 1).
+        t_send_ns: sender's run clock at transmission [ns] (i64).
+        period: sender's network period index (u32).
+        e_cum: energy the sender has sent on this channel through seq k [J].
+        waves: float64 array (1 + n_prev, dim): row m is the wave of seq k − m [√W].
+        tag: 16-byte authentication tag (zeros when unauthenticated).
     """
 
     run_tag: int
     src: int
     dst: int
+    incarnation: int
     seq: int
     t_send_ns: int
     period: int
-    wave: tuple[float, ...]
-    energy: float
-    prev_wave: tuple[float, ...] = ()
-
-    def __post_init__(self) -> None:
-        if not self.prev_wave:
-            object.__setattr__(self, "prev_wave", (0.0,) * len(self.wave))
+    e_cum: float
+    waves: np.ndarray
+    tag: bytes = ZERO_TAG
 
     @property
     def dim(self) -> int:
         """Number of wave components."""
-        return len(self.wave)
+        return int(self.waves.shape[1])
+
+    @property
+    def n_prev(self) -> int:
+        """Number of previous waves carried."""
+        return int(self.waves.shape[0]) - 1
+
+    @property
+    def wave(self) -> np.ndarray:
+        """The wave of this packet's own period, s_k."""
+        return self.waves[0]
 
 
-def encode(p: WavePacket) -> bytes:
-    """Serialise a packet (see the module docstring for the layout).
+def encode_body(p: WavePacket) -> bytes:
+    """Header and waves of ``p`` (everything the tag covers).
 
     Raises:
         ValueError: a field does not fit its wire type (e.g. ``src`` > 65535, ``dim`` > 255).
     """
-    dim = len(p.wave)
-    if len(p.prev_wave) != dim:
-        raise ValueError(f"prev_wave has {len(p.prev_wave)} components, wave has {dim}")
-    if dim > 255:
-        raise ValueError(f"wave has {dim} components, at most 255 fit the wire format")
+    w = np.ascontiguousarray(p.waves, dtype="<f8")
+    if w.ndim != 2 or not 1 <= w.shape[0] <= 256 or w.shape[1] > 255:
+        raise ValueError(f"waves must have shape (1..256, ≤255), got {w.shape}")
     try:
-        return _struct_for(dim).pack(
-            VERSION,
-            p.run_tag,
-            p.src,
-            p.dst,
-            p.seq,
-            p.t_send_ns,
-            p.period,
-            dim,
-            *p.wave,
-            *p.prev_wave,
-            p.energy,
-        )
+        head = _HEADER.pack(VERSION, p.run_tag, p.src, p.dst, p.incarnation, p.seq,
+                            p.t_send_ns, p.period, w.shape[1], w.shape[0] - 1, p.e_cum)
     except struct.error as exc:
-        raise ValueError(f"cannot encode {p!r}: {exc}") from None
+        raise ValueError(f"cannot encode packet seq={p.seq} {p.src}->{p.dst}: {exc}") from None
+    return head + w.tobytes()
+
+
+def encode(p: WavePacket) -> bytes:
+    """Serialise a packet with its tag (see the module docstring for the layout)."""
+    if len(p.tag) != TAG_SIZE:
+        raise ValueError(f"tag must be {TAG_SIZE} bytes, got {len(p.tag)}")
+    return encode_body(p) + p.tag
+
+
+def _header(buf: bytes | bytearray | memoryview) -> tuple:
+    if not isinstance(buf, bytes | bytearray | memoryview):
+        raise PacketError("size", f"expected a bytes-like object, got {type(buf).__name__}")
+    n = buf.nbytes if isinstance(buf, memoryview) else len(buf)
+    if n < 1:
+        raise PacketError("size", "empty buffer")
+    if buf[0] != VERSION:
+        raise PacketError("version", f"wire version {buf[0]}, expected {VERSION}")
+    if n < HEADER_SIZE + TAG_SIZE:
+        raise PacketError("size", f"{n} bytes, shorter than the minimum "
+                                  f"{HEADER_SIZE + TAG_SIZE}")
+    try:
+        return (n, *_HEADER.unpack_from(buf, 0))
+    except (struct.error, TypeError, ValueError) as exc:  # e.g. a non-contiguous memoryview
+        raise PacketError("size", f"unreadable header: {exc}") from None
 
 
 def decode(
@@ -191,38 +231,27 @@ def decode(
     dst: int,
     dim: int,
     max_abs: float = 1e6,
-    period_s: float | None = None,
+    period_s: float,
 ) -> WavePacket:
-    """Parse and validate a received packet.
+    """Parse and validate a received packet (everything one packet can show).
 
     Args:
         buf: the received payload.
         run_tag: expected run tag (``run_tag(run_id)``).
-        src: expected sender id.
+        src: expected sender id (from the key the packet came on).
         dst: expected receiver id (this agent).
         dim: expected number of wave components.
-        max_abs: largest admissible absolute value of a wave component.
-        period_s: if given, the network period T_N; the claimed energy must then equal
-            ½|s|²·T_N within :data:`ENERGY_REL_TOL` relative.
+        max_abs: largest admissible absolute value of a wave component [√W].
+        period_s: the network period T_N [s]: e_cum must be at least the energy of the carried
+            waves, Σ_m ½|s_m|²·T_N (within :data:`ENERGY_REL_TOL`).
 
     Returns:
-        The decoded packet.
+        The decoded packet (its ``waves`` is a read-only view of ``buf``'s bytes, copied).
 
     Raises:
-        PacketError: for any invalid input (never any other exception); ``reason`` is one of
-            :data:`REASONS`.
+        PacketError: for any invalid input (never any other exception).
     """
-    if not isinstance(buf, bytes | bytearray | memoryview):
-        raise PacketError("size", f"expected a bytes-like object, got {type(buf).__name__}")
-    n = len(buf) if not isinstance(buf, memoryview) else buf.nbytes
-    if n < HEADER_SIZE + _TRAILER_SIZE:
-        raise PacketError("size", f"{n} bytes, shorter than the minimum {HEADER_SIZE + 8}")
-    try:
-        version, tag, p_src, p_dst, seq, t_send, period, p_dim = _HEADER.unpack_from(buf, 0)
-    except (struct.error, TypeError, ValueError) as exc:  # e.g. a non-contiguous memoryview
-        raise PacketError("size", f"unreadable header: {exc}") from None
-    if version != VERSION:
-        raise PacketError("version", f"wire version {version}, expected {VERSION}")
+    n, _v, tag, p_src, p_dst, inc, seq, t_send, period, p_dim, n_prev, e_cum = _header(buf)
     if tag != run_tag:
         raise PacketError("run", f"run tag {tag:#010x}, expected {run_tag:#010x}")
     if p_src != src:
@@ -231,58 +260,53 @@ def decode(
         raise PacketError("dst", f"destination {p_dst}, expected {dst}")
     if p_dim != dim:
         raise PacketError("dim", f"{p_dim} wave components, expected {dim}")
-    expected_size = packet_size(p_dim)
-    if n != expected_size:
-        raise PacketError("size", f"{n} bytes, expected {expected_size} for dim={p_dim}")
-    try:
-        values = struct.unpack_from(f"<{2 * p_dim + 1}d", buf, HEADER_SIZE)
-    except (struct.error, TypeError, ValueError) as exc:
-        raise PacketError("size", f"unreadable body: {exc}") from None
-    wave = values[:p_dim]
-    prev = values[p_dim : 2 * p_dim]
-    energy = values[2 * p_dim]
-    for name, vec in (("wave", wave), ("prev_wave", prev)):
-        for i, w in enumerate(vec):
-            if not math.isfinite(w):
-                raise PacketError("nonfinite", f"{name}[{i}] = {w}")
-    if not math.isfinite(energy):
-        raise PacketError("nonfinite", f"energy = {energy}")
-    for name, vec in (("wave", wave), ("prev_wave", prev)):
-        for i, w in enumerate(vec):
-            if abs(w) > max_abs:
-                raise PacketError("magnitude", f"|{name}[{i}]| = {abs(w):g} > {max_abs:g}")
-    if energy < 0.0:
-        raise PacketError("energy", f"negative energy {energy:g}")
-    if period_s is not None:
-        expected = packet_energy(wave, period_s)
-        if not math.isclose(energy, expected, rel_tol=ENERGY_REL_TOL, abs_tol=0.0):
-            raise PacketError(
-                "energy", f"claimed {energy!r}, ½|s|²·T = {expected!r} (T = {period_s} s)"
-            )
-    return WavePacket(tag, p_src, p_dst, seq, t_send, period, wave, energy, prev)
+    expected = packet_size(p_dim, n_prev)
+    if n != expected:
+        raise PacketError("size", f"{n} bytes, expected {expected} for dim={p_dim}, "
+                                  f"n_prev={n_prev}")
+    waves = np.frombuffer(bytes(buf[HEADER_SIZE:n - TAG_SIZE]), dtype="<f8").reshape(
+        1 + n_prev, p_dim)
+    if not (math.isfinite(e_cum) and np.isfinite(waves).all()):
+        raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
+    peak = float(np.abs(waves).max()) if waves.size else 0.0
+    if peak > max_abs:
+        raise PacketError("magnitude", f"|s| component {peak:g} > {max_abs:g}")
+    carried = float(wave_energies(waves, period_s).sum())
+    if e_cum < 0.0 or e_cum < carried * (1.0 - ENERGY_REL_TOL):
+        raise PacketError("energy", f"e_cum {e_cum!r} below the carried waves' {carried!r} J")
+    return WavePacket(tag, p_src, p_dst, inc, seq, t_send, period, e_cum, waves,
+                      bytes(buf[n - TAG_SIZE:n]))
+
+
+def body_and_tag(buf: bytes) -> tuple[bytes, bytes]:
+    """(the bytes the tag covers, the tag) of a well-sized packet."""
+    return buf[:-TAG_SIZE], buf[-TAG_SIZE:]
 
 
 class RejectCounter:
     """Counts rejected packets per reason, plus accepted ones.
 
-    Safe for one (or more) writer threads (the Zenoh callback thread) and reader threads: the
-    counters are updated under a lock, :meth:`snapshot` returns a consistent copy.
+    Safe for several writer threads (the Zenoh callback thread, the control loop) and reader
+    threads: counters change under a lock, :meth:`snapshot` returns a consistent copy.
+    An unknown reason is counted as ``other`` instead of raising (the callback must never die).
     """
 
     __slots__ = ("_lock", "_counts", "_accepted")
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._counts: dict[str, int] = dict.fromkeys(REASONS, 0)
+        self._counts: dict[str, int] = dict.fromkeys((*REASONS, "other"), 0)
         self._accepted = 0
 
-    def add(self, reason: str | PacketError) -> None:
-        """Count one rejection (a reason string or the :class:`PacketError` itself)."""
+    def add(self, reason: str | PacketError) -> str:
+        """Count one rejection (a reason string or the :class:`PacketError`); returns the
+        reason it was counted under."""
         key = reason.reason if isinstance(reason, PacketError) else reason
         if key not in self._counts:
-            raise KeyError(f"unknown reject reason {key!r}; expected one of {REASONS}")
+            key = "other"
         with self._lock:
             self._counts[key] += 1
+        return key
 
     def accept(self) -> None:
         """Count one accepted packet."""

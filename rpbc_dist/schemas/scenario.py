@@ -174,14 +174,54 @@ class Coupling(_Strict):
     max_iter: int = Field(60, ge=1, description="solver iteration limit")
 
 
-class Cmm(_Strict):
-    """Communication Management Module options (DESIGN §1.4)."""
+class Playout(_Strict):
+    """Playout buffer of every incoming channel (docs/design.md §1.4b).
 
-    reconstruction: Literal["zero", "hold", "wvm"] = "wvm"
-    delay_gain: bool = Field(False, description="delay-dependent gain f ≤ 1 − dT/dt")
-    energy_recovery: bool = Field(
-        True,
-        description="credit a lost packet's energy from its successor's copy of its wave",
+    Slot k is played at t_ref + k·T_N + D_play on the receiver's clock; t_ref is learned from
+    the smallest observed transit time, D_play is the jitter depth.
+    """
+
+    mode: Literal["schedule", "newest"] = Field(
+        "schedule",
+        description="schedule: play each slot at its playout time, in order; newest: play the "
+        "newest received wave at each tick (no buffering; for comparison)",
+    )
+    depth_s: float | Literal["auto"] = Field(
+        "auto",
+        description="jitter depth D_play [s]; auto: the channel's delay spread (max − min) "
+        "when the network is emulated with bounded delays, else adaptive from 0",
+    )
+    margin_s: float | None = Field(
+        None, ge=0.0, description="slack added to the delay spread [s]; default one period"
+    )
+    adaptive: bool | None = Field(
+        None,
+        description="let D_play grow with the observed jitter; default: when the depth is not "
+        "known from the scenario",
+    )
+    max_depth_s: float = Field(2.0, gt=0.0, description="cap of an adaptive D_play [s]")
+    drift_ppm: int = Field(
+        200, ge=0, le=100_000, description="ageing of old transit samples [µs/s]: the clock "
+        "rate difference between hosts the schedule follows"
+    )
+
+
+class Cmm(_Strict):
+    """Communication Management Module options (docs/design.md §1.4, §1.4b)."""
+
+    reconstruction: Literal["zero", "hold", "wvm"] = Field(
+        "wvm", description="wave used for a slot that did not arrive in time"
+    )
+    delay_gain: bool = Field(False, description="delay-dependent gain f ≤ √(1 − dT/dt)")
+    playout: Playout = Field(default_factory=Playout)
+    redundancy: int = Field(
+        16, ge=0, le=255, description="R: previous waves carried by each packet"
+    )
+    credit_j: float = Field(
+        0.05,
+        ge=0.0,
+        description="β: declared passivity bound per directed channel [J]; a receiver never "
+        "uses more than the energy arrived plus β (E_used ≤ E_sent + β)",
     )
 
 
@@ -203,8 +243,8 @@ class Scenario(_Strict):
     )
     origin: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0),
-        description="common origin z_o of the outputs r = ż + λ(z − z_o) [m]; waves carry r, "
-        "so placing z_o near the formation keeps wave energies (and loss effects) small",
+        description="common origin z_o of the outputs r = ż + λ(z − z_o) [m] (default: the "
+        "world frame's origin, as in the paper); waves carry r, so z_o scales wave energies",
     )
     network: Network = Field(default_factory=Network)
     cmm: Cmm = Field(default_factory=Cmm)

@@ -3,21 +3,26 @@
 Per control tick the cooperative input is τ_c = Σ_j τ_ij + τ*_i (paper eq. 25).
 
 Fast path (quadratic coupling): during a network period every held wave s_in is constant, so
-each edge's τ_ij and s_out are affine in r_i (:meth:`QuadraticCoupling.affine`), and so is the
-leader term.  At each network tick the CMM folds them into τ_c = g ∘ r + h and accumulates only
-Σ r and Σ r² per period; the edges' Σ s_out and Σ s_out² follow exactly from those sums.  A
-nonlinear coupling goes through :meth:`EdgeSide.control_tick` per edge instead.
+each edge's τ_ij, r^s and s_out are affine in x = r_i + r̂* (:meth:`QuadraticCoupling.affine`),
+and so is the leader term.  At each network tick the CMM folds them into τ_c = g ∘ r + h and
+accumulates only Σ r and Σ r² per period; each edge's Σ s_out, Σ s_out² and Σ τᵀ r^s follow
+exactly from those sums.  A nonlinear coupling goes through :meth:`EdgeSide.control_tick` per
+edge instead.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from rpbc_dist.schemas.packet import WavePacket
 from rpbc_dist.wvm.coupling import Coupling, QuadraticCoupling
-from rpbc_dist.wvm.edge import EdgeSide, OutPacket
+from rpbc_dist.wvm.edge import EdgeSide
 
 
 class Cmm:
+    """The CMM of one agent with ``dim`` task axes: its edge sides keyed by neighbour id,
+    the leader axes (indices, references z* − z_o [m], gains K* [N s/m]) and λ [1/s]."""
+
     def __init__(
         self,
         dim: int,
@@ -43,7 +48,6 @@ class Cmm:
                       for j, e in edges.items()}
         self._g = self._g_lead.copy()
         self._h = self._h_lead.copy()
-        self._coef: dict[int, tuple[float, np.ndarray, float, np.ndarray]] = {}
         self._sums: dict[int, tuple] = {}
         # the period's outputs r, one row per control tick (grown on demand)
         self._r_rows = np.empty((16, dim))
@@ -52,7 +56,7 @@ class Cmm:
         self._refold()
 
     # ------------------------------------------------------------------ network tick
-    def finish_period(self, period: int) -> dict[int, OutPacket]:
+    def finish_period(self, period: int, t_send_ns: int) -> dict[int, WavePacket]:
         """Close the period: one packet per edge (keyed by neighbour id)."""
         if self.fast and self._m:
             m = self._m
@@ -60,25 +64,27 @@ class Cmm:
             r_sum = rows.sum(axis=0)
             r_sq = np.einsum("ij,ij->j", rows, rows)
             for j, e in self.edges.items():
-                P, B, P2, C = self._sums[j]
                 if self._full[j]:
                     S1, S2 = r_sum, r_sq
                 else:
                     S1, S2 = r_sum[e.idx], r_sq[e.idx]
-                # s_out = P (r + r̂) + Q = P r + B:  Σ s_out = P Σr + m B,
-                # Σ s_out² = P² Σr² + 2 P B Σr + m B²
-                e.accumulate(P * S1 + m * B, P2 * S2 + C * S1 + m * (B * B), m)
+                P, B, P2, C2, TA, TB, TC = self._sums[j]
+                # s_out = P r + B:  Σ s_out = P Σr + m B,  Σ s_out² = P² Σr² + 2 P B Σr + m B²
+                # τᵀr^s = Σ_comp (TA r² + TB r + TC)  (τ and r^s affine in r)
+                tau_rs = float(TA * S2.sum() + TB @ S1 + m * TC)
+                e.accumulate(P * S1 + m * B, P2 * S2 + C2 * S1 + m * (B * B), m, tau_rs)
             self._m = 0
         out = {}
         for j, e in self.edges.items():
-            pkt = e.finish_period(period)
+            pkt = e.finish_period(period, t_send_ns)
             if pkt is not None:
                 out[j] = pkt
         return out
 
-    def consume(self, t: float) -> dict[int, int | None]:
-        """Network tick: every edge takes its newest packet (or reconstructs)."""
-        used = {j: e.consume(t) for j, e in self.edges.items()}
+    def consume(self, t_ns: int) -> dict[int, int | None]:
+        """Network tick at local time ``t_ns``: every edge takes its due slot (or
+        reconstructs); returns the slot played per neighbour."""
+        used = {j: e.consume(t_ns) for j, e in self.edges.items()}
         if self.fast:
             self._refold()
         return used
@@ -89,23 +95,29 @@ class Cmm:
         for j, e in self.edges.items():
             if e.started:
                 G, H, P, Q = QuadraticCoupling.affine(e.s_in, e.sigma, e.b, e.K)
-            else:  # start-up: τ = 0, s_out = σ√(b/2) X
+                A, C = QuadraticCoupling.reference_affine(e.s_in, e.sigma, e.b, e.K)
+            else:  # start-up: τ = 0, s_out = σ√(b/2) x
                 G, H = 0.0, np.zeros(e.dim)
                 P, Q = e.sigma * np.sqrt(0.5 * e.b), np.zeros(e.dim)
-            self._coef[j] = (G, H, P, Q)
+                A, C = 1.0, np.zeros(e.dim)
+            # in terms of r (x = r + r̂): s_out = P r + B; τ = G r + H'; r^s = A r + C'
             B = P * e.r_hat + Q
-            self._sums[j] = (P, B, P * P, 2.0 * P * B)
+            Hr = G * e.r_hat + H
+            Cr = A * e.r_hat + C
+            # τ·r^s per component = G A r² + (G C' + H' A) r + H' C'
+            self._sums[j] = (P, B, P * P, 2.0 * P * B, G * A, G * Cr + Hr * A,
+                             float(Hr @ Cr))
             if self._full[j]:
                 g += G
-                h += G * e.r_hat + H
+                h += Hr
             else:
                 g[e.idx] += G
-                h[e.idx] += G * e.r_hat + H
+                h[e.idx] += Hr
         self._g, self._h = g, h
 
     # ------------------------------------------------------------------ control tick
     def control_tick(self, r: np.ndarray) -> np.ndarray:
-        """τ_c for the agent's output r (on all its task axes)."""
+        """τ_c [N s/m · m/s] for the agent's output r (on all its task axes)."""
         if self.fast:
             m = self._m
             if m == self._cap:

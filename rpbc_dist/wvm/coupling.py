@@ -67,6 +67,14 @@ class QuadraticCoupling(Coupling):
         k = sigma / math.sqrt(2.0 * b)
         return K * (A - 1.0), K * C, k * ((b - K) * A + K), k * (b - K) * C
 
+    @staticmethod
+    def reference_affine(
+        s_in: np.ndarray, sigma: float, b: float, K: float
+    ) -> tuple[float, np.ndarray]:
+        """With s_in held, the wave reference is affine in x: r^s = A x + C, with
+        A = K/(b+K) and C = −σ√(2b) s_in/(b+K) (closed form of the loop, docs/design.md §1.3)."""
+        return K / (b + K), -sigma * math.sqrt(2.0 * b) * s_in / (b + K)
+
 
 @dataclass
 class NavigationCoupling(Coupling):

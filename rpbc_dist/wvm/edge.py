@@ -1,62 +1,90 @@
-"""One side of an edge: the Communication Management Module's per-edge state (DESIGN §1.4).
+"""One side of an edge: the Communication Management Module per directed channel pair
+(docs/design.md §1.4, §1.4b).
 
-Network-rate duties (called by the agent loop, single-threaded):
+Agent i's side of edge i–j owns the outgoing channel i → j and the receiving end of j → i.
 
-* :meth:`EdgeSide.receive` — a packet arrived: newest wins; stale (older sequence number) and
-  duplicate packets are dropped; the energy of every accepted packet enters the reservoir.
-* :meth:`EdgeSide.finish_period` — the period's outgoing waves are compressed into one packet
-  (energy-preserving) and booked as sent.
-* :meth:`EdgeSide.consume` — at the network tick: take the newest packet received since the
-  last tick (or reconstruct one by the policy), apply the optional delay-dependent gain and the
-  reservoir bound, and hold the result for the next M control ticks (zero-order hold).
+Network-rate duties (called by the agent loop, single-threaded, integer-ns clock):
+
+* :meth:`EdgeSide.finish_period` — compress the period's outgoing waves into one wave
+  (energy-preserving), book it (E_cum, start-up energy) and return the wire packet carrying it
+  and the R previous waves.
+* :meth:`EdgeSide.receive` — a decoded packet arrived: check its cumulative energy against the
+  channel's history, book E_arr ← max(E_arr, E_cum), put its waves into the playout buffer.
+* :meth:`EdgeSide.consume` — network tick: take the slot the playout schedule makes due (or
+  reconstruct a lost one by the policy), apply the optional delay-dependent gain and the
+  reservoir bound E_used ≤ E_arr + β, and hold the wave for the next M control ticks.
 
 Control-rate duty: :meth:`EdgeSide.control_tick` maps r_i to τ_ij via the coupling and the
-scattering transformation and accumulates the outgoing wave.  For the quadratic coupling
-:class:`rpbc_dist.wvm.cmm.Cmm` uses the equivalent affine form instead (see there).
+scattering transformation, accumulating the outgoing wave and the port energy −τᵀr^s Δt.  For
+the quadratic coupling :class:`rpbc_dist.wvm.cmm.Cmm` uses the equivalent affine form.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
+from rpbc_dist.schemas.packet import ENERGY_REL_TOL, WavePacket, wave_energies
 from rpbc_dist.wvm.coupling import Coupling
 from rpbc_dist.wvm.ledger import EdgeLedger
+from rpbc_dist.wvm.playout import Playout, PlayoutConfig
 from rpbc_dist.wvm.reconstruction import POLICIES
 from rpbc_dist.wvm.scattering import compress_sums, packet_energy, startup_wave, wave_out
 
 #: shrink factor applied when float rounding would let a clipped wave exceed the reservoir
 _SAFETY = 1.0 - 1e-12
+#: absolute slack of the E_cum consistency checks [J]
+_ENERGY_ABS_TOL = 1e-15
 
 
-@dataclass
-class OutPacket:
-    """What an edge side sends at the end of a network period."""
+@dataclass(frozen=True, slots=True)
+class ChannelParams:
+    """What both ends of a directed channel agree on.
 
-    seq: int
-    period: int
-    wave: np.ndarray
-    energy: float
-    #: the previous period's wave (redundancy: lets the receiver credit a lost packet's energy)
-    prev_wave: np.ndarray
+    Attributes:
+        period_s: network period T_N [s].
+        redundancy: R, the previous waves each packet carries.
+        credit_j: β, the declared passivity bound of the channel [J].
+        playout: the receiver's playout configuration.
+        max_abs: largest admissible wave component [√W] (bounds E_cum jumps).
+        max_lead_ns: how far ahead of the receiver's clock a sequence number may run
+            (seq·T_N ≤ t_recv + max_lead), covering clock offsets between hosts [ns].
+    """
+
+    period_s: float
+    redundancy: int = 16
+    credit_j: float = 0.05
+    playout: PlayoutConfig | None = None
+    max_abs: float = 1e3
+    max_lead_ns: int = 10_000_000_000
 
 
-@dataclass
-class _Pending:
-    seq: int
-    wave: np.ndarray
-    t_send: float
-    t_recv: float
+@dataclass(frozen=True, slots=True)
+class PeriodRecord:
+    """Energy flows of the network period that :meth:`EdgeSide.finish_period` closed [J].
+
+    ``e_send`` went into the channel (½|s_send|²T_N), ``e_in`` came out of it (½|s_in|²T_N of
+    the held wave) and ``port`` is what the agent delivered at the port, −Σ τᵀ r^s Δt.  After
+    start-up the scattering identity makes e_send − e_in = port (audited from the logs).
+    """
+
+    e_send: float
+    e_in: float
+    port: float
+    startup: bool
 
 
 class EdgeSide:
     """Agent i's side of edge i–j.
 
     Parameters: ``idx`` the positions of the edge's axes in agent i's task vector, ``r_hat``
-    = (λ/2) z*_ij on those axes (eq. 21), ``sigma`` (±1), impedance ``b``, gain ``K``,
-    ``period_s`` T_N, ``policy`` (zero | hold | wvm), ``delay_gain`` (Lozano's f ≤ 1 − dT/dt).
+    = (λ/2) z*_ij on those axes (eq. 21), ``sigma`` (±1), impedance ``b`` [N s/m], gain ``K``,
+    ``coupling``, ``policy`` (zero | hold | wvm), ``delay_gain`` (Lozano's f ≤ √(1 − dT/dt)),
+    ``channel`` the :class:`ChannelParams`, ``run_tag`` and ``incarnation`` stamped on
+    outgoing packets.
     """
 
     def __init__(
@@ -68,11 +96,12 @@ class EdgeSide:
         sigma: float,
         b: float,
         K: float,
-        period_s: float,
         coupling: Coupling,
+        channel: ChannelParams,
         policy: str = "wvm",
         delay_gain: bool = False,
-        energy_recovery: bool = True,
+        run_tag: int = 0,
+        incarnation: int = 1,
     ) -> None:
         if policy not in POLICIES:
             raise ValueError(f"unknown reconstruction policy {policy!r} (known: {list(POLICIES)})")
@@ -81,101 +110,158 @@ class EdgeSide:
         self.dim = len(self.idx)
         self.r_hat = np.asarray(r_hat, dtype=float)
         self.sigma, self.b, self.K = float(sigma), float(b), float(K)
-        self.period_s = float(period_s)
+        self.channel = channel
+        self.period_s = float(channel.period_s)
+        self.period_ns = int(round(self.period_s * 1e9))
         self.coupling = coupling
-        self.policy_name = policy
         self._policy = POLICIES[policy]
         self.delay_gain = delay_gain
-        self.energy_recovery = energy_recovery
-        self.ledger = EdgeLedger()
+        self.run_tag, self.incarnation = run_tag, incarnation
+        self.ledger = EdgeLedger(credit_j=channel.credit_j)
+        self._e_max = 0.5 * self.dim * channel.max_abs ** 2 * self.period_s
         # incoming
-        self._pending: _Pending | None = None
-        self.highest_seq = -1
-        self.started = False
+        cfg = channel.playout or PlayoutConfig(self.period_ns, self.period_ns, self.period_ns)
+        self.playout = Playout(cfg)
+        self.highest_seq = 0  # highest accepted sequence number (0: none yet)
+        self._cum_e = 0.0  # E_cum of the highest accepted packet
+        self._peer_inc = 0  # incarnation of the peer's packets being played
+        self._arr_base = 0.0  # E_arr of the peer's earlier incarnations
+        self.started = False  # coupling active (a slot has been played)
         self.s_in = np.zeros(self.dim)  # wave held for the current period
-        self.s_last = np.zeros(self.dim)  # last received wave
-        self._last_consumed: tuple[float, float] | None = None  # (t_send, t_recv)
+        self.s_last = np.zeros(self.dim)  # last wave played from the buffer
+        self._last_play: tuple[int, int] | None = None  # (slot, t_ns) of the last play
         self.last_gain = 1.0
+        self._e_in = 0.0  # energy of the held wave over one period
         # outgoing
         self.seq = 0
         self._sum = np.zeros(self.dim)
         self._sq = np.zeros(self.dim)
         self._m = 0
+        self._port = 0.0  # Σ τᵀ r^s over the period's control ticks
+        self._ring: deque[np.ndarray] = deque(maxlen=channel.redundancy + 1)
         self.s_send_last = np.zeros(self.dim)
+        self.last_period = PeriodRecord(0.0, 0.0, 0.0, True)
 
     # ------------------------------------------------------------------ incoming
-    def receive(
-        self,
-        seq: int,
-        wave: np.ndarray,
-        t_send: float,
-        t_recv: float,
-        prev_wave: np.ndarray | None = None,
-    ) -> str:
-        """Buffer a packet; returns 'accepted', 'stale' or 'duplicate'.
+    def receive(self, pkt: WavePacket, t_recv_ns: int) -> str:
+        """Book a decoded packet of j → i received at ``t_recv_ns``.
 
-        Energy booked as arrived: the packet's own, plus — when packet ``seq − 1`` never arrived
-        — that of ``prev_wave`` (the sender's wave of period seq − 1, carried redundantly).
-        Each sequence number's energy is booked at most once, so E_arrived ≤ E_sent exactly.
+        Returns ``accepted`` (new waves buffered or energy credited), ``duplicate``, ``late``
+        (every wave it carries was already due; its energy is still credited), or a rejection
+        reason of :data:`rpbc_dist.schemas.packet.REASONS` (``energy``, ``seq``,
+        ``incarnation``): a rejected packet changes nothing.
         """
         lg = self.ledger
         lg.received += 1
-        if seq == self.highest_seq or (self._pending is not None and seq == self._pending.seq):
-            lg.duplicate += 1
-            return "duplicate"
-        if seq < self.highest_seq:
-            lg.stale += 1
-            return "stale"
-        wave = np.array(wave, dtype=float)
-        if (
-            self.energy_recovery
-            and prev_wave is not None
-            and seq - 1 > self.highest_seq
-            and seq > 1
-        ):
-            lg.arrived_j += packet_energy(np.asarray(prev_wave, dtype=float), self.period_s)
-            lg.recovered += 1
-        self.highest_seq = seq
+        if pkt.incarnation < self._peer_inc:
+            lg.rejected += 1
+            return "incarnation"
+        fresh = pkt.incarnation > self._peer_inc
+        status = self._check(pkt, t_recv_ns, fresh)
+        if status is not None:
+            if status == "duplicate":
+                lg.duplicate += 1
+            else:
+                lg.rejected += 1
+            return status
+        if fresh:
+            if self._peer_inc:
+                self._peer_restarted()
+            self._peer_inc = pkt.incarnation
+        if pkt.seq > self.highest_seq:
+            self.highest_seq = pkt.seq
+            self._cum_e = pkt.e_cum
+        arrived = self._arr_base + pkt.e_cum
+        if arrived > lg.arrived_j:
+            lg.arrived_j = arrived  # E_arr ← max(E_arr, E_cum)
+        pl = self.playout
+        late_before = pl.late
+        pl.arrive(pkt.seq, pkt.waves, t_recv_ns)
         lg.accepted += 1
-        lg.arrived_j += packet_energy(wave, self.period_s)
-        if self._pending is not None:
-            lg.superseded += 1
-        self._pending = _Pending(seq, wave, t_send, t_recv)
+        if pl.late > late_before:
+            lg.late += 1
+            return "late"
         return "accepted"
 
-    def consume(self, t: float) -> int | None:
-        """Network tick at local time t: choose the wave held for the next period.
+    def _check(self, pkt: WavePacket, t_recv_ns: int, fresh: bool) -> str | None:
+        """The channel-history checks of a packet (None if it passes); ``fresh``: the first
+        packet of a new incarnation of the peer, checked against an empty history."""
+        highest, cum_e = (0, 0.0) if fresh else (self.highest_seq, self._cum_e)
+        if pkt.seq < 1 or pkt.seq * self.period_ns > t_recv_ns + self.channel.max_lead_ns:
+            return "seq"
+        pl = self.playout
+        if not fresh and pl.o_ns is not None and \
+                pl.transit(pkt.seq, t_recv_ns) < pl.o_ns - self.channel.max_lead_ns:
+            return "seq"  # far ahead of the schedule the channel has followed so far
+        if pkt.seq == highest:
+            return "duplicate"
+        e = wave_energies(pkt.waves, self.period_s)
+        tol = ENERGY_REL_TOL * max(pkt.e_cum, cum_e) + _ENERGY_ABS_TOL
+        if pkt.seq < highest:  # an older packet (reordered): E_cum cannot be larger
+            return "energy" if pkt.e_cum > cum_e + tol else None
+        gap = pkt.seq - highest
+        inc = pkt.e_cum - cum_e
+        carried = float(e[:gap].sum())
+        if gap <= len(e):  # every wave since the last packet is carried: exact increment
+            return None if abs(inc - carried) <= tol else "energy"
+        if inc < carried - tol or inc > carried + (gap - len(e)) * self._e_max + tol:
+            return "energy"
+        return None
 
-        Returns the sequence number of the packet consumed, or None (reconstruction/start-up).
+    def _peer_restarted(self) -> None:
+        """The peer came back with a new incarnation: a new sequence and schedule; the energy
+        it had sent before stays booked (E_arr continues from its total)."""
+        self.playout = Playout(self.playout.cfg)
+        self.highest_seq = 0
+        self._cum_e = 0.0
+        self._arr_base = self.ledger.arrived_j
+        self._last_play = None
+        self.ledger.peer_restarts += 1
+
+    def consume(self, t_ns: int) -> int | None:
+        """Network tick at local time ``t_ns`` [ns]: choose the wave held for the next period.
+
+        Returns the slot (sequence number) played from the buffer, or None (reconstruction,
+        gap or start-up).
         """
         lg = self.ledger
-        pkt, self._pending = self._pending, None
-        consumed: int | None = None
-        if pkt is not None:
-            s = pkt.wave
-            self.s_last = pkt.wave
+        slot, wave = self.playout.take(t_ns)
+        played: int | None = None
+        if wave is not None:
+            s = wave
+            self.s_last = wave
             self.started = True
-            consumed = pkt.seq
-            lg.consumed += 1
-            gain = 1.0
-            if self.delay_gain and self._last_consumed is not None:
-                ts0, tr0 = self._last_consumed
-                dts = pkt.t_send - ts0
-                if dts > 0.0:
-                    # dT/dt from consecutive packets' (t_recv − t_send); each clock's offset
-                    # cancels in the difference
-                    dT = ((pkt.t_recv - pkt.t_send) - (tr0 - ts0)) / dts
-                    gain = math.sqrt(min(1.0, max(0.0, 1.0 - dT)))  # f² ≤ 1 − dT/dt, eq. (8)
-            self._last_consumed = (pkt.t_send, pkt.t_recv)
-            self.last_gain = gain
-            if gain != 1.0:
-                s = gain * s
+            played = slot
+            lg.played += 1
+            s = self._gain(s, slot, t_ns)
         elif self.started:
             s = self._policy(self.s_last, self.s_send_last)
-            lg.reconstructed += 1
+            if slot is None:
+                lg.gaps += 1
+            else:
+                lg.lost += 1
         else:
             s = np.zeros(self.dim)
-        # reservoir bound: never apply more energy than has arrived
+        s = self._bound(s)
+        self.s_in = s
+        return played
+
+    def _gain(self, s: np.ndarray, slot: int, t_ns: int) -> np.ndarray:
+        """Lozano's delay-dependent gain from the realised playout delay (eq. 8)."""
+        gain = 1.0
+        if self.delay_gain and self._last_play is not None:
+            k0, t0 = self._last_play
+            dts = (slot - k0) * self.period_ns
+            if dts > 0:
+                dT = ((t_ns - t0) - dts) / dts  # growth of (t_play − t_send) per unit time
+                gain = math.sqrt(min(1.0, max(0.0, 1.0 - dT)))  # f² ≤ 1 − dT/dt, eq. (8)
+        self._last_play = (slot, t_ns)
+        self.last_gain = gain
+        return s * gain if gain != 1.0 else s
+
+    def _bound(self, s: np.ndarray) -> np.ndarray:
+        """Reservoir bound: never let E_used exceed E_arr + β."""
+        lg = self.ledger
         e = packet_energy(s, self.period_s)
         avail = lg.available_j
         if e > avail:
@@ -186,38 +272,51 @@ class EdgeSide:
                 s = s * _SAFETY
                 e = packet_energy(s, self.period_s)
         lg.used_j += e
-        self.s_in = s
-        return consumed
+        self._e_in = e
+        return s
 
     # ------------------------------------------------------------------ outgoing
-    def accumulate(self, s_sum: np.ndarray, s_sq: np.ndarray, m: int) -> None:
-        """Add m ticks of outgoing waves given as Σ s_out and Σ s_out²."""
+    def accumulate(self, s_sum: np.ndarray, s_sq: np.ndarray, m: int, tau_rs: float) -> None:
+        """Add m ticks of outgoing waves given as Σ s_out, Σ s_out² and Σ τᵀ r^s."""
         self._sum += s_sum
         self._sq += s_sq
         self._m += m
+        self._port += tau_rs
 
-    def finish_period(self, period: int) -> OutPacket | None:
-        """Compress this period's outgoing waves into one packet and book its energy."""
-        if self._m == 0:
+    def finish_period(self, period: int, t_send_ns: int) -> WavePacket | None:
+        """Close the period: compress its waves into s_send, book it, return the packet."""
+        m = self._m
+        if m == 0:
             return None
-        s_send = compress_sums(self._sum, self._sq, self._m)
+        s_send = compress_sums(self._sum, self._sq, m)
         self._sum = np.zeros(self.dim)
         self._sq = np.zeros(self.dim)
         self._m = 0
+        lg = self.ledger
         e = packet_energy(s_send, self.period_s)
-        self.ledger.sent_j += e
-        self.ledger.packets_sent += 1
-        prev, self.s_send_last = self.s_send_last, s_send
+        lg.sent_j += e
+        lg.packets_sent += 1
+        startup = not self.started
+        if startup:
+            lg.startup_j += e
+        port = -self._port * self.period_s / m  # −Σ τᵀ r^s Δt, Δt = T_N / m
+        lg.port_j += port
+        self._port = 0.0
+        self.last_period = PeriodRecord(e, self._e_in, port, startup)
+        self.s_send_last = s_send
+        self._ring.appendleft(s_send)
         self.seq += 1
-        return OutPacket(self.seq, period, s_send, e, prev)
+        return WavePacket(self.run_tag, self.i, self.j, self.incarnation, self.seq, t_send_ns,
+                          max(period, 0), lg.sent_j, np.array(self._ring))
 
     # ------------------------------------------------------------------ control rate
     def control_tick(self, r_edge: np.ndarray) -> np.ndarray:
-        """τ_ij for r_i on the edge's axes; accumulates s_out (general, any coupling)."""
+        """τ_ij for r_i on the edge's axes; accumulates s_out and τᵀr^s (any coupling)."""
         x = r_edge + self.r_hat
         if self.started:
             r_s, tau = self.coupling.solve(x, self.s_in, self.sigma, self.b, self.K)
             s_out = wave_out(r_s, tau, self.b, self.sigma)
+            self._port += float(tau @ r_s)
         else:  # start-up rule: no pull, transmit the wave of r^s = x
             tau = np.zeros(self.dim)
             s_out = startup_wave(x, self.b, self.sigma)

@@ -1,9 +1,12 @@
-"""Energy ledger of one edge side (DESIGN §1.4).
+"""Energy ledger of one edge side (docs/design.md §1.4b, §1.7).
 
-For the directed channel i→j the sender i books ``sent``; for j→i the receiver i books
-``arrived`` (energy of every distinct, in-order packet received) and ``used`` (energy of the
-waves actually applied, ½|s_in|² T_N per network period).  The passivity criterion compares
-E_used_i with the sender's E_sent_j on every network tick.
+For the directed channel i → j the sender i books ``sent_j`` (E_cum: every wave it sent,
+½|s|²T_N each) and ``startup_j`` (the part sent before its side started coupling: energy no
+agent supplied).  For j → i the receiver i books ``arrived_j`` (E_arr, the largest E_cum it has
+received, summed over the peer's incarnations) and ``used_j`` (the energy of the waves it
+actually applied).  The reservoir keeps E_used ≤ E_arr + β with β = ``credit_j``, the declared
+passivity bound; the audit checks E_used_i ≤ E_sent_j + β on every network tick.
+``port_j`` is the energy i's agent delivered at the port, −Σ τᵀ r^s Δt.
 """
 
 from __future__ import annotations
@@ -13,25 +16,32 @@ from dataclasses import asdict, dataclass
 
 @dataclass
 class EdgeLedger:
-    sent_j: float = 0.0  #: energy sent on i→j [J]
-    arrived_j: float = 0.0  #: energy of accepted packets on j→i [J]
-    used_j: float = 0.0  #: energy of applied waves on j→i [J]
-    # packet counters
-    packets_sent: int = 0
+    """Energies [J] and packet counters of one edge side."""
+
+    credit_j: float = 0.0  #: β, the declared credit of the incoming channel [J]
+    sent_j: float = 0.0  #: E_cum sent on i → j [J]
+    startup_j: float = 0.0  #: part of sent_j sent during start-up (τ = 0) [J]
+    port_j: float = 0.0  #: energy delivered by the agent at this port, −Σ τᵀ r^s Δt [J]
+    arrived_j: float = 0.0  #: E_arr on j → i [J]
+    used_j: float = 0.0  #: energy of applied waves on j → i [J]
+    # packet counters (j → i unless noted)
+    packets_sent: int = 0  #: on i → j
     received: int = 0
     accepted: int = 0
-    stale: int = 0
     duplicate: int = 0
-    superseded: int = 0
-    recovered: int = 0  #: lost packets whose energy a successor's redundant copy credited
-    consumed: int = 0
-    reconstructed: int = 0
+    late: int = 0  #: accepted packets whose own slot was already due
+    rejected: int = 0  #: failed the channel-history checks (energy, seq, incarnation)
+    played: int = 0  #: slots played from the playout buffer
+    lost: int = 0  #: due slots without a copy, reconstructed by the policy
+    gaps: int = 0  #: ticks with no new slot due, reconstructed
     reservoir_clipped: int = 0
+    peer_restarts: int = 0
 
     @property
     def available_j(self) -> float:
-        """Reservoir E_avail = E_arrived − E_used [J]."""
-        return self.arrived_j - self.used_j
+        """Reservoir E_avail = E_arr + β − E_used [J]."""
+        return self.arrived_j + self.credit_j - self.used_j
 
     def as_dict(self) -> dict[str, float | int]:
+        """Plain dict of every field."""
         return asdict(self)

@@ -1,4 +1,4 @@
-"""Scattering transformation (wave variables) with the σ convention of DESIGN §1.3.
+"""Scattering transformation (wave variables) with the σ convention of docs/design.md §1.3.
 
 σ = +1 at the side of the lower agent id, −1 at the higher.  With impedance b > 0 [N s/m],
 incoming wave s_in and coupling input τ at one side of an edge::
@@ -15,6 +15,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from rpbc_dist.schemas.packet import packet_energy
+
+__all__ = [
+    "compress",
+    "compress_sums",
+    "packet_energy",
+    "side_sign",
+    "startup_wave",
+    "wave_in_from",
+    "wave_out",
+    "wave_reference",
+]
 
 
 def side_sign(i: int, j: int) -> float:
@@ -57,8 +70,3 @@ def compress(s_out: np.ndarray) -> np.ndarray:
 def compress_sums(s_sum: np.ndarray, s_sq_sum: np.ndarray, m: int) -> np.ndarray:
     """:func:`compress` from running sums Σ s_out and Σ s_out² over m ticks."""
     return np.sign(s_sum) * np.sqrt(np.maximum(s_sq_sum, 0.0) / m)
-
-
-def packet_energy(s: np.ndarray, period_s: float) -> float:
-    """e = ½ |s|² T_N [J]."""
-    return 0.5 * float(np.dot(s, s)) * period_s

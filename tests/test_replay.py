@@ -28,7 +28,8 @@ LOSSY = {
             "duplicate": {"p": 0.05, "extra_delay_s": 0.01},
         },
     },
-    "cmm": {"reconstruction": "wvm", "delay_gain": True},
+    # shallow redundancy so that losses are reconstructed (R = 2 recovers fewer than 20 %)
+    "cmm": {"reconstruction": "wvm", "delay_gain": True, "redundancy": 1},
     "coupling": {"kind": "navigation"},
     "graph": {"topology": "complete"},
     "formation": {"kind": "circle", "radius": 0.1},

@@ -145,8 +145,9 @@ def test_circle_at_90_percent_loss_reports_honestly() -> None:
     assert isinstance(sm["converged"], bool)
     assert sm["converged"] == _converged_independently(s, res)
     assert sm["passivity"]["violations"] == 0
+    beta = s.cmm.credit_j
     for key, m in res.margins.items():
-        assert np.all(m >= -1e-12), key
+        assert np.all(m >= -beta - 1e-12), key  # E_used ≤ E_sent + β at every tick
     ferr = _formation_error(s, res)
     assert sm["final_formation_error_m"] == pytest.approx(ferr[-1], rel=1e-9, abs=1e-15)
     if sm["settling_time_s"] is None:
@@ -164,7 +165,7 @@ SUMMARY_KEYS = {
     "final_positions", "passivity", "network", "events", "runner",
 }
 CHANNEL_KEYS = {
-    "sent", "delivered", "dropped", "duplicated", "stale", "reconstructed",
+    "sent", "delivered", "dropped", "duplicated", "late", "reconstructed", "startup_j",
     "delay_min_s", "delay_mean_s", "delay_max_s",
 }
 
@@ -175,7 +176,12 @@ def test_summary_fields() -> None:
     assert SUMMARY_KEYS <= set(sm)
     assert sm["scenario"] == "point_mass_consensus" and sm["seed"] == 7
     assert sm["runner"] == "sim"
-    assert set(sm["passivity"]) == {"min_margin_j", "violations"}
+    assert set(sm["passivity"]) == {"criterion", "credit_j", "violations", "min_margin_j",
+                                    "credit_used_j_max", "credit_exceeded", "port", "channels"}
+    assert sm["passivity"]["credit_j"] == s.cmm.credit_j
+    assert sm["passivity"]["port"]["periods"] > 0
+    assert sm["passivity"]["port"]["mismatches"] == 0
+    assert sm["passivity"]["credit_exceeded"] == 0
     assert set(sm["network"]) == {f"{a}-{b}" for a, b in s.directed_channels()}
     for st in sm["network"].values():
         assert set(st) == CHANNEL_KEYS
@@ -238,8 +244,9 @@ def test_network_stats_account_for_every_packet(net: str) -> None:
         # the receiver saw exactly the delivered copies
         lg = res.agents[dst].edges[src].ledger
         assert lg.received == st["delivered"]
-        assert lg.received == lg.accepted + lg.stale + lg.duplicate
-        assert st["stale"] == lg.stale and st["reconstructed"] == lg.reconstructed
+        assert lg.received == lg.accepted + lg.duplicate + lg.rejected
+        assert st["late"] == lg.late and st["reconstructed"] == lg.lost + lg.gaps
+        assert lg.rejected == 0  # genuine packets pass the E_cum and sequence checks
         # delays within the configured bounds (copies lag by extra_delay_s)
         lo, hi = model.delay.min_s, model.delay.max_s
         assert st["delay_min_s"] >= lo - 1e-12
@@ -248,9 +255,13 @@ def test_network_stats_account_for_every_packet(net: str) -> None:
         if net == "dup_random_walk":
             # |dT/dt| ≤ 0.5 < 1: no reordering, so every delivered copy is a duplicate
             copies = sum(1 for pkt in arrivals if len(pkt) == 2 and pkt[1] <= t_end + 1e-12)
-            assert lg.duplicate == copies and lg.stale == 0
+            assert lg.duplicate == copies and lg.late == 0
         total_dup += st["duplicated"]
     if net != "paper":
         assert total_dup > 0
-    if net == "dup_reorder":  # uniform delay reorders: stale packets must have occurred
-        assert sum(sm["network"][k]["stale"] for k in sm["network"]) > 0
+    if net == "dup_reorder":
+        # uniform delays reorder packets, but the playout depth (the delay spread) absorbs
+        # it: nothing arrives after its slot was due
+        firsts = [pkt[0] for pkt in _replay_arrivals(s, 0, 1, n_periods) if pkt]
+        assert any(b < a for a, b in zip(firsts, firsts[1:]))
+        assert sum(sm["network"][k]["late"] for k in sm["network"]) == 0

@@ -23,6 +23,7 @@ from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
 from rpbc_dist.logs.agent_layout import AgentLogger, scenario_metadata
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.netem.channel import Channel
+from rpbc_dist.runner.passivity import ChannelAudit, PortAudit, passivity_section
 from rpbc_dist.runner.progress import Progress
 from rpbc_dist.runner.summary import ChannelFigures, build_summary, write_json
 from rpbc_dist.schemas import keys
@@ -94,8 +95,11 @@ class _Sim:
         self.z = {i: np.empty((n1, len(ag.axes))) for i, ag in self.agents.items()}
         self.zdot = {i: np.empty((n1, len(ag.axes))) for i, ag in self.agents.items()}
         self.margins = {k: np.empty(n1) for k in self.stats}
-        #: cumulative energy sent per channel, by sequence number (seq n at index n − 1)
-        self.cum_sent: dict[tuple[int, int], list[float]] = {c: [] for c in self.channels}
+        #: cumulative (energy, start-up energy) sent per channel by seq (seq n at index n − 1)
+        self.cum_sent: dict[tuple[int, int], list[tuple[float, float]]] = {
+            c: [] for c in self.channels}
+        self.audit = {f"{s}-{d}": ChannelAudit() for s, d in self.channels}
+        self.ports = {f"{s}:{d}": PortAudit() for s, d in self.channels}
         self.logs: list[McapLog] = []
         self.alogs: dict[int, AgentLogger] = {}
         self.nlog: McapLog | None = None
@@ -122,7 +126,10 @@ class _Sim:
                 raw = encode(pkt)
                 self.n_pkt += 1
                 self.stats[f"{i}-{j}"].sent += 1
-                self.cum_sent[(i, j)].append(pkt.e_cum)
+                edge = self.agents[i].edges[j]
+                self.cum_sent[(i, j)].append((pkt.e_cum, edge.ledger.startup_j))
+                rec = edge.last_period
+                self.ports[f"{i}:{j}"].period(rec.e_send, rec.e_in, rec.port, rec.startup)
                 if i in self.alogs:
                     self.alogs[i].tx(t_ns, j, pkt, raw, k)
                 self._transmit(i, j, raw, t)
@@ -191,8 +198,10 @@ class _Sim:
         for s_, d in self.channels:
             rx = self.agents[d].edges[s_]
             h = rx.highest_seq
-            sent = self.cum_sent[(s_, d)][h - 1] if h >= 1 else 0.0
-            self.margins[f"{s_}-{d}"][k] = sent - rx.ledger.used_j
+            sent, startup = self.cum_sent[(s_, d)][h - 1] if h >= 1 else (0.0, 0.0)
+            key = f"{s_}-{d}"
+            self.audit[key].tick(rx.ledger.used_j, sent, startup)
+            self.margins[key][k] = sent - rx.ledger.used_j
 
     def control(self) -> None:
         """The M control ticks of every agent in the current period."""
@@ -243,9 +252,11 @@ class _Sim:
             st.late = lg.late
             st.reconstructed = lg.lost + lg.gaps
             st.startup_j = self.agents[s].edges[d].ledger.startup_j
+            self.audit[f"{s}-{d}"].startup_j = st.startup_j
+        passivity = passivity_section(self.s.cmm.credit_j, self.audit, self.ports)
         return build_summary(
             self.s, self.t_s, self.z, self.zdot, {i: ag.axes for i, ag in self.agents.items()},
-            self.margins, self.stats,
+            passivity, self.stats,
             events={i: ag.events() for i, ag in self.agents.items()},
             extra={"runner": "sim"},
         )

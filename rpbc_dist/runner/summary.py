@@ -18,7 +18,6 @@ from rpbc_dist.schemas.scenario import Scenario
 CONVERGED_POS_M = 2e-3  #: formation and leader error bound over the last second [m]
 CONVERGED_SPEED = 1e-3  #: cooperative speed bound over the last second [m/s]
 SETTLING_M = 0.02  #: settling threshold on the largest formation error [m] (paper §5)
-VIOLATION_TOL_J = 1e-12  #: float slack of the passivity check [J]
 
 
 @dataclass
@@ -93,12 +92,13 @@ def build_summary(
     z: dict[int, np.ndarray],
     zdot: dict[int, np.ndarray],
     axes: dict[int, tuple[str, ...]],
-    margins: dict[str, np.ndarray],
+    passivity: dict,
     network: dict[str, ChannelFigures],
     events: dict[int, dict[str, int]] | None = None,
     extra: dict | None = None,
 ) -> dict:
-    """The summary dict (field order fixed)."""
+    """The summary dict (field order fixed); ``passivity`` is
+    :func:`rpbc_dist.runner.passivity.passivity_section` of the run's audit."""
     form = formation_errors(scenario, z, axes)
     lead = leader_errors(scenario, z, axes)
     speed = coop_speeds(scenario, zdot, axes)
@@ -116,11 +116,6 @@ def build_summary(
     settling = float(t[above[-1]]) if above.size else 0.0
     if above.size and above[-1] == n - 1:
         settling = None  # never settled within the run
-    # margin = E_sent_j(through the newest packet seen) − E_used_i ≥ −β is the criterion
-    # E_used ≤ E_sent + β; the first tick (nothing sent, nothing used) would hide the minimum
-    beta = scenario.cmm.credit_j
-    mins = [float(np.min(m[1:])) for m in margins.values() if len(m) > 1]
-    violations = int(sum(int(np.sum(m < -beta - VIOLATION_TOL_J)) for m in margins.values()))
     out = {
         "scenario": scenario.name,
         "seed": scenario.seed,
@@ -131,8 +126,7 @@ def build_summary(
         "final_leader_error_m": float(lmax[-1]),
         "final_coop_speed_max": float(smax[-1]),
         "final_positions": {str(i): [float(v) for v in z[i][-1]] for i in z},
-        "passivity": {"credit_j": beta, "min_margin_j": min(mins) if mins else 0.0,
-                      "violations": violations},
+        "passivity": passivity,
         "network": {k: v.as_dict() for k, v in sorted(network.items())},
         "events": {str(i): dict(sorted(e.items())) for i, e in (events or {}).items()},
     }

@@ -218,7 +218,7 @@ class Cmm(_Strict):
         16, ge=0, le=255, description="R: previous waves carried by each packet"
     )
     credit_j: float = Field(
-        0.05,
+        0.2,
         ge=0.0,
         description="β: declared passivity bound per directed channel [J]; a receiver never "
         "uses more than the energy arrived plus β (E_used ≤ E_sent + β)",

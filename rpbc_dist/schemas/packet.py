@@ -206,9 +206,22 @@ def encode(p: WavePacket) -> bytes:
     return encode_body(p) + p.tag
 
 
-def _header(buf: bytes | bytearray | memoryview) -> tuple:
+def _as_bytes(buf: bytes | bytearray | memoryview) -> bytes | bytearray | memoryview:
+    """``buf`` itself, or a memoryview of other shape or item format as a flat byte view
+    (indexing and slicing below must address bytes; a multi- or zero-dimensional view cannot
+    be indexed at all, and struct cannot read a non-contiguous one)."""
     if not isinstance(buf, bytes | bytearray | memoryview):
         raise PacketError("size", f"expected a bytes-like object, got {type(buf).__name__}")
+    if isinstance(buf, memoryview) and (buf.ndim != 1 or buf.format != "B"
+                                        or not buf.c_contiguous):
+        try:
+            return buf.cast("B")
+        except (TypeError, ValueError) as exc:  # e.g. a non-contiguous view
+            raise PacketError("size", f"unreadable buffer: {exc}") from None
+    return buf
+
+
+def _header(buf: bytes | bytearray | memoryview) -> tuple:
     n = buf.nbytes if isinstance(buf, memoryview) else len(buf)
     if n < 1:
         raise PacketError("size", "empty buffer")
@@ -251,6 +264,7 @@ def decode(
     Raises:
         PacketError: for any invalid input (never any other exception).
     """
+    buf = _as_bytes(buf)
     n, _v, tag, p_src, p_dst, inc, seq, t_send, period, p_dim, n_prev, e_cum = _header(buf)
     if tag != run_tag:
         raise PacketError("run", f"run tag {tag:#010x}, expected {run_tag:#010x}")

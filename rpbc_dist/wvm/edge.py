@@ -264,7 +264,7 @@ class EdgeSide:
         lg = self.ledger
         e = packet_energy(s, self.period_s)
         avail = lg.available_j
-        if e > avail:
+        if e > avail and e > 0.0:  # (a zero wave needs no clipping, even if avail < 0)
             lg.reservoir_clipped += 1
             s = s * (math.sqrt(max(avail, 0.0) / e) * _SAFETY)
             e = packet_energy(s, self.period_s)

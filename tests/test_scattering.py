@@ -1,4 +1,5 @@
-"""Scattering transformation and packet compression (rpbc_dist.wvm.scattering, DESIGN §1.3–1.4)."""
+"""Scattering transformation and packet compression (rpbc_dist.wvm.scattering, DESIGN §1.3–1.4);
+packet_energy lives in rpbc_dist.schemas.packet (the wire format needs it) and is re-exported."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from rpbc_dist.schemas import packet
+from rpbc_dist.wvm import scattering
 from rpbc_dist.wvm.scattering import (
     compress,
     compress_sums,
@@ -179,3 +182,41 @@ def test_compress_hand_computed() -> None:
 def test_packet_energy() -> None:
     assert packet_energy(np.array([3.0, 4.0]), 0.01) == pytest.approx(0.5 * 25.0 * 0.01)
     assert packet_energy(np.zeros(3), 0.01) == 0.0
+    assert packet_energy([1.0, -1.0], 0.5) == pytest.approx(0.5)  # any array-like
+
+
+def test_packet_energy_lives_in_the_packet_schema() -> None:
+    assert scattering.packet_energy is packet.packet_energy
+    assert "packet_energy" in scattering.__all__
+    w = np.array([[3.0, 4.0], [0.5, -0.5]])
+    assert packet.wave_energies(w, 0.01) == pytest.approx(
+        [packet_energy(row, 0.01) for row in w], rel=1e-15)
+
+
+# --------------------------------------------------------------------------- one period
+@FAST
+@given(
+    st.integers(min_value=1, max_value=3).flatmap(
+        lambda d: st.tuples(vec(d), arrays(np.float64, (7, d), elements=finite))
+    ),
+    impedance,
+    sigmas,
+    st.sampled_from([1e-3, 1e-2]),
+)
+def test_period_identity_send_minus_held_is_port_energy(inp, b, sigma, dt) -> None:
+    """Over a network period with s_in held and any τ per tick: the compressed wave's energy
+    minus the held wave's equals −Σ τᵀ r^s Δt (the port energy an edge side books), whenever
+    no component of Σ s_out is exactly 0 (then compression only dissipates)."""
+    s_in, taus = inp
+    m = taus.shape[0]
+    r_s = np.array([wave_reference(s_in, tau, b, sigma) for tau in taus])
+    s_out = np.array([wave_out(r, tau, b, sigma) for r, tau in zip(r_s, taus)])
+    t_n = m * dt
+    e_send = packet_energy(compress(s_out), t_n)
+    e_in = packet_energy(s_in, t_n)
+    port = -float(np.einsum("ij,ij->", taus, r_s)) * dt
+    scale = float(np.sum(s_out**2) * dt + e_in + np.sum(np.abs(taus * r_s)) * dt) + 1e-300
+    if np.all(s_out.sum(axis=0) != 0.0):
+        assert abs(e_send - e_in - port) <= 1e-10 * scale
+    else:
+        assert e_send - e_in <= port + 1e-10 * scale

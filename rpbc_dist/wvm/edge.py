@@ -56,7 +56,7 @@ class ChannelParams:
 
     period_s: float
     redundancy: int = 16
-    credit_j: float = 0.05
+    credit_j: float = 0.2
     playout: PlayoutConfig | None = None
     max_abs: float = 1e3
     max_lead_ns: int = 10_000_000_000

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from rpbc_dist.schemas.packet import WavePacket, decode, encode, wave_energies
 from rpbc_dist.wvm import reconstruction
 from rpbc_dist.wvm.coupling import QuadraticCoupling
-from rpbc_dist.wvm.edge import ChannelParams, EdgeSide
+from rpbc_dist.wvm.edge import GAIN_WINDOW, ChannelParams, EdgeSide
 from rpbc_dist.wvm.playout import PlayoutConfig
 from rpbc_dist.wvm.scattering import (
     compress,
@@ -109,9 +109,10 @@ def state(e: EdgeSide) -> dict:
     pl = e.playout
     return {
         "ledger": e.ledger.as_dict(),
-        "edge": (e.highest_seq, e._cum_e, e._peer_inc, e._arr_base, e.started,
-                 e.s_in.tobytes(), e.s_last.tobytes(), e._last_play),
-        "playout": (id(pl), pl.o_ns, pl.depth_ns, pl.next_slot, pl._t_last_ns, pl._late_run,
+        "edge": (e.highest_seq, e._cum_e, e._peer_inc, e._arr_base, e._cum_offset, e.started,
+                 e.s_in.tobytes(), e.s_last.tobytes(), tuple(e._plays)),
+        "playout": (id(pl), pl.o_ns, pl.o_play_ns, pl.depth_ns, pl.next_slot, pl._t_last_ns,
+                    pl._late_run,
                     pl._late_min, pl.played, pl.lost, pl.skipped, pl.gaps, pl.late, pl.buffered,
                     pl.resyncs),
         "slots": {k: v.tobytes() for k, v in pl._slots.items()},
@@ -237,7 +238,10 @@ def run_channel(cfg: dict, check_wave: bool = True) -> dict:
         assert 0.0 <= rcv.last_gain <= 1.0
         # (a) E_used ≤ E_sent + β: causal (through the highest accepted seq) and total
         h = rcv.highest_seq
-        assert lg.arrived_j == cum_sent[h]  # E_arr = E_cum of the newest packet, exactly
+        # E_arr = E_cum of the newest packet less the history before the first packet's
+        # waves (credited: only what the first packet carried), exactly
+        assert lg.arrived_j == (cum_sent[h] - rcv._cum_offset if h else 0.0)
+        assert 0.0 <= (rcv._cum_offset or 0.0) <= cum_sent[h] * (1 + 1e-12)
         assert lg.used_j <= cum_sent[h] + beta + 1e-12, (n, lg.used_j, cum_sent[h], beta)
         assert lg.used_j <= snd.ledger.sent_j + beta + 1e-12
         assert lg.used_j >= 0.0 and lg.available_j >= -1e-12
@@ -640,23 +644,40 @@ def _gain_receiver(delay_gain: bool) -> tuple[EdgeSide, list[WavePacket]]:
 
 
 def test_delay_gain_from_the_realised_playout_delay() -> None:
-    """f = √(1 − dT/dt) with T the realised t_play − k·T_N between consecutive plays."""
+    """f = √(1 − dT/dt) with T the realised t_play − k·T_N, its slope measured from the
+    oldest of the last GAIN_WINDOW plays to the current one."""
     rcv, pk = _gain_receiver(True)
     assert rcv.consume(P) == 1
     assert rcv.last_gain == 1.0  # the first play has no predecessor
     assert rcv.consume(2 * P + P // 2) == 2  # T grew by T_N/2 over T_N: dT/dt = 0.5
     assert rcv.last_gain == pytest.approx(math.sqrt(0.5), rel=1e-12)
     assert np.array_equal(rcv.s_in, pk[1].wave * rcv.last_gain)
-    assert rcv.consume(3 * P) == 3  # T shrank: never amplifies
+    assert rcv.consume(3 * P) == 3  # back on the schedule of slot 1: slope 0
     assert rcv.last_gain == 1.0 and np.array_equal(rcv.s_in, pk[2].wave)
     assert rcv.consume(3 * P + P // 2) is None  # a gap: no play, no estimate
     assert rcv.consume(4 * P) == 4
     assert rcv.last_gain == 1.0
-    assert rcv.consume(6 * P - P // 10) == 5  # slot 6 not yet due: dT/dt = 0.9
-    assert rcv.last_gain == pytest.approx(math.sqrt(0.1), rel=1e-9)
-    # slot 6 due, one period later: T unchanged
-    assert rcv.consume(7 * P - P // 10) == 6
-    assert rcv.last_gain == 1.0
+    assert rcv.consume(6 * P - P // 10) == 5  # slot 6 not yet due: T grew 0.9 T_N in 4 T_N
+    assert rcv.last_gain == pytest.approx(math.sqrt(1 - 0.9 / 4), rel=1e-9)
+    assert rcv.consume(7 * P - P // 10) == 6  # 0.9 T_N over 5 T_N since slot 1
+    assert rcv.last_gain == pytest.approx(math.sqrt(1 - 0.9 / 5), rel=1e-9)
+
+
+def test_delay_gain_after_a_gap_is_a_window_slope_not_zero() -> None:
+    """A gap (the schedule moved one period later) is a slope of 1 over one period but only
+    1/W over the window: the next played wave is not zeroed."""
+    snd = side(0, 1, ch=channel(0))
+    rcv = side(1, 0, delay_gain=True, ch=channel(0, credit=1.0))
+    W = GAIN_WINDOW
+    for k in range(1, W + 2):
+        rcv.receive(send_const(snd, [0.2, 0.2]), k * P)
+        assert rcv.consume(k * P) == k
+    rcv.receive(send_const(snd, [0.2, 0.2]), (W + 2) * P)
+    rcv.playout.o_play_ns += P  # the schedule moves one period later (e.g. o aged)
+    assert rcv.consume((W + 2) * P) is None and rcv.ledger.gaps == 1
+    assert rcv.consume((W + 3) * P) == W + 2
+    # the slope over the window (plays 1 … W + 1, then W + 2): one period in W + 1
+    assert rcv.last_gain == pytest.approx(math.sqrt(1 - 1 / (W + 1)), rel=1e-9)
 
 
 def test_delay_gain_off_applies_the_full_wave() -> None:

@@ -53,7 +53,7 @@ class Recorder:
                 self.played.append(k)
                 self.latency.append(t_ns - k * P)
         pl = self.pl
-        assert pl.next_slot - 1 == pl.played + pl.lost + pl.skipped
+        assert pl.next_slot - pl.first_slot == pl.played + pl.lost + pl.skipped
         assert pl.played == len(self.played)
         return k, w
 
@@ -138,7 +138,6 @@ def test_every_slot_at_most_once_and_in_order(tr) -> None:
     rec = Recorder(pl)
     i = 0
     buffered = 0
-    depth = pl.depth_ns
     for t in ticks:
         while i < len(arrivals) and arrivals[i][0] <= t:
             t_recv, seq, n_prev = arrivals[i]
@@ -150,8 +149,7 @@ def test_every_slot_at_most_once_and_in_order(tr) -> None:
             buffered += new
             i += 1
         rec.take(t)
-        assert pl.depth_ns >= depth  # the depth only grows
-        depth = pl.depth_ns
+        assert pl.depth_ns >= conf.depth_ns  # an adaptive depth relaxes, never below its start
         assert all(pl.next_slot <= k < pl.next_slot + conf.window for k in pl._slots)
     assert pl.buffered == buffered
     assert len(set(rec.slots)) == len(rec.slots)
@@ -274,7 +272,7 @@ def test_resync_after_a_run_of_late_packets() -> None:
     assert first_resync_slot is not None
     # late: exactly the packets of slots already played out when the schedule re-anchored
     assert pl.late == len(late_samples) == first_resync_slot - 21
-    assert pl.resyncs == pl.late // 4  # the run re-anchors (on the same minimum) every 4
+    assert pl.resyncs == 1  # the later late packets would re-anchor on the same minimum: no
     assert pl.o_ns == d2
     assert pl.gaps > 0  # the schedule moved later by about 8 periods
     assert rec.played[-(60 - first_resync_slot):] == list(range(first_resync_slot, 60))
@@ -347,7 +345,8 @@ def test_newest_mode_plays_the_newest_buffered_slot() -> None:
     pl.arrive(3, waves(3), 0)
     pl.arrive(1, waves(1), 0)
     assert rec.take(1)[0] == 3
-    assert pl.skipped == 2 and pl.lost == 0
+    # the first slot taken starts the count: 1 and 2 were never due, not skipped
+    assert pl.first_slot == 3 and pl.skipped == 0 and pl.lost == 0
     # slot 2 arrives now: older than what was played, ignored
     assert pl.arrive(2, waves(2), 2) == 0 and pl.late == 1
     assert rec.take(3) == (None, None) and pl.gaps == 1
@@ -355,7 +354,7 @@ def test_newest_mode_plays_the_newest_buffered_slot() -> None:
     pl.arrive(6, waves(6), 4)
     pl.arrive(5, waves(5), 4)
     assert rec.take(5)[0] == 6
-    assert rec.played == [3, 6] and pl.skipped == 4
+    assert rec.played == [3, 6] and pl.skipped == 2  # 4 and 5
     # the schedule plays no part: a tick long before any due time still plays
     pl.arrive(7, waves(7), 6)
     assert rec.take(-10**15)[0] == 7

@@ -37,6 +37,7 @@ import numpy as np
 from rpbc_dist.logs.foxglove import FOXGLOVE_POSE_SCHEMA, POSE_SCHEMA_NAME
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.schemas.packet import WavePacket
+from rpbc_dist.schemas.scenario import Scenario
 
 STATE_FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
 

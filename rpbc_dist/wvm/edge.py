@@ -38,6 +38,8 @@ from rpbc_dist.wvm.scattering import compress_sums, packet_energy, startup_wave,
 _SAFETY = 1.0 - 1e-12
 #: absolute slack of the E_cum consistency checks [J]
 _ENERGY_ABS_TOL = 1e-15
+#: plays over which the delay-dependent gain measures the delay slope
+GAIN_WINDOW = 20
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,10 +128,12 @@ class EdgeSide:
         self._cum_e = 0.0  # E_cum of the highest accepted packet
         self._peer_inc = 0  # incarnation of the peer's packets being played
         self._arr_base = 0.0  # E_arr of the peer's earlier incarnations
+        self._cum_offset: float | None = None  # E_cum before the first packet's waves
         self.started = False  # coupling active (a slot has been played)
         self.s_in = np.zeros(self.dim)  # wave held for the current period
         self.s_last = np.zeros(self.dim)  # last wave played from the buffer
-        self._last_play: tuple[int, int] | None = None  # (slot, t_ns) of the last play
+        #: (slot, t_ns) of the last plays, for the delay slope of the gain
+        self._plays: deque[tuple[int, int]] = deque(maxlen=GAIN_WINDOW + 1)
         self.last_gain = 1.0
         self._e_in = 0.0  # energy of the held wave over one period
         # outgoing
@@ -171,7 +175,13 @@ class EdgeSide:
         if pkt.seq > self.highest_seq:
             self.highest_seq = pkt.seq
             self._cum_e = pkt.e_cum
-        arrived = self._arr_base + pkt.e_cum
+        if self._cum_offset is None:
+            # the first packet of this peer incarnation: credit only the waves it carries,
+            # not the history before them (a receiver that (re)starts late must not book
+            # energy that an earlier incarnation of itself used)
+            carried = float(wave_energies(pkt.waves, self.period_s).sum())
+            self._cum_offset = max(0.0, pkt.e_cum - carried)
+        arrived = self._arr_base + pkt.e_cum - self._cum_offset
         if arrived > lg.arrived_j:
             lg.arrived_j = arrived  # E_arr ← max(E_arr, E_cum)
         pl = self.playout
@@ -215,7 +225,8 @@ class EdgeSide:
         self.highest_seq = 0
         self._cum_e = 0.0
         self._arr_base = self.ledger.arrived_j
-        self._last_play = None
+        self._cum_offset = None
+        self._plays.clear()
         self.ledger.peer_restarts += 1
 
     def consume(self, t_ns: int) -> int | None:
@@ -247,15 +258,17 @@ class EdgeSide:
         return played
 
     def _gain(self, s: np.ndarray, slot: int, t_ns: int) -> np.ndarray:
-        """Lozano's delay-dependent gain from the realised playout delay (eq. 8)."""
+        """Lozano's delay-dependent gain from the realised playout delay (eq. 8), its slope
+        taken over the last :data:`GAIN_WINDOW` plays (a single gap is a slope of 1 over one
+        period, but 1/W over the window)."""
         gain = 1.0
-        if self.delay_gain and self._last_play is not None:
-            k0, t0 = self._last_play
+        if self.delay_gain and self._plays:
+            k0, t0 = self._plays[0]
             dts = (slot - k0) * self.period_ns
             if dts > 0:
                 dT = ((t_ns - t0) - dts) / dts  # growth of (t_play − t_send) per unit time
                 gain = math.sqrt(min(1.0, max(0.0, 1.0 - dT)))  # f² ≤ 1 − dT/dt, eq. (8)
-        self._last_play = (slot, t_ns)
+        self._plays.append((slot, t_ns))
         self.last_gain = gain
         return s * gain if gain != 1.0 else s
 

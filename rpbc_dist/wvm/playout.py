@@ -9,11 +9,13 @@ learned from the receiver's own clock only:
 * ``o`` is the smallest observed transit sample t_recv − k·T_N, each sample ageing upwards at
   ``drift_ppm`` (o ← min(o + ρ·Δt, t_recv − k·T_N)), so the schedule follows a sender whose
   clock runs slower than the receiver's (a faster one produces new minima by itself).  A clock
-  offset between the hosts is part of every sample and cancels.
+  offset between the hosts is part of every sample and cancels.  The schedule itself uses o
+  with a hysteresis of half the margin, so jitter around a clock-rate slip does not make it
+  dither between gaps and skips.
 * ``D_play`` is the jitter depth: the spread of transit times the buffer absorbs.  It starts
   at ``depth_ns`` (from the channel's delay bounds when the network is emulated) and, when
-  ``adaptive``, grows to the largest observed t_recv − k·T_N − o plus ``margin_ns``, capped at
-  ``max_depth_ns``.
+  ``adaptive``, grows to the largest on-time t_recv − k·T_N − o plus ``margin_ns``, capped at
+  ``max_depth_ns``, and relaxes back towards ``depth_ns`` at the ageing rate.
 
 Because o is a minimum of real transit times, a packet whose transit time exceeds the smallest
 one by at most D_play is in the buffer when its slot is due.  Every slot is played at most
@@ -22,8 +24,9 @@ once, in order: at each network tick the newest due slot is taken — played fro
 (o fell by more than a period) are ``skipped``; a tick at which no new slot is due (o rose) is
 a ``gap``.  When ``resync_after`` consecutive packets arrive after their slot was due (the
 channel's delay grew beyond the depth), the schedule re-anchors on the smallest of their
-transit samples.  All times are integer nanoseconds, so a replay of the receiver's log
-reproduces every decision exactly.
+transit samples (if that is meaningfully later than the current schedule).  A receiver that
+joins late counts from the first slot that is due, not from slot 1.  All times are integer
+nanoseconds, so a replay of the receiver's log reproduces every decision exactly.
 """
 
 from __future__ import annotations
@@ -64,19 +67,22 @@ class PlayoutConfig:
 class Playout:
     """The schedule and the slot buffer of one directed channel (pure, integer time)."""
 
-    __slots__ = ("cfg", "o_ns", "depth_ns", "next_slot", "_t_last_ns", "_slots",
-                 "_late_run", "_late_min", "played", "lost", "skipped", "gaps", "late",
-                 "buffered", "resyncs")
+    __slots__ = ("cfg", "o_ns", "o_play_ns", "depth_ns", "next_slot", "_t_last_ns", "_slots",
+                 "_late_run", "_late_min", "_taken", "first_slot", "played", "lost",
+                 "skipped", "gaps", "late", "buffered", "resyncs")
 
     def __init__(self, cfg: PlayoutConfig) -> None:
         self.cfg = cfg
-        self.o_ns: int | None = None
+        self.o_ns: int | None = None  # the transit estimate (ageing minimum)
+        self.o_play_ns: int | None = None  # the offset the schedule uses (with hysteresis)
         self.depth_ns = cfg.depth_ns
         self.next_slot = 1
         self._t_last_ns = 0
         self._slots: dict[int, np.ndarray] = {}
         self._late_run = 0
         self._late_min = 0
+        self._taken = False  # a slot has been due
+        self.first_slot = 1  #: the first slot that was due (a late joiner's is > 1)
         self.played = 0  #: slots played from the buffer
         self.lost = 0  #: due slots without a copy (reconstructed by the caller)
         self.skipped = 0  #: slots the schedule jumped over
@@ -96,17 +102,22 @@ class Playout:
         Updates the schedule and stores the slots not yet due; returns how many were new.
         Call once per accepted packet, in receive order.
         """
-        self._observe(seq, t_recv_ns)
+        if self.o_ns is None:
+            # the first packet anchors the buffer's window where the peer is (a late joiner
+            # does not start at slot 1)
+            self.next_slot = self.first_slot = max(self.next_slot, seq - self.cfg.window + 1)
         late = seq < self.next_slot
+        self._observe(seq, t_recv_ns, late)
         if late:
             self.late += 1
             self._late_run += 1
             sample = self.transit(seq, t_recv_ns)
             self._late_min = sample if self._late_run == 1 else min(self._late_min, sample)
             if self._late_run >= self.cfg.resync_after:
-                self.o_ns = self._late_min
                 self._late_run = 0
-                self.resyncs += 1
+                if self._late_min > self.o_play_ns + self.cfg.margin_ns:
+                    self.o_ns = self.o_play_ns = self._late_min
+                    self.resyncs += 1
         else:
             self._late_run = 0
         new = 0
@@ -121,16 +132,25 @@ class Playout:
         self.buffered += new
         return new
 
-    def _observe(self, seq: int, t_recv_ns: int) -> None:
+    def _observe(self, seq: int, t_recv_ns: int, late: bool) -> None:
+        """Update o (ageing minimum of transit samples), the scheduling offset (follows o
+        only beyond half the margin: no dithering at clock-rate slips) and an adaptive depth
+        (grows with the spread of on-time samples, relaxes at the ageing rate towards the
+        configured depth)."""
         cfg = self.cfg
         sample = self.transit(seq, t_recv_ns)
         if self.o_ns is None:
-            self.o_ns = sample
+            self.o_ns = self.o_play_ns = sample
         else:
-            age = max(0, t_recv_ns - self._t_last_ns) * cfg.drift_ppm // 1_000_000
+            dt = max(0, t_recv_ns - self._t_last_ns)
+            age = dt * cfg.drift_ppm // 1_000_000
             self.o_ns = min(self.o_ns + age, sample)
+            if abs(self.o_ns - self.o_play_ns) > cfg.margin_ns // 2:
+                self.o_play_ns = self.o_ns
+            if cfg.adaptive:
+                self.depth_ns = max(cfg.depth_ns, self.depth_ns - age)
         self._t_last_ns = t_recv_ns
-        if cfg.adaptive:
+        if cfg.adaptive and not late:
             need = sample - self.o_ns + cfg.margin_ns
             if need > self.depth_ns:
                 self.depth_ns = min(need, cfg.max_depth_ns)
@@ -139,9 +159,9 @@ class Playout:
     def due_slot(self, t_ns: int) -> int | None:
         """The newest slot whose playout time has come at local time ``t_ns`` (None before
         the first arrival)."""
-        if self.o_ns is None:
+        if self.o_play_ns is None:
             return None
-        return (t_ns - self.o_ns - self.depth_ns) // self.cfg.period_ns
+        return (t_ns - self.o_play_ns - self.depth_ns) // self.cfg.period_ns
 
     def take(self, t_ns: int) -> tuple[int | None, np.ndarray | None]:
         """Advance the playout at network tick ``t_ns``.
@@ -152,9 +172,14 @@ class Playout:
         """
         k = self.due_slot(t_ns) if not self.cfg.newest else self._newest()
         if k is None or k < self.next_slot:
-            if self.next_slot > 1:
+            if self._taken:
                 self.gaps += 1
             return None, None
+        if not self._taken:  # the first due slot: earlier ones were never due, not skipped
+            self._taken = True
+            self.first_slot = self.next_slot = k
+            for old in [s for s in self._slots if s < k]:
+                del self._slots[old]
         if k > self.next_slot:
             self.skipped += k - self.next_slot
             for old in [s for s in self._slots if s < k]:
@@ -173,4 +198,4 @@ class Playout:
     @property
     def delay_ns(self) -> int | None:
         """The playout latency o + D_play, relative to the sender's k·T_N [ns]."""
-        return None if self.o_ns is None else self.o_ns + self.depth_ns
+        return None if self.o_play_ns is None else self.o_play_ns + self.depth_ns

@@ -29,6 +29,7 @@ from rpbc_dist.schemas.agents import (
     UrdfArmAgent,
 )
 from rpbc_dist.schemas.base import AXES, Axis, StrictModel
+from rpbc_dist.schemas.cmm import Cmm
 from rpbc_dist.schemas.hosts import HostPlan
 from rpbc_dist.schemas.network import ChannelModel, ChannelOverride
 
@@ -45,6 +46,7 @@ __all__ = [
     "Graph",
     "LeaderAxis",
     "Network",
+    "Playout",
     "Placement",
     "PointMassAgent",
     "Scenario",
@@ -105,17 +107,6 @@ class Coupling(StrictModel):
     max_iter: int = Field(60, ge=1, description="solver iteration limit")
 
 
-class Cmm(StrictModel):
-    """Communication Management Module options (DESIGN §1.4)."""
-
-    reconstruction: Literal["zero", "hold", "wvm"] = "wvm"
-    delay_gain: bool = Field(False, description="delay-dependent gain f ≤ 1 − dT/dt")
-    energy_recovery: bool = Field(
-        True,
-        description="credit a lost packet's energy from its successor's copy of its wave",
-    )
-
-
 class Network(StrictModel):
     rate_hz: float = Field(100.0, gt=0.0, description="network rate f_N [Hz]")
     emulate: bool = Field(True, description="route packets through the netem router")
@@ -134,8 +125,8 @@ class Scenario(StrictModel):
     )
     origin: tuple[float, float, float] = Field(
         (0.0, 0.0, 0.0),
-        description="common origin z_o of the outputs r = ż + λ(z − z_o) [m]; waves carry r, "
-        "so placing z_o near the formation keeps wave energies (and loss effects) small",
+        description="common origin z_o of the outputs r = ż + λ(z − z_o) [m] (default: the "
+        "world frame's origin, as in the paper); waves carry r, so z_o scales wave energies",
     )
     network: Network = Field(default_factory=Network)
     cmm: Cmm = Field(default_factory=Cmm)

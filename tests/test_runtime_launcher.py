@@ -13,11 +13,12 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from packets import packet
 
 from rpbc_dist.logs.scan import read_records
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import WavePacket, encode, run_tag
+from rpbc_dist.schemas.packet import encode, run_tag
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -149,15 +150,14 @@ def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: 
         try:
             key = keys.in_key(run, 1, 0)
             tag = run_tag(run)
-            good = WavePacket(tag, 0, 1, 1, 0, 0, (0.01, 0.02), 0.5 * (0.01**2 + 0.02**2) * 0.01)
+            good = packet(tag, 0, 1, 1, [(0.01, 0.02)])
             bad = {
-                "garbage": b"\x00\xffgarbage-bytes",
+                "garbage": b"\x02\xffgarbage-bytes",
                 "truncated": encode(good)[:-5],
-                "nan": encode(WavePacket(tag, 0, 1, 10**6, 0, 0, (math.nan, 0.0), 0.0)),
-                "wrong_id": encode(WavePacket(tag, 5, 1, 10**6, 0, 0, (0.0, 0.0), 0.0)),
-                "other_run": encode(WavePacket(run_tag("other"), 0, 1, 10**6, 0, 0,
-                                               (0.0, 0.0), 0.0)),
-                "replayed": encode(good),  # seq 1: long superseded
+                "nan": encode(packet(tag, 0, 1, 10**6, [(math.nan, 0.0)])),
+                "wrong_id": encode(packet(tag, 5, 1, 10**6, [(0.0, 0.0)])),
+                "other_run": encode(packet(run_tag("other"), 0, 1, 10**6, [(0.0, 0.0)])),
+                "replayed": encode(good),  # seq 1: long played out
             }
             for _ in range(5):
                 for payload in bad.values():
@@ -179,10 +179,10 @@ def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: 
     assert rej["nonfinite"] >= 5
     assert rej["src"] >= 10  # wrong header id + non-neighbour key
     assert rej["run"] >= 5
-    # the replayed packet passed validation but the CMM discarded it as stale
+    # the replayed packet passed validation but the CMM found its slot long played out
     ledger = [obj for topic, *_r, obj in read_records(out / "agent-1.mcap",
                                                        topics={"/loop/summary"})][-1]["ledger"]
-    assert ledger["0"]["stale"] + ledger["0"]["duplicate"] >= 5
+    assert ledger["0"]["late"] + ledger["0"]["duplicate"] + ledger["0"]["rejected"] >= 5
     rejected = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
     assert len(rejected) >= 30 and all("reason" in r[-1] for r in rejected)
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import zenoh
 from mcap.reader import make_reader
+from packets import packet
 
 from rpbc_dist.runtime.router import PRESENCE_TOPIC
 from rpbc_dist.runtime.session import (
@@ -28,7 +29,7 @@ from rpbc_dist.runtime.session import (
     tcp_endpoint,
 )
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import WavePacket, decode, encode, packet_energy, run_tag
+from rpbc_dist.schemas.packet import WavePacket, decode, encode, run_tag
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -102,27 +103,14 @@ def test_two_clients_exchange_through_router_and_sigterm(tmp_path: Path) -> None
 
             def send() -> bool:
                 nonlocal seq
-                wave = (0.5, -0.25)
-                pub.put(
-                    encode(
-                        WavePacket(
-                            tag,
-                            1,
-                            2,
-                            seq,
-                            time.monotonic_ns(),
-                            seq,
-                            wave,
-                            packet_energy(wave, 0.01),
-                        )
-                    )
-                )
+                pub.put(encode(packet(tag, 1, 2, seq + 1, [(0.5, -0.25)],
+                                      t_send_ns=time.monotonic_ns())))
                 seq += 1
                 return bool(got)
 
             # the subscription needs a moment to propagate: keep sending until one arrives
             assert _wait(send, 15), "no packet crossed the router"
-            assert got[0].wave == (0.5, -0.25)
+            assert tuple(got[0].wave) == (0.5, -0.25)
             assert _wait(lambda: keys.alive_key(run, "agent1") in alive, 10)
 
             token.undeclare()

@@ -29,7 +29,7 @@ from rpbc_dist.schemas.agents import (
     UrdfArmAgent,
 )
 from rpbc_dist.schemas.base import AXES, Axis, StrictModel
-from rpbc_dist.schemas.cmm import Cmm
+from rpbc_dist.schemas.cmm import Cmm, Playout
 from rpbc_dist.schemas.hosts import HostPlan
 from rpbc_dist.schemas.network import ChannelModel, ChannelOverride
 

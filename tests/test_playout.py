@@ -216,7 +216,7 @@ def test_gaps_when_a_slower_sender_moves_the_schedule_later() -> None:
     """Sender clock 1000 ppm slow: transit samples grow 10 µs per packet; the ageing (2000 ppm)
     follows them, the schedule moves later and the receiver (ticking faster than packets
     come) shows about one gap per 1000 ticks, no lost or skipped slot."""
-    pl = Playout(cfg(depth_ns=3 * MS, drift_ppm=2000))
+    pl = Playout(cfg(depth_ns=3 * MS + P, drift_ppm=2000))  # 3 ms jitter room + one period
     rec = Recorder(pl)
     d = 100 * MS + P // 2
     n = 5000
@@ -394,8 +394,9 @@ def test_constant_delay_plays_every_slot_with_constant_latency() -> None:
 @pytest.mark.parametrize("ppm", [-100, 100])
 def test_clock_offset_and_rate_leave_the_sequence_complete(offset_s: float, ppm: int) -> None:
     """20 000 periods with a receiver clock offset by ±3 s and running ±100 ppm off the
-    sender's, 2 ms of jitter and a depth of 3 ms: every slot is played, none skipped,
-    lost, late or missing (no gap)."""
+    sender's, 2 ms of jitter: no slot lost or late; the schedule follows the rate in whole
+    periods (its lattice), so it slips by at most N·ρ + 1 slots each way (one skip and one gap
+    per 1/ρ periods) and every played slot is played once, in order."""
     rng = np.random.default_rng(abs(ppm) + int(offset_s))
     n = 20_000
     jitter = rng.integers(0, 2 * MS, size=n + 1)
@@ -404,13 +405,18 @@ def test_clock_offset_and_rate_leave_the_sequence_complete(offset_s: float, ppm:
     def clock(t: int) -> int:
         return t + t * ppm // 1_000_000 + off
 
-    pl, rec = _run_channel(n, lambda k: 250 * MS + int(jitter[k]), clock, depth_ns=3 * MS)
-    assert (pl.lost, pl.skipped, pl.gaps, pl.late, pl.resyncs) == (0, 0, 0, 0, 0)
-    assert rec.played == list(range(1, len(rec.played) + 1))
-    assert len(rec.played) >= n - 30
-    # the playout latency measured on the receiver's clock absorbs offset and rate
-    lat = np.array(rec.latency)
-    assert np.ptp(lat - np.array(rec.played) * P * ppm // 1_000_000) <= 2
+    # depth: the jitter plus one period (the schedule sits on a period lattice, up to half a
+    # period before the minimum transit)
+    pl, rec = _run_channel(n, lambda k: 250 * MS + int(jitter[k]), clock, depth_ns=3 * MS + P)
+    slips = n * abs(ppm) // 1_000_000 + 1
+    assert (pl.lost, pl.late, pl.resyncs) == (0, 0, 0)
+    assert pl.skipped <= slips and pl.gaps <= slips
+    assert rec.played == sorted(set(rec.played))
+    assert len(rec.played) >= n - 30 - slips
+    # the playout latency measured on the receiver's clock absorbs the offset and, up to the
+    # whole-period steps of the lattice, the rate
+    lat = np.array(rec.latency) - np.array(rec.played) * P * ppm // 1_000_000
+    assert np.ptp(lat) <= P + P * abs(ppm) // 10_000
 
 
 @pytest.mark.parametrize("ppm", [-100, 100])
@@ -420,7 +426,7 @@ def test_receiver_ticking_on_its_own_clock_slips_at_the_rate_difference(ppm: int
     (skipped); nothing else goes wrong (no slot lost, late or played twice)."""
     n = 30_000
     d = 250 * MS + P // 2
-    pl = Playout(cfg(depth_ns=3 * MS))
+    pl = Playout(cfg(depth_ns=3 * MS + P))
     rec = Recorder(pl)
     seq = 1
 

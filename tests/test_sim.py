@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from rpbc_dist.netem.channel import Channel
-from rpbc_dist.runner.sim import SimResult, run_sim, simulate
+from rpbc_dist.runner.sim import AgentClock, SimResult, run_sim, simulate
 from rpbc_dist.runner.summary import CONVERGED_POS_M, CONVERGED_SPEED, SETTLING_M
 from rpbc_dist.schemas.scenario import Scenario, parse_scenario, scenario_dir
 
@@ -265,3 +265,22 @@ def test_network_stats_account_for_every_packet(net: str) -> None:
         firsts = [pkt[0] for pkt in _replay_arrivals(s, 0, 1, n_periods) if pkt]
         assert any(b < a for a, b in zip(firsts, firsts[1:]))
         assert sum(sm["network"][k]["late"] for k in sm["network"]) == 0
+
+
+# --------------------------------------------------------------------------- agent clocks
+def test_clock_offset_and_rate_change_neither_convergence_nor_the_audit() -> None:
+    """±3 s and ±100 ppm between the agents' clocks: same convergence, same meeting point
+    (within 0.1 mm), the audit holds (the playout learns everything from the receiver's own
+    clock; nothing assumes synchronised hosts)."""
+    s = _scenario(CIRCLE)
+    ref = simulate(s, 20.0)
+    for clocks in ({1: AgentClock(3.0, 100.0)}, {0: AgentClock(-3.0, -100.0),
+                                                  2: AgentClock(0.0, 100.0)}):
+        r = simulate(s, 20.0, clocks=clocks)
+        assert r.summary["converged"] == ref.summary["converged"] is True
+        assert r.summary["passivity"]["violations"] == 0
+        assert r.summary["passivity"]["port"]["mismatches"] == 0
+        for i in s.ids:
+            a = np.array(r.summary["final_positions"][str(i)])
+            b = np.array(ref.summary["final_positions"][str(i)])
+            assert np.linalg.norm(a - b) < 1e-4

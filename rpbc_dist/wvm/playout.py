@@ -9,9 +9,10 @@ learned from the receiver's own clock only:
 * ``o`` is the smallest observed transit sample t_recv − k·T_N, each sample ageing upwards at
   ``drift_ppm`` (o ← min(o + ρ·Δt, t_recv − k·T_N)), so the schedule follows a sender whose
   clock runs slower than the receiver's (a faster one produces new minima by itself).  A clock
-  offset between the hosts is part of every sample and cancels.  The schedule itself uses o
-  with a hysteresis of half the margin, so jitter around a clock-rate slip does not make it
-  dither between gaps and skips.
+  offset between the hosts is part of every sample and cancels.  The schedule itself uses an
+  offset o_play on a lattice fixed by the first packet (o_play = o_1 + n·T_N): it moves by
+  whole periods when o leaves the band [o_play − T_N, o_play + T_N/2], so it does not depend on
+  which of the packets near the minimum transit arrived, and does not dither at clock slips.
 * ``D_play`` is the jitter depth: the spread of transit times the buffer absorbs.  It starts
   at ``depth_ns`` (from the channel's delay bounds when the network is emulated) and, when
   ``adaptive``, grows to the largest on-time t_recv − k·T_N − o plus ``margin_ns``, capped at
@@ -74,7 +75,7 @@ class Playout:
     def __init__(self, cfg: PlayoutConfig) -> None:
         self.cfg = cfg
         self.o_ns: int | None = None  # the transit estimate (ageing minimum)
-        self.o_play_ns: int | None = None  # the offset the schedule uses (with hysteresis)
+        self.o_play_ns: int | None = None  # the schedule's offset: on the first packet's lattice
         self.depth_ns = cfg.depth_ns
         self.next_slot = 1
         self._t_last_ns = 0
@@ -116,7 +117,8 @@ class Playout:
             if self._late_run >= self.cfg.resync_after:
                 self._late_run = 0
                 if self._late_min > self.o_play_ns + self.cfg.margin_ns:
-                    self.o_ns = self.o_play_ns = self._late_min
+                    self.o_ns = self._late_min
+                    self._move(self._late_min - self.o_play_ns)
                     self.resyncs += 1
         else:
             self._late_run = 0
@@ -133,10 +135,9 @@ class Playout:
         return new
 
     def _observe(self, seq: int, t_recv_ns: int, late: bool) -> None:
-        """Update o (ageing minimum of transit samples), the scheduling offset (follows o
-        only beyond half the margin: no dithering at clock-rate slips) and an adaptive depth
-        (grows with the spread of on-time samples, relaxes at the ageing rate towards the
-        configured depth)."""
+        """Update o (ageing minimum of transit samples), the scheduling offset (on its
+        lattice, see :meth:`_move`) and an adaptive depth (grows with the spread of on-time
+        samples, relaxes at the ageing rate towards the configured depth)."""
         cfg = self.cfg
         sample = self.transit(seq, t_recv_ns)
         if self.o_ns is None:
@@ -145,8 +146,9 @@ class Playout:
             dt = max(0, t_recv_ns - self._t_last_ns)
             age = dt * cfg.drift_ppm // 1_000_000
             self.o_ns = min(self.o_ns + age, sample)
-            if abs(self.o_ns - self.o_play_ns) > cfg.margin_ns // 2:
-                self.o_play_ns = self.o_ns
+            off = self.o_ns - self.o_play_ns
+            if off > cfg.period_ns // 2 or off < -cfg.period_ns:
+                self._move(off)
             if cfg.adaptive:
                 self.depth_ns = max(cfg.depth_ns, self.depth_ns - age)
         self._t_last_ns = t_recv_ns
@@ -154,6 +156,16 @@ class Playout:
             need = sample - self.o_ns + cfg.margin_ns
             if need > self.depth_ns:
                 self.depth_ns = min(need, cfg.max_depth_ns)
+
+    def _move(self, off_ns: int) -> None:
+        """Move the schedule by the whole number of network periods nearest to
+        ``off_ns`` = o − o_play.  The lattice o_play + n·T_N is fixed by the first packet, so
+        which of the packets near the minimum transit arrived changes the schedule only
+        where o crosses a lattice point.  Moves happen when o leaves the band
+        [o_play − T_N, o_play + T_N/2]: o_play ≥ o − T_N/2 always holds, so half a period of
+        the margin stays for jitter."""
+        T = self.cfg.period_ns
+        self.o_play_ns += ((off_ns + T // 2) // T) * T  # nearest multiple of T_N
 
     # ------------------------------------------------------------------ network tick
     def due_slot(self, t_ns: int) -> int | None:

@@ -226,7 +226,8 @@ print(json.dumps(out))
 INTRUDER = r"""
 import json, sys, threading, time, zenoh
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import WavePacket, encode, packet_energy, run_tag
+import numpy as np
+from rpbc_dist.schemas.packet import WavePacket, encode, run_tag, wave_energies
 from rpbc_dist.runtime.session import client_config, close_session
 cfg, endpoint, run, seq0, duration = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), \
     float(sys.argv[5])
@@ -256,8 +257,9 @@ t_end = time.monotonic() + duration
 k = 0
 while time.monotonic() < t_end:
     for key, src, dst in targets:
-        pkt = WavePacket(tag, src, dst, seq0 + k, time.monotonic_ns(), k, wave,
-                         packet_energy(wave, 0.01), wave)
+        w = np.array([wave, wave])
+        pkt = WavePacket(tag, src, dst, 1, seq0 + k, time.monotonic_ns(), k,
+                         float(wave_energies(w, 0.01).sum()), w)
         s.put(key, encode(pkt))
         s.put(key, b"INTRUDER-%d" % k)
         res["sent"] += 2
@@ -299,7 +301,8 @@ def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Host
     t0 = time.monotonic()
     procs = {
         "robots-pc": hosts.popen("robots-pc", _launch_argv(sc, "robots-pc", out, *zd,
-                                                           "--clock-offset", "3.0"),
+                                                           "--clock-offset", "3.0",
+                                                           "--clock-rate-ppm", "100"),
                                  tmp_path / "robots-pc.out"),  # no --run: asks the router
         "panda-pc": hosts.popen("panda-pc", _launch_argv(sc, "panda-pc", out, "--run", run, *zd),
                                 tmp_path / "panda-pc.out"),
@@ -357,7 +360,7 @@ def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Host
     for _t, *_r, obj in read_records(out / "netem.mcap", topics={"/netem/in"}):
         raw = b64_field(obj["data"]) if isinstance(obj["data"], str) else bytes(obj["data"])
         assert not raw.startswith(b"INTRUDER")
-        assert len(raw) >= 13 and struct.unpack_from("<I", raw, 9)[0] < INTRUDER_SEQ0  # seq
+        assert len(raw) >= 17 and struct.unpack_from("<I", raw, 13)[0] < INTRUDER_SEQ0  # seq
     assert not list(read_records(out / "netem.mcap", topics={"/netem/rejected"}))
     # packets carry the sender's clock: the robots' host runs 3 s ahead, nothing broke
     skew = {}

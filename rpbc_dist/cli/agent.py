@@ -22,7 +22,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         scenario, args.id, args.connect, args.run, Path(args.output or "."),
         clock_offset_s=args.clock_offset, duration_s=args.duration,
         log_states=not args.no_state_log, rt_priority=args.rt_priority,
-        start_timeout_s=args.start_timeout,
+        start_timeout_s=args.start_timeout, clock_rate_ppm=args.clock_rate_ppm,
     )
 
 
@@ -37,6 +37,8 @@ def add_commands(subparsers: Any) -> None:
     a.add_argument("--duration", type=float, help="override duration_s [s]")
     a.add_argument("--clock-offset", type=float, default=0.0,
                    help="add a fixed offset to this process's clock [s] (tests)")
+    a.add_argument("--clock-rate-ppm", type=float, default=0.0,
+                   help="make this process's clock run this many ppm fast (tests)")
     a.add_argument("--start-timeout", type=float, default=120.0,
                    help="give up if no start command comes within this time [s]")
     a.add_argument("--rt-priority", type=int, default=10,

@@ -69,7 +69,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
             Path(args.scenario), s, args.host, Path(args.output) if args.output else None,
             args.run, duration_s=args.duration, live=not args.quiet,
             zenoh_dir=Path(args.zenoh_dir) if args.zenoh_dir else None,
-            clock_offset_s=args.clock_offset, wait_s=args.wait, connect=args.connect,
+            clock_offset_s=args.clock_offset, clock_rate_ppm=args.clock_rate_ppm,
+            wait_s=args.wait, connect=args.connect,
         )
     except ValueError as exc:
         print_error("launch", exc)
@@ -127,6 +128,9 @@ def add_commands(subparsers: Any) -> None:
                                       "(default: from the plan)")
     la.add_argument("--clock-offset", type=float, default=0.0,
                     help="offset added to the run clock of this host's agents [s] (tests)")
+    la.add_argument("--clock-rate-ppm", type=float, default=0.0,
+                    help="make the run clock of this host's agents run this many ppm fast "
+                         "(tests)")
     la.add_argument("--wait", type=float, default=600.0,
                     help="how long to wait for the router / every process of the plan [s]")
     la.add_argument("-q", "--quiet", action="store_true", help="no live status")

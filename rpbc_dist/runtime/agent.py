@@ -65,6 +65,7 @@ class AgentProcess:
         duration_s: float | None = None,
         log_states: bool = True,
         rt_priority: int = 0,
+        clock_rate_ppm: float = 0.0,
     ) -> None:
         self.s = scenario
         self.rt_priority = rt_priority
@@ -75,6 +76,7 @@ class AgentProcess:
         self.core = AgentCore(scenario, agent_id, run_tag=self.tag)
         self.duration = scenario.duration_s if duration_s is None else duration_s
         self.offset_ns = int(round(clock_offset_s * 1e9))
+        self.rate = float(clock_rate_ppm) * 1e-6
         self.period_s = self.core.period_s
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
         self.inbox: deque = deque()
@@ -87,7 +89,8 @@ class AgentProcess:
             out_dir / f"{self.name}.mcap",
             metadata=scenario_metadata(
                 scenario, run, self.name, {"agent_id": str(agent_id),
-                                           "clock_offset_s": str(clock_offset_s)}
+                                           "clock_offset_s": str(clock_offset_s),
+                                           "clock_rate_ppm": str(clock_rate_ppm)}
             ),
         )
         self.alog = AgentLogger(self.log, self.core, states=log_states)
@@ -99,8 +102,12 @@ class AgentProcess:
 
     # ------------------------------------------------------------------ clock
     def now_ns(self) -> int:
-        """Run clock [ns] (local monotonic since start, plus the configured offset)."""
-        return time.monotonic_ns() - self.t0_ns + self.offset_ns
+        """Run clock [ns]: local monotonic time since the start, running ``clock_rate_ppm``
+        fast (tests: emulate a host whose oscillator differs), plus the configured offset."""
+        e = time.monotonic_ns() - self.t0_ns
+        if self.rate:
+            e += int(e * self.rate)
+        return e + self.offset_ns
 
     # ------------------------------------------------------------------ zenoh
     def _declare(self) -> None:
@@ -317,6 +324,7 @@ def run_agent_process(
     log_states: bool = True,
     rt_priority: int = 0,
     start_timeout_s: float = 120.0,
+    clock_rate_ppm: float = 0.0,
 ) -> int:
     """The agent process (``rpbc-dist agent``): wait for the start command, run, finish the log.
 
@@ -327,7 +335,8 @@ def run_agent_process(
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     proc = AgentProcess(scenario, agent_id, connect, run, out_dir,
                         clock_offset_s=clock_offset_s, duration_s=duration_s,
-                        log_states=log_states, rt_priority=rt_priority)
+                        log_states=log_states, rt_priority=rt_priority,
+                        clock_rate_ppm=clock_rate_ppm)
 
     def _stop(signum, frame):  # noqa: ARG001
         proc.stop_event.set()

@@ -35,7 +35,8 @@ Protocol (all over the run's Zenoh keys, :mod:`rpbc_dist.schemas.keys`):
   launcher's own session uses ``DIR/launcher.json5``.
 
 Clocks: nothing here compares clocks of different hosts; every time-out is measured on the local
-monotonic clock.  ``--clock-offset`` shifts the run clock of this host's agents (tests).
+monotonic clock.  ``--clock-offset`` shifts the run clock of this host's agents and
+``--clock-rate-ppm`` makes it run fast or slow (tests).
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ class HostLauncher(Launcher):
         live: bool = True,
         zenoh_dir: Path | None = None,
         clock_offset_s: float = 0.0,
+        clock_rate_ppm: float = 0.0,
         wait_s: float = 600.0,
         connect: str | None = None,
         agent_args: dict[int, list[str]] | None = None,
@@ -120,6 +122,7 @@ class HostLauncher(Launcher):
         self.dir = Path(run_dir) if run_dir is not None else Path("runs") / self.run
         self.zenoh_dir = Path(zenoh_dir).resolve() if zenoh_dir is not None else None
         self.clock_offset_s = float(clock_offset_s)
+        self.clock_rate_ppm = float(clock_rate_ppm)
         self.wait_s = float(wait_s)
         self.local = [p for p in plan.processes_on(host)]
         self.connect = connect or self._own_endpoint()
@@ -248,6 +251,7 @@ class HostLauncher(Launcher):
             "--connect", ep, *common, "--duration", repr(self.duration),
             "--start-timeout", repr(self.wait_s + 60.0),
             *(["--clock-offset", repr(self.clock_offset_s)] if self.clock_offset_s else []),
+            *(["--clock-rate-ppm", repr(self.clock_rate_ppm)] if self.clock_rate_ppm else []),
             *self.agent_args.get(aid, []),
         )
 

@@ -38,7 +38,7 @@ def tick_costs(blocks: int = 20, block: int = 500) -> tuple[float, float]:
         cost = {True: [], False: []}
         n = {True: 0, False: 0}
         for b in range(blocks):
-            for on in ((True, False) if b % 2 == 0 else (False, True)):
+            for on in (True, False) if b % 2 == 0 else (False, True):
                 core = cores[on]
                 t0 = time.perf_counter()
                 for _ in range(block):
@@ -72,8 +72,14 @@ def lateness(duration: float) -> dict[str, dict]:
     out = {}
     for label, extra in (("state log on", []), ("state log off", ["--no-state-log"])):
         with tempfile.TemporaryDirectory() as tmp:
-            sm, _ = run_experiment(PAPER, s, Path(tmp), duration_s=duration, live=False,
-                                   agent_args={a.id: extra for a in s.agents})
+            sm, _ = run_experiment(
+                PAPER,
+                s,
+                Path(tmp),
+                duration_s=duration,
+                live=False,
+                agent_args={a.id: extra for a in s.agents},
+            )
         out[label] = sm["loop"]
     return out
 
@@ -87,19 +93,27 @@ def main() -> None:
     print("1. Panda control tick, in-process (median of interleaved blocks)")
     print(f"   with AgentLogger -> McapLog : {on:8.1f} us")
     print(f"   without logging             : {off:8.1f} us")
-    print(f"   logging adds (end to end)   : {100 * (on / off - 1):8.1f} %   "
-          f"(includes the writer thread sharing the GIL)")
-    print(f"   AgentLogger.state() call    : {caller:8.1f} us = {100 * caller / off:.1f} % of a "
-          f"tick   (target <= 5 %)")
+    print(
+        f"   logging adds (end to end)   : {100 * (on / off - 1):8.1f} %   "
+        f"(includes the writer thread sharing the GIL)"
+    )
+    print(
+        f"   AgentLogger.state() call    : {caller:8.1f} us = {100 * caller / off:.1f} % of a "
+        f"tick   (target <= 5 %)"
+    )
     print(f"2. real processes, paper scenario, {args.duration:g} s each")
     res = lateness(args.duration)
-    print(f"   {'agent':>6s} {'':14s} {'p50 [us]':>10s} {'p99 [us]':>10s} {'misses':>8s} "
-          f"{'miss %':>7s}")
+    print(
+        f"   {'agent':>6s} {'':14s} {'p50 [us]':>10s} {'p99 [us]':>10s} {'misses':>8s} "
+        f"{'miss %':>7s}"
+    )
     for label, loop in res.items():
         for aid, lp in loop.items():
-            print(f"   {aid:>6s} {label:14s} {lp['lateness_p50_us']:10.1f} "
-                  f"{lp['lateness_p99_us']:10.1f} {lp['misses']:8d} "
-                  f"{100 * lp['miss_fraction']:7.2f}")
+            print(
+                f"   {aid:>6s} {label:14s} {lp['lateness_p50_us']:10.1f} "
+                f"{lp['lateness_p99_us']:10.1f} {lp['misses']:8d} "
+                f"{100 * lp['miss_fraction']:7.2f}"
+            )
 
 
 if __name__ == "__main__":

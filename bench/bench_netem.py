@@ -69,8 +69,10 @@ def _pct(vals: list[float], q: float) -> float:
 def _fmt(vals: list[float]) -> str:
     if not vals:
         return "no samples"
-    return (f"p50 {_pct(vals, 0.5) * 1e3:6.3f}  p99 {_pct(vals, 0.99) * 1e3:6.3f}  "
-            f"max {max(vals) * 1e3:7.3f} ms  (n={len(vals)})")
+    return (
+        f"p50 {_pct(vals, 0.5) * 1e3:6.3f}  p99 {_pct(vals, 0.99) * 1e3:6.3f}  "
+        f"max {max(vals) * 1e3:7.3f} ms  (n={len(vals)})"
+    )
 
 
 class _Receiver:
@@ -105,13 +107,19 @@ def _drive(pubs: list[zenoh.Publisher], rate: float, duration: float) -> int:
     return n_total
 
 
-def _bare(session: zenoh.Session, sub_session: zenoh.Session, run: str, rate: float,
-          duration: float) -> list[float]:
+def _bare(
+    session: zenoh.Session, sub_session: zenoh.Session, run: str, rate: float, duration: float
+) -> list[float]:
     rx = _Receiver()
     sub = sub_session.declare_subscriber(f"rpbc/{run}/bench/bare/*", rx)
-    pubs = [session.declare_publisher(f"rpbc/{run}/bench/bare/{k}", express=True,
-                                      congestion_control=zenoh.CongestionControl.BLOCK)
-            for k in range(len(CHANNELS))]
+    pubs = [
+        session.declare_publisher(
+            f"rpbc/{run}/bench/bare/{k}",
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        for k in range(len(CHANNELS))
+    ]
     time.sleep(0.3)
     rx.t_keep_ns = time.monotonic_ns() + int(WARMUP_S * 1e9)
     n = _drive(pubs, rate, duration)
@@ -126,15 +134,38 @@ def _bare(session: zenoh.Session, sub_session: zenoh.Session, run: str, rate: fl
     return rx.lat
 
 
-def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, scen: Path,
-           out: Path, run: str, rate: float, duration: float, extra_args: list[str],
-           ) -> tuple[list[float], list[float], int, int, dict[str, Any] | None]:
+def _netem(
+    session: zenoh.Session,
+    sub_session: zenoh.Session,
+    endpoint: str,
+    scen: Path,
+    out: Path,
+    run: str,
+    rate: float,
+    duration: float,
+    extra_args: list[str],
+) -> tuple[list[float], list[float], int, int, dict[str, Any] | None]:
     """One netem phase → (netem errors, e2e extra delays, sent, received, final status)."""
     out.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.cli", "netem", str(scen), "--connect", endpoint, "--run", run,
-         "-o", str(out), *extra_args],
-        stdout=subprocess.PIPE, stderr=open(out / "netem.stderr", "wb"), text=True)
+        [
+            PY,
+            "-m",
+            "rpbc_dist.cli",
+            "netem",
+            str(scen),
+            "--connect",
+            endpoint,
+            "--run",
+            run,
+            "-o",
+            str(out),
+            *extra_args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=open(out / "netem.stderr", "wb"),
+        text=True,
+    )
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()
@@ -142,9 +173,14 @@ def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, sc
             raise RuntimeError(f"netem did not start: {line!r}")
         rx = _Receiver()
         sub = sub_session.declare_subscriber(f"rpbc/{run}/in/*/*", rx)
-        pubs = [session.declare_publisher(keys.out_key(run, s, d), express=True,
-                                          congestion_control=zenoh.CongestionControl.BLOCK)
-                for s, d in CHANNELS]
+        pubs = [
+            session.declare_publisher(
+                keys.out_key(run, s, d),
+                express=True,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            for s, d in CHANNELS
+        ]
         time.sleep(0.3)
         rx.t_keep_ns = time.monotonic_ns() + int(WARMUP_S * 1e9)
         t_keep = time.monotonic_ns()
@@ -166,8 +202,11 @@ def _netem(session: zenoh.Session, sub_session: zenoh.Session, endpoint: str, sc
     # netem-local time of t_keep: its t0 is in the metadata (same host, same monotonic clock)
     t0 = int(read_metadata(out / "netem.mcap")["netem"]["t0_monotonic_ns"])
     keep_s = (t_keep - t0) * 1e-9 + WARMUP_S
-    errs = [o["error_s"] for _t, _l, _p, _s, o in read_records(out / "netem.mcap", {"/netem/out"})
-            if o["t_in"] >= keep_s]
+    errs = [
+        o["error_s"]
+        for _t, _l, _p, _s, o in read_records(out / "netem.mcap", {"/netem/out"})
+        if o["t_in"] >= keep_s
+    ]
     extra = [x - DELAY_S for x in rx.lat]
     return errs, extra, n, rx.count, status
 
@@ -178,8 +217,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=8.0, help="seconds per phase (default 8)")
     ap.add_argument("--rates", default="600,3000", help="total packets/s, comma separated")
     ap.add_argument("--keep", type=Path, default=None, help="keep the netem MCAP files here")
-    ap.add_argument("--netem-arg", action="append", default=[],
-                    help="extra argument for the netem process (repeatable), e.g. --express")
+    ap.add_argument(
+        "--netem-arg",
+        action="append",
+        default=[],
+        help="extra argument for the netem process (repeatable), e.g. --express",
+    )
     args = ap.parse_args(argv)
     rates = [float(r) for r in args.rates.split(",") if r]
     tmp = tempfile.TemporaryDirectory(prefix="bench_netem_")
@@ -187,32 +230,48 @@ def main(argv: list[str] | None = None) -> int:
     base.mkdir(parents=True, exist_ok=True)
     scen = base / "scenario.yaml"
     scen.write_text(SCENARIO)
-    router = subprocess.Popen([PY, "-m", "rpbc_dist.cli", "router"], stdout=subprocess.PIPE,
-                              stderr=subprocess.DEVNULL, text=True)
+    router = subprocess.Popen(
+        [PY, "-m", "rpbc_dist.cli", "router"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     session = sub_session = None
     try:
         assert router.stdout is not None
         endpoint = router.stdout.readline().strip()
         session = open_session(client_config(endpoint), deadline_s=10)
         sub_session = open_session(client_config(endpoint), deadline_s=10)
-        print(f"bench_netem: router {endpoint}, {len(CHANNELS)} channels, constant delay "
-              f"{DELAY_S * 1e3:g} ms, {PAYLOAD_LEN}-byte packets, {args.duration:g} s per phase, "
-              f"{os.cpu_count()} CPUs")
+        print(
+            f"bench_netem: router {endpoint}, {len(CHANNELS)} channels, constant delay "
+            f"{DELAY_S * 1e3:g} ms, {PAYLOAD_LEN}-byte packets, {args.duration:g} s per phase, "
+            f"{os.cpu_count()} CPUs"
+        )
         for rate in rates:
             run = f"bench{int(rate)}"
             bare = _bare(session, sub_session, run, rate, args.duration)
             errs, extra, sent, got, status = _netem(
-                session, sub_session, endpoint, scen, base / run, run, rate, args.duration,
-                args.netem_arg)
+                session,
+                sub_session,
+                endpoint,
+                scen,
+                base / run,
+                run,
+                rate,
+                args.duration,
+                args.netem_arg,
+            )
             print(f"  => load {rate:g} packets/s ({rate / len(CHANNELS):g}/s per channel)")
             print(f"  bare Zenoh one-way (pub→router→sub)   {_fmt(bare)}")
             print(f"  netem error actual−scheduled          {_fmt(errs)}")
             print(f"  netem end-to-end extra (rx−tx−{DELAY_S:g})   {_fmt(extra)}")
             if status is not None:
                 de = status["delay_error"]
-                print(f"  netem's own status (histogram, incl. warm-up): p50 "
-                      f"{de['p50_s'] * 1e3:.3f}  p99 {de['p99_s'] * 1e3:.3f}  max "
-                      f"{de['max_s'] * 1e3:.3f} ms  (n={de['n']})")
+                print(
+                    f"  netem's own status (histogram, incl. warm-up): p50 "
+                    f"{de['p50_s'] * 1e3:.3f}  p99 {de['p99_s'] * 1e3:.3f}  max "
+                    f"{de['max_s'] * 1e3:.3f} ms  (n={de['n']})"
+                )
             mean = f"{statistics.fmean(errs) * 1e3:.3f} ms" if errs else "n/a"
             print(f"  delivered {got}/{sent}; netem error mean {mean}\n")
             sys.stdout.flush()

@@ -33,9 +33,17 @@ ROOT = Path(__file__).resolve().parents[1]
 TOPICS = ("/agent/tick", "/agent/state", "/net/tx")
 
 
-def write_mcap(path: Path, n: int = 1500, *, process: str = "agent-0", src: int = 0,
-               t0: int = 0, step: int = 1_000_000, jitter: bool = True,
-               chunk_size: int = 4096) -> Path:
+def write_mcap(
+    path: Path,
+    n: int = 1500,
+    *,
+    process: str = "agent-0",
+    src: int = 0,
+    t0: int = 0,
+    step: int = 1_000_000,
+    jitter: bool = True,
+    chunk_size: int = 4096,
+) -> Path:
     """A finished file: messages on three topics, small chunks, some log times out of order
     (like /net/rx in an agent log) and some ties."""
     rng = random.Random(src)
@@ -64,8 +72,10 @@ def small_file(path: Path, n: int = 40, step_ns: int = 20_000_000) -> Path:
 def indexed_messages(path: Path) -> list[tuple[str, int, bytes]]:
     """(topic, log time, payload) of every message, in file order, by the indexed reader."""
     with open(path, "rb") as f:
-        return [(ch.topic, m.log_time, bytes(m.data))
-                for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+        return [
+            (ch.topic, m.log_time, bytes(m.data))
+            for _s, ch, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
 
 
 def messages_of_complete_chunks(intact: Path, cut: int) -> list[tuple[str, int, bytes]]:
@@ -83,8 +93,11 @@ def messages_of_complete_chunks(intact: Path, cut: int) -> list[tuple[str, int, 
         raw = data[ci.chunk_start_offset : ci.chunk_start_offset + ci.chunk_length]
         rec = next(iter(StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True).records))
         assert isinstance(rec, Chunk)
-        out += [(topic[m.channel_id], m.log_time, bytes(m.data))
-                for m in breakup_chunk(rec) if isinstance(m, Message)]
+        out += [
+            (topic[m.channel_id], m.log_time, bytes(m.data))
+            for m in breakup_chunk(rec)
+            if isinstance(m, Message)
+        ]
     return out
 
 
@@ -103,8 +116,12 @@ def router_endpoint() -> Iterator[str]:
     """A Zenoh router on a free port for the duration of a fixture (yields its endpoint)."""
     port = free_tcp_port()
     ep = tcp_endpoint(port)
-    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.cli", "router", "--listen", ep],
-                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=ROOT)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "rpbc_dist.cli", "router", "--listen", ep],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        cwd=ROOT,
+    )
     assert p.stdout is not None
     line = p.stdout.readline().decode().strip()
     assert line == ep, line

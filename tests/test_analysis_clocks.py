@@ -17,23 +17,30 @@ from rpbc_dist.logs.writer import McapLog
 
 def test_merge_host_clock_aligns_agent_and_netem(tmp_path: Path) -> None:
     t0_agent, t0_netem = 50_000_000_000, 49_000_000_000
-    with McapLog(tmp_path / "agent-0.mcap", metadata={"run": {"process": "agent-0",
-                                                             "clock_offset_s": "0.0"}}) as log:
+    with McapLog(
+        tmp_path / "agent-0.mcap", metadata={"run": {"process": "agent-0", "clock_offset_s": "0.0"}}
+    ) as log:
         log.log("/events", {"event": "ready"}, t0_agent - 10)
         log.log("/events", {"event": "started", "t0_monotonic_ns": t0_agent}, t0_agent)
         for k in range(10):
             log.log("/agent/tick", {"k": k}, k * 10_000_000)
         log.log("/loop/summary", {"event": "finished"}, t0_agent + 200_000_000)
-    with McapLog(tmp_path / "netem.mcap", metadata={
+    with McapLog(
+        tmp_path / "netem.mcap",
+        metadata={
             "run": {"process": "netem"},
-            "netem": {"t0_monotonic_ns": str(t0_netem), "t0_unix_ns": "1"}}) as log:
+            "netem": {"t0_monotonic_ns": str(t0_netem), "t0_unix_ns": "1"},
+        },
+    ) as log:
         for k in range(10):
             log.log("/netem/in", {"k": k}, 1_000_000_000 + k * 10_000_000 + 5_000_000)
     rep = merge_files([tmp_path], tmp_path / "m.mcap", align=host_timeline)
     assert rep.messages_out == 23 and not rep.unknown_clock
     with open(tmp_path / "m.mcap", "rb") as fh:
-        seq = [(ch.topic, m.log_time) for _s, ch, m in
-               make_reader(fh).iter_messages(log_time_order=False)]
+        seq = [
+            (ch.topic, m.log_time)
+            for _s, ch, m in make_reader(fh).iter_messages(log_time_order=False)
+        ]
     ticks = [t for topic, t in seq if topic == "/agent-0/agent/tick"]
     netem = [t for topic, t in seq if topic == "/netem/netem/in"]
     assert ticks[0] == t0_agent and netem[0] == t0_netem + 1_005_000_000

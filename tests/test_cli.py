@@ -12,8 +12,26 @@ from rpbc_dist import cli
 from rpbc_dist.cli import COMMANDS, build_parser, main
 
 #: every command of ``rpbc-dist --help``, in its order (README, "Commands")
-VERBS = ["validate", "schema", "sim", "sweep", "router", "agent", "netem", "netem-set", "run",
-         "analyze", "replay", "info", "recover", "merge", "play", "launch", "stop", "deploy"]
+VERBS = [
+    "validate",
+    "schema",
+    "sim",
+    "sweep",
+    "router",
+    "agent",
+    "netem",
+    "netem-set",
+    "run",
+    "analyze",
+    "replay",
+    "info",
+    "recover",
+    "merge",
+    "play",
+    "launch",
+    "stop",
+    "deploy",
+]
 
 
 def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
@@ -45,8 +63,9 @@ def test_table_modules_are_the_cli_package() -> None:
     assert cli.common not in COMMANDS
 
 
-def test_keyboard_interrupt_is_exit_130(monkeypatch: pytest.MonkeyPatch,
-                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_keyboard_interrupt_is_exit_130(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     def boom(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt
 
@@ -63,7 +82,11 @@ def test_no_command_and_unknown_command_are_usage_errors() -> None:
 
 
 def test_python_m_rpbc_dist_cli() -> None:
-    p = subprocess.run([sys.executable, "-m", "rpbc_dist.cli", "--help"], capture_output=True,
-                       text=True, timeout=60)
+    p = subprocess.run(
+        [sys.executable, "-m", "rpbc_dist.cli", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 0, p.stderr
     assert "{" + ",".join(VERBS) + "}" in p.stdout.replace("\n", "").replace(" ", "")

@@ -15,8 +15,13 @@ GOOD = ROOT / "deploy" / "scenarios" / "point_mass_consensus.yaml"
 
 
 def test_exit_codes() -> None:
-    assert (common.EXIT_OK, common.EXIT_FAIL, common.EXIT_INVALID, common.EXIT_DATA_LOST,
-            common.EXIT_INTERRUPTED) == (0, 1, 2, 3, 130)
+    assert (
+        common.EXIT_OK,
+        common.EXIT_FAIL,
+        common.EXIT_INVALID,
+        common.EXIT_DATA_LOST,
+        common.EXIT_INTERRUPTED,
+    ) == (0, 1, 2, 3, 130)
 
 
 def test_load_scenario_or_exit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -37,9 +42,13 @@ def test_default_run_dir() -> None:
 
 
 def test_print_summary_and_loop_lines(capsys: pytest.CaptureFixture[str]) -> None:
-    summary = {"converged": True, "passivity": {"violations": 0},
-               "loop": {"0": {"lateness_p50_us": 1.5, "lateness_p99_us": 9, "misses": 2,
-                              "miss_fraction": 0.01}}}
+    summary = {
+        "converged": True,
+        "passivity": {"violations": 0},
+        "loop": {
+            "0": {"lateness_p50_us": 1.5, "lateness_p99_us": 9, "misses": 2, "miss_fraction": 0.01}
+        },
+    }
     common.print_summary(summary)
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "converged: true" and out[1] == "settling_time_s: null"

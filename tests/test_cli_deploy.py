@@ -18,7 +18,7 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["deploy", "acl", str(PAPER_HOSTS)]) == 0
     text = capsys.readouterr().out
     assert text.startswith("//")
-    assert json.loads(text[text.index("{"):])["access_control"]["default_permission"] == "deny"
+    assert json.loads(text[text.index("{") :])["access_control"]["default_permission"] == "deny"
     assert main(["deploy", "acl", str(PAPER_HOSTS), "--run", "x y"]) == 2
     assert main(["deploy", "certs", str(PAPER_HOSTS), str(tmp_path / "c")]) == 0
     assert (tmp_path / "c" / "router.json5").exists()
@@ -31,11 +31,25 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_acl_to_a_file_and_certs_reuse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "acl.json5"
-    assert main(["deploy", "acl", str(PAPER_HOSTS), "-o", str(out), "--subjects",
-                 "usernames", "--run", "r1"]) == 0
+    assert (
+        main(
+            [
+                "deploy",
+                "acl",
+                str(PAPER_HOSTS),
+                "-o",
+                str(out),
+                "--subjects",
+                "usernames",
+                "--run",
+                "r1",
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert err.startswith(f"wrote {out}: ") and "subjects" in err
-    acl = json.loads(out.read_text()[out.read_text().index("{"):])["access_control"]
+    acl = json.loads(out.read_text()[out.read_text().index("{") :])["access_control"]
     assert all("usernames" in s for s in acl["subjects"])
     d = tmp_path / "c"
     assert main(["deploy", "certs", str(PAPER_HOSTS), str(d)]) == 0

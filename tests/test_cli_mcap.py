@@ -112,9 +112,13 @@ def test_recover_rejects_non_mcap(tmp_path: Path) -> None:
 
 def test_play_ctrl_c_is_clean_with_its_own_router(tmp_path: Path) -> None:
     f = small_file(tmp_path / "small.mcap", n=50)
-    p = subprocess.Popen([sys.executable, "-m", "rpbc_dist.cli", "play", str(f),
-                          "--loop", "--rate", "1"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "rpbc_dist.cli", "play", str(f), "--loop", "--rate", "1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     assert p.stdout is not None
     line = p.stdout.readline()
     assert line.startswith("router listening on tcp/127.0.0.1:"), line

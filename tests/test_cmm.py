@@ -54,8 +54,9 @@ LEADER_GAIN = np.array([1.0])
 
 def channel(credit: float = 0.02, redundancy: int = 3) -> ChannelParams:
     """Depth 0: a packet received at k·T_N + d is due at the first tick at or after it."""
-    return ChannelParams(period_s=T_N, redundancy=redundancy, credit_j=credit,
-                         playout=PlayoutConfig(P, 0, 0))
+    return ChannelParams(
+        period_s=T_N, redundancy=redundancy, credit_j=credit, playout=PlayoutConfig(P, 0, 0)
+    )
 
 
 def build(coupling: Coupling, policy: str, delay_gain: bool, credit: float = 0.02) -> Cmm:
@@ -81,8 +82,17 @@ def build(coupling: Coupling, policy: str, delay_gain: bool, credit: float = 0.0
 def senders() -> dict[int, EdgeSide]:
     """The neighbours' sides of the edges (they produce the packets agent 3 receives)."""
     return {
-        j: EdgeSide(j, I_AM, np.arange(len(idx)), np.zeros(len(idx)), side_sign(j, I_AM), b, K,
-                    QuadraticCoupling(), channel())
+        j: EdgeSide(
+            j,
+            I_AM,
+            np.arange(len(idx)),
+            np.zeros(len(idx)),
+            side_sign(j, I_AM),
+            b,
+            K,
+            QuadraticCoupling(),
+            channel(),
+        )
         for j, (idx, b, K, _rh) in EDGE_SPECS.items()
     }
 
@@ -147,7 +157,11 @@ def test_fast_path_equals_general_path(seed, n_periods, m, policy, delay_gain, c
             pf, pg = out_f[j], out_g[j]
             ef, eg = fast.edges[j], gen.edges[j]
             assert (pf.seq, pf.period, pf.t_send_ns, pf.n_prev) == (
-                pg.seq, pg.period, pg.t_send_ns, pg.n_prev)
+                pg.seq,
+                pg.period,
+                pg.t_send_ns,
+                pg.n_prev,
+            )
             # The fast path gets Σ s_out² from Σ r, Σ r² (P²Σx² + 2PQΣx + mQ²), so its
             # rounding is relative to the period's wave scale S = max |P x| + |Q|, not to
             # s_send itself: compare s_send² to 1e-12·S² and the wave to 1e-12·S where the
@@ -251,8 +265,7 @@ def test_startup_only_leader_pulls_and_waves_are_startup_waves(fast: bool) -> No
     for j, pkt in out.items():
         e = cmm.edges[j]
         assert (pkt.src, pkt.dst, pkt.seq, pkt.t_send_ns) == (I_AM, j, 1, P)
-        assert pkt.wave == pytest.approx(startup_wave(r[e.idx] + e.r_hat, e.b, e.sigma),
-                                         rel=1e-12)
+        assert pkt.wave == pytest.approx(startup_wave(r[e.idx] + e.r_hat, e.b, e.sigma), rel=1e-12)
         # start-up energy: everything sent so far, booked as such; no port energy
         assert e.last_period.startup and e.last_period.port == 0.0
         assert e.ledger.startup_j == e.ledger.sent_j == pkt.e_cum

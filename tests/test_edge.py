@@ -109,12 +109,34 @@ def state(e: EdgeSide) -> dict:
     pl = e.playout
     return {
         "ledger": e.ledger.as_dict(),
-        "edge": (e.highest_seq, e._cum_e, e._peer_inc, e._arr_base, e._cum_offset, e.started,
-                 e.s_in.tobytes(), e.s_last.tobytes(), tuple(e._plays)),
-        "playout": (id(pl), pl.o_ns, pl.o_play_ns, pl.depth_ns, pl.next_slot, pl._t_last_ns,
-                    pl._late_run,
-                    pl._late_min, pl.played, pl.lost, pl.skipped, pl.gaps, pl.late, pl.buffered,
-                    pl.resyncs),
+        "edge": (
+            e.highest_seq,
+            e._cum_e,
+            e._peer_inc,
+            e._arr_base,
+            e._cum_offset,
+            e.started,
+            e.s_in.tobytes(),
+            e.s_last.tobytes(),
+            tuple(e._plays),
+        ),
+        "playout": (
+            id(pl),
+            pl.o_ns,
+            pl.o_play_ns,
+            pl.depth_ns,
+            pl.next_slot,
+            pl._t_last_ns,
+            pl._late_run,
+            pl._late_min,
+            pl.played,
+            pl.lost,
+            pl.skipped,
+            pl.gaps,
+            pl.late,
+            pl.buffered,
+            pl.resyncs,
+        ),
         "slots": {k: v.tobytes() for k, v in pl._slots.items()},
     }
 
@@ -132,8 +154,15 @@ def assert_rejected(e: EdgeSide, pkt: WavePacket, t_ns: int, reason: str) -> Non
 
 def wire(pkt: WavePacket, dim: int = 2) -> WavePacket:
     """Through the wire format: decode (stateless) lets the packet through."""
-    return decode(encode(pkt), run_tag=pkt.run_tag, src=pkt.src, dst=pkt.dst, dim=dim,
-                  max_abs=MAX_ABS, period_s=T_N)
+    return decode(
+        encode(pkt),
+        run_tag=pkt.run_tag,
+        src=pkt.src,
+        dst=pkt.dst,
+        dim=dim,
+        max_abs=MAX_ABS,
+        period_s=T_N,
+    )
 
 
 # =========================================================================== the key property
@@ -174,9 +203,16 @@ def run_channel(cfg: dict, check_wave: bool = True) -> dict:
     dim, beta = cfg["dim"], cfg["credit"]
     spread = cfg["spread_ns"]
     depth = {"zero": 0, "half": spread // 2, "full": spread + P}[cfg["depth"]]
-    ch = channel(cfg["redundancy"], beta, depth, P, adaptive=cfg["adaptive"],
-                 newest=cfg["newest"], resync_after=cfg["resync_after"],
-                 drift_ppm=cfg["drift_ppm"])
+    ch = channel(
+        cfg["redundancy"],
+        beta,
+        depth,
+        P,
+        adaptive=cfg["adaptive"],
+        newest=cfg["newest"],
+        resync_after=cfg["resync_after"],
+        drift_ppm=cfg["drift_ppm"],
+    )
     snd = side(0, 1, dim, ch=ch)
     rcv = side(1, 0, dim, cfg["policy"], cfg["delay_gain"], ch=ch)
     off, ppm = cfg["offset_ns"], cfg["ppm"]
@@ -205,8 +241,9 @@ def run_channel(cfg: dict, check_wave: bool = True) -> dict:
             sent_wave[pkt.seq] = pkt.wave.copy()
             raw = encode(pkt)
             for x in fates[n]:
-                d = cfg["d_min_ns"] + (x * spread // 1000 if x <= 1000 else
-                                       spread + (x - 1000) * 5 * MS)
+                d = cfg["d_min_ns"] + (
+                    x * spread // 1000 if x <= 1000 else spread + (x - 1000) * 5 * MS
+                )
                 in_flight.append((t + d, order_rng.uniform(), raw))
         # the receiver's own outgoing waves (the wvm policy modulates by them)
         feed(rcv, rng.normal(size=(M, dim)) * 10.0 ** rng.uniform(-3, 1))
@@ -225,7 +262,8 @@ def run_channel(cfg: dict, check_wave: bool = True) -> dict:
         slot = rcv.consume(rcv_clock(t))
         # (e) the ledger books exactly the energy of the wave held for the next period
         assert lg.used_j - used_before == pytest.approx(
-            packet_energy(rcv.s_in, T_N), rel=1e-12, abs=4e-16 * lg.used_j)
+            packet_energy(rcv.s_in, T_N), rel=1e-12, abs=4e-16 * lg.used_j
+        )
         if slot is not None:
             # (b), (c): each slot at most once, strictly increasing
             assert not played or slot > played[-1], (slot, played[-3:])
@@ -247,8 +285,14 @@ def run_channel(cfg: dict, check_wave: bool = True) -> dict:
         assert lg.used_j >= 0.0 and lg.available_j >= -1e-12
     assert len(set(played)) == len(played)
     assert rcv.ledger.played == len(played) == rcv.playout.played
-    return {"played": played, "used_at_play": used_at_play, "statuses": statuses, "snd": snd,
-            "rcv": rcv, "cum_sent": cum_sent}
+    return {
+        "played": played,
+        "used_at_play": used_at_play,
+        "statuses": statuses,
+        "snd": snd,
+        "rcv": rcv,
+        "cum_sent": cum_sent,
+    }
 
 
 @settings(max_examples=300, deadline=None)
@@ -269,8 +313,16 @@ def test_perfect_channel_plays_everything(cfg) -> None:
     played (up to rounding)."""
     # (β > 0: with β = 0 the reservoir is exactly E_arr − E_used, and a wave whose E_cum sum
     # rounded down is clipped by its last ulp)
-    cfg = {**cfg, "fates": [[500]] * len(cfg["fates"]), "delay_gain": False, "depth": "zero",
-           "newest": False, "adaptive": False, "ppm": 0, "credit": cfg["credit"] + 1e-9}
+    cfg = {
+        **cfg,
+        "fates": [[500]] * len(cfg["fates"]),
+        "delay_gain": False,
+        "depth": "zero",
+        "newest": False,
+        "adaptive": False,
+        "ppm": 0,
+        "credit": cfg["credit"] + 1e-9,
+    }
     out = run_channel(cfg)
     rcv = out["rcv"]
     assert out["played"] == list(range(1, len(cfg["fates"]) + 1))
@@ -299,20 +351,26 @@ def test_e_cum_jump_beyond_carried_waves_is_rejected() -> None:
     p4 = pk[3]
     tol = 1e-9 * p4.e_cum
     wire(dataclasses.replace(p4, e_cum=p4.e_cum + 1.0))  # decode (stateless) cannot tell
-    for forged_e in (p4.e_cum + 10 * tol, p4.e_cum + 1.0, p4.e_cum - 10 * tol,
-                     rcv.ledger.arrived_j + 0.5 * energy(p4.wave)):
+    for forged_e in (
+        p4.e_cum + 10 * tol,
+        p4.e_cum + 1.0,
+        p4.e_cum - 10 * tol,
+        rcv.ledger.arrived_j + 0.5 * energy(p4.wave),
+    ):
         assert_rejected(rcv, dataclasses.replace(p4, e_cum=forged_e), 4 * P, "energy")
     # the genuine packet passes; within the rounding tolerance too
-    assert rcv.receive(wire(dataclasses.replace(p4, e_cum=p4.e_cum + 0.1 * tol)), 4 * P) == \
-        "accepted"
+    assert (
+        rcv.receive(wire(dataclasses.replace(p4, e_cum=p4.e_cum + 0.1 * tol)), 4 * P) == "accepted"
+    )
     assert rcv.ledger.arrived_j == p4.e_cum + 0.1 * tol
 
 
 def test_e_cum_of_a_gap_within_the_carried_rows_must_be_exact() -> None:
     _, rcv, pk = _sender_and_receiver(redundancy=2, n=6)
     p5 = pk[4]  # gap 2 (packet 4 lost), 3 rows carried: the increment is e4 + e5 exactly
-    assert_rejected(rcv, dataclasses.replace(p5, e_cum=p5.e_cum - 0.5 * energy(pk[3].wave)),
-                    5 * P, "energy")
+    assert_rejected(
+        rcv, dataclasses.replace(p5, e_cum=p5.e_cum - 0.5 * energy(pk[3].wave)), 5 * P, "energy"
+    )
     # the waves must be the sender's: a packet with a forged previous row does not add up
     rows = p5.waves.copy()
     rows[1] *= 2.0
@@ -330,8 +388,9 @@ def test_e_cum_jump_beyond_the_carried_rows_is_bounded() -> None:
     e_max = 0.5 * 2 * MAX_ABS**2 * T_N
     base = pk[0].e_cum
     e5 = energy(p5.wave)
-    assert_rejected(rcv, dataclasses.replace(p5, e_cum=base + e5 + 3 * e_max * 1.001), 5 * P,
-                    "energy")
+    assert_rejected(
+        rcv, dataclasses.replace(p5, e_cum=base + e5 + 3 * e_max * 1.001), 5 * P, "energy"
+    )
     assert_rejected(rcv, dataclasses.replace(p5, e_cum=base + 0.5 * e5), 5 * P, "energy")
     assert rcv.receive(p5, 5 * P) == "accepted"
     assert rcv.ledger.arrived_j == p5.e_cum
@@ -719,8 +778,9 @@ def test_port_energy_identity_per_period(seed, n, m, dim, b, K, order, policy, c
     rng = np.random.default_rng(seed)
     i, j = (0, 1) if order else (1, 0)
     peer = side(j, i, dim, ch=channel(2))
-    a = side(i, j, dim, policy, b=b, K=K, r_hat=rng.normal(size=dim) * 0.1,
-             ch=channel(2, credit=credit))
+    a = side(
+        i, j, dim, policy, b=b, K=K, r_hat=rng.normal(size=dim) * 0.1, ch=channel(2, credit=credit)
+    )
     first = send_const(peer, rng.normal(size=dim))
     a.receive(first, P)
     a.consume(P)

@@ -46,10 +46,14 @@ def tiny_run(factory: pytest.TempPathFactory) -> Path:
     sc = base / "tiny.yaml"
     sc.write_text(TINY)
     t = time.monotonic()
-    p = subprocess.run([sys.executable, "-m", "rpbc_dist.cli", "run", str(sc), "-o", str(out),
-                        "-q"], capture_output=True, text=True, timeout=180, cwd=ROOT)
-    assert (out / "summary.json").exists(), (p.returncode, p.stdout, p.stderr,
-                                             time.monotonic() - t)
+    p = subprocess.run(
+        [sys.executable, "-m", "rpbc_dist.cli", "run", str(sc), "-o", str(out), "-q"],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        cwd=ROOT,
+    )
+    assert (out / "summary.json").exists(), (p.returncode, p.stdout, p.stderr, time.monotonic() - t)
     return out
 
 
@@ -80,8 +84,9 @@ def test_write_figures_on_a_real_run(run_dir: Path, tmp_path: Path) -> None:
     assert img[..., :3].std() > 0.05  # not blank
 
 
-def test_write_figures_reuses_a_given_audit(run_dir: Path, tmp_path: Path,
-                                            monkeypatch: pytest.MonkeyPatch) -> None:
+def test_write_figures_reuses_a_given_audit(
+    run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     _summary, audit = summary_from_logs(run_dir)
     assert audit["margins"]
 
@@ -92,8 +97,9 @@ def test_write_figures_reuses_a_given_audit(run_dir: Path, tmp_path: Path,
     _assert_pngs(write_figures(run_dir, tmp_path, audit=audit), tmp_path)
 
 
-def test_write_figures_without_netem_and_with_a_torn_agent_log(run_dir: Path,
-                                                               tmp_path: Path) -> None:
+def test_write_figures_without_netem_and_with_a_torn_agent_log(
+    run_dir: Path, tmp_path: Path
+) -> None:
     src = tmp_path / "run"
     src.mkdir()
     for f in run_dir.glob("agent-*.mcap"):
@@ -102,15 +108,3 @@ def test_write_figures_without_netem_and_with_a_torn_agent_log(run_dir: Path,
     torn.write_bytes(torn.read_bytes()[: torn.stat().st_size // 2])
     out = tmp_path / "fig"
     _assert_pngs(write_figures(src, out), out)
-
-
-def test_parallel_reading_gives_the_same_figures_data(run_dir: Path) -> None:
-    from rpbc_dist.analysis import figures
-
-    sc = figures._scenario(run_dir)
-    seq = figures._read_all(run_dir, sc, workers=1)
-    par = figures._read_all(run_dir, sc, workers=2)
-    assert seq[1] is not None and par[1] is not None
-    assert seq[1].delay == par[1].delay and seq[1].t_drop == par[1].t_drop
-    assert {i: s.z for i, s in seq[0].items()} == {i: s.z for i, s in par[0].items()}
-    assert all(s.t0_monotonic_ns for s in seq[0].values())

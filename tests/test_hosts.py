@@ -20,8 +20,8 @@ RING3 = {
     "network": {"rate_hz": 100, "default": {"delay": {"kind": "constant", "value_s": 0.05}}},
     "graph": {"topology": "ring", "K": 1.5, "b": 1.0},
     "agents": [
-        {"id": i, "kind": "point_mass", "control_rate_hz": 100, "eta": 1.0, "gamma": 1.0,
-         "z0": z0} for i, z0 in enumerate(([0.1, 0.0], [-0.1, 0.05], [0.0, -0.1]))
+        {"id": i, "kind": "point_mass", "control_rate_hz": 100, "eta": 1.0, "gamma": 1.0, "z0": z0}
+        for i, z0 in enumerate(([0.1, 0.0], [-0.1, 0.05], [0.0, -0.1]))
     ],
 }
 
@@ -67,15 +67,21 @@ def test_endpoint_host() -> None:
     assert endpoint_host("tls/robot.local:7447#iface=eth0") == "robot.local"
 
 
-@pytest.mark.parametrize("hosts, needle", [
-    ({"netem": "hub"}, "router: missing"),
-    ({"router": {"host": "hub"}}, "router.endpoint: missing"),
-    ({**PLAN, "agent-1": {"host": "robots-pc", "listen": "tcp/0.0.0.0:1"}}, "only the router"),
-    ({**PLAN, "camera": "hub"}, "camera: unknown process"),
-    ({**PLAN, "agent-1": "robots pc"}, "invalid host name"),
-    ({**PLAN, "router": {"host": "hub", "endpoint": "10.0.0.1:7447"}}, "invalid Zenoh endpoint"),
-    ({**PLAN, "agent-1": {"host": "x", "cpu": 2}}, "unknown field"),
-])
+@pytest.mark.parametrize(
+    "hosts, needle",
+    [
+        ({"netem": "hub"}, "router: missing"),
+        ({"router": {"host": "hub"}}, "router.endpoint: missing"),
+        ({**PLAN, "agent-1": {"host": "robots-pc", "listen": "tcp/0.0.0.0:1"}}, "only the router"),
+        ({**PLAN, "camera": "hub"}, "camera: unknown process"),
+        ({**PLAN, "agent-1": "robots pc"}, "invalid host name"),
+        (
+            {**PLAN, "router": {"host": "hub", "endpoint": "10.0.0.1:7447"}},
+            "invalid Zenoh endpoint",
+        ),
+        ({**PLAN, "agent-1": {"host": "x", "cpu": 2}}, "unknown field"),
+    ],
+)
 def test_invalid_plans_are_reported_with_their_path(hosts: dict, needle: str) -> None:
     with pytest.raises(ScenarioError) as err:
         parse_scenario(_doc(hosts))
@@ -86,8 +92,10 @@ def test_invalid_plans_are_reported_with_their_path(hosts: dict, needle: str) ->
 def test_plan_problems_against_the_scenario() -> None:
     missing = {k: v for k, v in PLAN.items() if k != "agent-2"}
     s = parse_scenario(_doc({**missing, "agent-7": "hub"}))
-    assert s.hosts.problems(s.ids, s.network.emulate) == ["hosts.agent-2: not placed on any host",
-                                   "hosts.agent-7: no such agent in the scenario (ids: [0, 1, 2])"]
+    assert s.hosts.problems(s.ids, s.network.emulate) == [
+        "hosts.agent-2: not placed on any host",
+        "hosts.agent-7: no such agent in the scenario (ids: [0, 1, 2])",
+    ]
     d = _doc(PLAN)
     d["network"]["emulate"] = False
     s = parse_scenario(d)

@@ -75,8 +75,7 @@ def _imports(module: str) -> list[tuple[int, str]]:
             if node.level:
                 raise AssertionError(f"{module}:{node.lineno}: relative import")
             base = node.module or ""
-            names = [f"{base}.{a.name}" for a in node.names] if base.startswith("rpbc_dist") \
-                else []
+            names = [f"{base}.{a.name}" for a in node.names] if base.startswith("rpbc_dist") else []
         else:
             continue
         for n in names:
@@ -106,8 +105,10 @@ def test_arrows_point_down():
             if pt == "" and t == "rpbc_dist":
                 continue  # the version
             if LAYERS[pt] >= LAYERS[pm]:
-                bad.append(f"{m}:{line} imports {t} ({pm or 'root'} {LAYERS[pm]} -> "
-                           f"{pt or 'root'} {LAYERS[pt]})")
+                bad.append(
+                    f"{m}:{line} imports {t} ({pm or 'root'} {LAYERS[pm]} -> "
+                    f"{pt or 'root'} {LAYERS[pt]})"
+                )
     assert not bad, "upward or sideways imports:\n" + "\n".join(bad)
 
 
@@ -121,7 +122,7 @@ def test_no_import_cycles():
         stack.append(m)
         for t in edges[m]:
             if state.get(t) == 1:
-                cycles.append(stack[stack.index(t):] + [t])
+                cycles.append(stack[stack.index(t) :] + [t])
             elif t not in state:
                 visit(t, stack)
         stack.pop()
@@ -134,8 +135,11 @@ def test_no_import_cycles():
 
 
 def test_module_size():
-    big = [f"{m}: {n} lines" for m, p in MODULES.items()
-           if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES]
+    big = [
+        f"{m}: {n} lines"
+        for m, p in MODULES.items()
+        if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES
+    ]
     assert not big, f"modules over {MAX_MODULE_LINES} lines:\n" + "\n".join(big)
 
 

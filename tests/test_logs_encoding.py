@@ -25,8 +25,15 @@ class _D:
 
 
 def test_to_json_is_compact_strict_json() -> None:
-    obj = {"z": np.array([0.5, math.nan]), "e": math.inf, "n": np.int64(3), "raw": b"\x00\xff",
-           "m": _M(a=1, b=-math.inf), "d": _D(1.5), "s": {2}}
+    obj = {
+        "z": np.array([0.5, math.nan]),
+        "e": math.inf,
+        "n": np.int64(3),
+        "raw": b"\x00\xff",
+        "m": _M(a=1, b=-math.inf),
+        "d": _D(1.5),
+        "s": {2},
+    }
     data = to_json(obj)
     assert b" " not in data and b"NaN" not in data and b"Infinity" not in data
     back = json.loads(data)

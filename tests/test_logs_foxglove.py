@@ -56,8 +56,9 @@ def test_pose_record_and_schema_as_foxglove_expects(tmp_path: Path) -> None:
         log.register("/agent/pose", FOXGLOVE_POSE_SCHEMA, name="foxglove.PoseInFrame")
         register_pose(log, "/robot/pose")
         log.log("/agent/pose", pose_record("world", [0.4, -0.1, 0.3], (0, 0, 0, 1), t_ns), t_ns)
-        log.log("/robot/pose", pose_record("world", (1, 2, 0), quat_from_yaw(math.pi / 2),
-                                           t_ns), t_ns)
+        log.log(
+            "/robot/pose", pose_record("world", (1, 2, 0), quat_from_yaw(math.pi / 2), t_ns), t_ns
+        )
     with open(f, "rb") as fh:
         reader = make_reader(fh)
         msgs = list(reader.iter_messages())
@@ -73,15 +74,16 @@ def test_pose_record_and_schema_as_foxglove_expects(tmp_path: Path) -> None:
         assert set(props["timestamp"]["properties"]) == {"sec", "nsec"}
         assert props["frame_id"]["type"] == "string"
         assert set(props["pose"]["properties"]["position"]["properties"]) == {"x", "y", "z"}
-        assert set(props["pose"]["properties"]["orientation"]["properties"]) == \
-            {"x", "y", "z", "w"}
+        assert set(props["pose"]["properties"]["orientation"]["properties"]) == {"x", "y", "z", "w"}
         assert check_json_message(message.data) == []
     first = json.loads(msgs[0][2].data)
     assert first == {
         "timestamp": {"sec": 12, "nsec": 345_678_901},
         "frame_id": "world",
-        "pose": {"position": {"x": 0.4, "y": -0.1, "z": 0.3},
-                 "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+        "pose": {
+            "position": {"x": 0.4, "y": -0.1, "z": 0.3},
+            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+        },
     }
     q = json.loads(msgs[1][2].data)["pose"]["orientation"]
     assert q["z"] == pytest.approx(math.sqrt(0.5)) and q["w"] == pytest.approx(math.sqrt(0.5))
@@ -99,8 +101,9 @@ def test_pose_record_rejects_bad_values() -> None:
         pose_record("world", [0, 0, 0], (0, 0, 0, 1), -1)
 
 
-def test_every_schema_and_message_of_a_real_run_is_foxglove_ready(run_dir: Path,
-                                                                  tmp_path: Path) -> None:
+def test_every_schema_and_message_of_a_real_run_is_foxglove_ready(
+    run_dir: Path, tmp_path: Path
+) -> None:
     files = sorted(run_dir.glob("*.mcap"))
     assert {f.name for f in files} >= {"agent-0.mcap", "agent-1.mcap", "netem.mcap"}
     n_schemas = 0

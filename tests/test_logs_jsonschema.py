@@ -106,10 +106,14 @@ def _obj(**props: object) -> dict:
         (_obj(a={}), "missing 'type'"),
         (_obj(a={"type": "null"}), "unsupported type"),
         (_obj(a={"type": "array"}), "without a single 'items'"),
-        (_obj(a={"type": "array", "items": {"type": "array", "items": {"type": "number"}}}),
-         "nested arrays"),
-        (_obj(a={"type": "array", "items": {"type": "string", "contentEncoding": "base64"}}),
-         "base64"),
+        (
+            _obj(a={"type": "array", "items": {"type": "array", "items": {"type": "number"}}}),
+            "nested arrays",
+        ),
+        (
+            _obj(a={"type": "array", "items": {"type": "string", "contentEncoding": "base64"}}),
+            "base64",
+        ),
         (_obj(a={"type": "string", "contentEncoding": "gzip"}), "contentEncoding"),
         (_obj(a={"type": "object"}), "without 'properties'"),
         (_obj(a={"type": "number", "default": math.nan}), "NaN"),
@@ -136,8 +140,7 @@ def test_good_schemas_pass() -> None:
     assert schema_problems(ok) == []
     assert schema_problems(FOXGLOVE_POSE_SCHEMA) == []
     # a pydantic-style schema is fine once flattened
-    pyd = {"type": "object", "properties": {"x": {"anyOf": [{"type": "number"},
-                                                          {"type": "null"}]}}}
+    pyd = {"type": "object", "properties": {"x": {"anyOf": [{"type": "number"}, {"type": "null"}]}}}
     assert schema_problems(pyd) and schema_problems(flatten_schema(pyd)) == []
 
 
@@ -151,6 +154,8 @@ def test_infer_schema() -> None:
 
 def test_flatten_keeps_a_numeric_enum_and_titles_its_constants() -> None:
     flat = flatten_schema(_obj(e={"oneOf": [{"const": 1}, {"title": "two", "const": 2}]}))
-    assert flat["properties"]["e"]["oneOf"] == [{"title": "1", "const": 1},
-                                                {"title": "two", "const": 2}]
+    assert flat["properties"]["e"]["oneOf"] == [
+        {"title": "1", "const": 1},
+        {"title": "two", "const": 2},
+    ]
     assert schema_problems(flat) == []

@@ -36,8 +36,11 @@ def test_merge_three_files_every_message_once_in_log_time_order(tmp_path: Path) 
             got.append((ch.topic, m.log_time, json.loads(m.data)))
     assert {"agent-0/run", "agent-1/run", "netem/run", "agent-0/scenario", "merge"} <= set(meta)
     # every message exactly once
-    expected = sorted((f"/{Path(name).stem}{t}", lt, json.dumps(o, sort_keys=True))
-                      for name, recs in inputs.items() for t, lt, o in recs)
+    expected = sorted(
+        (f"/{Path(name).stem}{t}", lt, json.dumps(o, sort_keys=True))
+        for name, recs in inputs.items()
+        for t, lt, o in recs
+    )
     assert sorted((t, lt, json.dumps(o, sort_keys=True)) for t, lt, o in got) == expected
     assert len(got) == sum(len(v) for v in inputs.values())
     # in log-time order, ties by source file (sorted names) then by file order

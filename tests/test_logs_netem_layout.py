@@ -20,26 +20,34 @@ from rpbc_dist.schemas.scenario import Scenario, parse_scenario
 
 TOPICS = ("/netem/in", "/netem/out", "/netem/drop", "/netem/dup", "/netem/config")
 STEP_NS = 15_625_000  # 1/64 s: send and arrival times are exact in ns and in binary
-SHORTHAND = {"delay": {"kind": "constant", "value_s": 0.25},
-             "loss": {"kind": "bernoulli", "p": 0.2},
-             "duplicate": {"p": 0.3, "extra_delay_s": 0.125},
-             "down": [{"start_s": 1.0, "end_s": 1.5}]}
-STACK = {"impairments": [
-    {"name": "outage", "kind": "down", "windows": [{"start_s": 1.0, "end_s": 1.5}]},
-    {"name": "burst", "kind": "gilbert_elliott", "p_gb": 0.2, "p_bg": 0.4},
-    {"name": "lag", "kind": "constant", "value_s": 0.25},
-    {"name": "twice", "kind": "duplicate", "p": 0.3, "extra_delay_s": 0.125},
-]}
+SHORTHAND = {
+    "delay": {"kind": "constant", "value_s": 0.25},
+    "loss": {"kind": "bernoulli", "p": 0.2},
+    "duplicate": {"p": 0.3, "extra_delay_s": 0.125},
+    "down": [{"start_s": 1.0, "end_s": 1.5}],
+}
+STACK = {
+    "impairments": [
+        {"name": "outage", "kind": "down", "windows": [{"start_s": 1.0, "end_s": 1.5}]},
+        {"name": "burst", "kind": "gilbert_elliott", "p_gb": 0.2, "p_bg": 0.4},
+        {"name": "lag", "kind": "constant", "value_s": 0.25},
+        {"name": "twice", "kind": "duplicate", "p": 0.3, "extra_delay_s": 0.125},
+    ]
+}
 
 
 def _scenario(model: dict) -> Scenario:
-    return parse_scenario({
-        "seed": 3,
-        "agents": [{"kind": "point_mass", "id": 0, "control_rate_hz": 64, "z0": [0, 0]},
-                   {"kind": "point_mass", "id": 1, "control_rate_hz": 64, "z0": [1, 0]}],
-        "graph": {"topology": "explicit", "edges": [[0, 1]]},
-        "network": {"rate_hz": 64, "default": model},
-    })
+    return parse_scenario(
+        {
+            "seed": 3,
+            "agents": [
+                {"kind": "point_mass", "id": 0, "control_rate_hz": 64, "z0": [0, 0]},
+                {"kind": "point_mass", "id": 1, "control_rate_hz": 64, "z0": [1, 0]},
+            ],
+            "graph": {"topology": "explicit", "edges": [[0, 1]]},
+            "network": {"rate_hz": 64, "default": model},
+        }
+    )
 
 
 def _exact(t_ns: int) -> bool:
@@ -88,8 +96,9 @@ def _sim(sc: Scenario, out: Path, packets: list) -> None:
     """The call sequence the sim makes (documented in the report and netem_layout)."""
     log = McapLog(out / "netem.mcap")
     lay = NetemLayout(log)
-    chans = {(s, d): Channel(sc.channel_model(s, d), sc.seed, s, d)
-             for s, d in sc.directed_channels()}
+    chans = {
+        (s, d): Channel(sc.channel_model(s, d), sc.seed, s, d) for s, d in sc.directed_channels()
+    }
     for (s, d), ch in chans.items():
         lay.config(0, f"{s}-{d}", s, d, "scenario", "", "", ch.model.model_dump_json())
     n = dict.fromkeys(chans, 0)
@@ -143,8 +152,9 @@ def test_packet_records(tmp_path: Path) -> None:
     lay.event(4_000, "ready")
     log.close()
     by = {t: [json.loads(r[3]) for r in v] for t, v in _records(tmp_path / "n.mcap").items()}
-    assert by["/netem/drop"] == [{"src": 0, "dst": 1, "n": 0, "t_in": 1_000 * 1e-9,
-                                  "reason": "loss", "impairment": "burst"}]
+    assert by["/netem/drop"] == [
+        {"src": 0, "dst": 1, "n": 0, "t_in": 1_000 * 1e-9, "reason": "loss", "impairment": "burst"}
+    ]
     assert [d["scheduled_s"] for d in by["/netem/dup"]] == [0.625, 0.75]
     out = by["/netem/out"][0]
     assert out["delay_s"] == 0.5004 - 2_000 * 1e-9 and out["error_s"] == pytest.approx(0.0004)

@@ -36,11 +36,13 @@ def intact_file(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, bytes]:
     return f, f.read_bytes()
 
 
-@settings(max_examples=40, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(frac=st.floats(min_value=0.0, max_value=1.0, exclude_max=True))
-def test_recover_any_truncation_point(intact_file: tuple[Path, bytes], frac: float,
-                                      tmp_path_factory: pytest.TempPathFactory) -> None:
+def test_recover_any_truncation_point(
+    intact_file: tuple[Path, bytes], frac: float, tmp_path_factory: pytest.TempPathFactory
+) -> None:
     f, data = intact_file
     cut = max(1, int(frac * len(data)))
     d = tmp_path_factory.mktemp("cut")

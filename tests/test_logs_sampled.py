@@ -21,8 +21,10 @@ def test_rate_limit_counts_and_sample_fields(tmp_path: Path) -> None:
         rej = log.sampled("/net/rejected", max_per_s=10, burst=5)
         assert log.sampled("/net/rejected", max_per_s=99) is rej  # one per topic
         # 10 s of a 1 kHz flood: a burst of 5, then 10 per second
-        n_ok = sum(rej.log_bytes(b"\xff" * 8, k * S // 1000, fields={"reason": "run"})
-                   for k in range(10_000))
+        n_ok = sum(
+            rej.log_bytes(b"\xff" * 8, k * S // 1000, fields={"reason": "run"})
+            for k in range(10_000)
+        )
         assert rej.counts() == {"seen": 10_000, "written": n_ok, "skipped": 10_000 - n_ok}
         assert 5 + 10 * 10 - 2 <= n_ok <= 5 + 10 * 10
         assert log.sampling() == {"/net/rejected": rej.counts()}

@@ -28,8 +28,10 @@ def test_read_records_matches_the_library_on_finished_and_torn_files(tmp_path: P
             assert _as_tuples(read_records(path, topics)) == want
     recs = list(read_records(f))
     with open(f, "rb") as fh:
-        lib = [(ch.topic, m.log_time, m.publish_time, m.sequence, json.loads(m.data))
-               for _s, ch, m in make_reader(fh).iter_messages(log_time_order=False)]
+        lib = [
+            (ch.topic, m.log_time, m.publish_time, m.sequence, json.loads(m.data))
+            for _s, ch, m in make_reader(fh).iter_messages(log_time_order=False)
+        ]
     assert recs == lib
 
 

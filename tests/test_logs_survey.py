@@ -28,8 +28,9 @@ def test_survey_and_info_of_a_finished_and_a_torn_file(tmp_path: Path) -> None:
     sv = survey(f)
     assert sv.summary and sv.summary_count == 600 == sv.message_count
     assert process_name(sv) == "agent-0"
-    assert {sv.channels[c].topic: s.count for c, s in sv.stats.items()} == dict.fromkeys(TOPICS,
-                                                                                         200)
+    assert {sv.channels[c].topic: s.count for c, s in sv.stats.items()} == dict.fromkeys(
+        TOPICS, 200
+    )
     assert len(sv.chunk_min) == sv.report.chunks and not sv.loose
     info = file_info(sv)
     assert info["finished"] and info["messages"] == 600 and info["first_s"] == 0.0

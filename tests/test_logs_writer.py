@@ -239,8 +239,9 @@ def _stated_and_readable(path: Path) -> tuple[Counter, Counter, int]:
     with open(path, "rb") as f:
         s = make_reader(f).get_summary()
     assert s is not None and s.statistics is not None
-    stated = Counter({s.channels[c].topic: n
-                      for c, n in s.statistics.channel_message_counts.items()})
+    stated = Counter(
+        {s.channels[c].topic: n for c, n in s.statistics.channel_message_counts.items()}
+    )
     assert sum(stated.values()) == s.statistics.message_count
     readable = Counter(t for t, *_ in read_records(path))
     scan = McapScan(path)
@@ -267,8 +268,13 @@ def _flood_worker(log: McapLog, w: int, n: int, sent: Counter, start: threading.
         else:
             hostile = topic == "/net/rx" and k % 40 == 2
             pub = -rng.randint(1, 1 << 63) if hostile else None  # i64 on the wire
-            log.log(topic, {"w": w, "k": k, "z": [0.1 * k, -1.0]}, t, pub,
-                    k - (1 << 40) if hostile else k)
+            log.log(
+                topic,
+                {"w": w, "k": k, "z": [0.1 * k, -1.0]},
+                t,
+                pub,
+                k - (1 << 40) if hostile else k,
+            )
         sent[topic] += 1
 
 
@@ -282,8 +288,10 @@ def test_flood_from_threads_every_stated_message_is_readable(tmp_path: Path) -> 
     n_threads, n = 4, 30_000
     start = threading.Barrier(n_threads + 1)
     sent = [Counter() for _ in range(n_threads)]
-    workers = [threading.Thread(target=_flood_worker, args=(log, w, n, sent[w], start))
-               for w in range(n_threads)]
+    workers = [
+        threading.Thread(target=_flood_worker, args=(log, w, n, sent[w], start))
+        for w in range(n_threads)
+    ]
     done = threading.Event()
 
     def flusher() -> None:
@@ -292,8 +300,9 @@ def test_flood_from_threads_every_stated_message_is_readable(tmp_path: Path) -> 
         while not done.is_set():
             assert log.flush(30.0)
             if i == 0:
-                log.register("/registered", {"type": "object",
-                                             "properties": {"a": {"type": "integer"}}})
+                log.register(
+                    "/registered", {"type": "object", "properties": {"a": {"type": "integer"}}}
+                )
                 log.log("/registered", {"a": i}, time.monotonic_ns())
             i += 1
             time.sleep(0.005)

@@ -27,8 +27,9 @@ from rpbc_dist.schemas.network import (
 )
 from rpbc_dist.schemas.scenario import load_scenario, parse_scenario
 
-PAPER = ChannelModel(delay=RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5),
-                     loss=BernoulliLoss(p=0.05))
+PAPER = ChannelModel(
+    delay=RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5), loss=BernoulliLoss(p=0.05)
+)
 SEND = [0.01 * k for k in range(2000)]
 
 
@@ -43,14 +44,20 @@ def _delays(times: list[float], out: list[list[float]]) -> dict[int, float]:
 
 # --------------------------------------------------------------------------- determinism
 def test_same_channel_same_sequence() -> None:
-    model = PAPER.model_copy(update={"duplicate": Duplication(p=0.1, extra_delay_s=0.003),
-                                     "down": [DownWindow(start_s=3.0, end_s=4.0)]})
+    model = PAPER.model_copy(
+        update={
+            "duplicate": Duplication(p=0.1, extra_delay_s=0.003),
+            "down": [DownWindow(start_s=3.0, end_s=4.0)],
+        }
+    )
     assert _run(Channel(model, 42, 1, 2)) == _run(Channel(model, 42, 1, 2))
 
 
 def test_different_channels_differ() -> None:
-    outs = [_run(Channel(PAPER, seed, s, d)) for seed, s, d in
-            [(0, 1, 2), (0, 2, 1), (0, 1, 3), (1, 1, 2)]]
+    outs = [
+        _run(Channel(PAPER, seed, s, d))
+        for seed, s, d in [(0, 1, 2), (0, 2, 1), (0, 1, 3), (1, 1, 2)]
+    ]
     for i in range(len(outs)):
         for j in range(i):
             assert outs[i] != outs[j]
@@ -69,8 +76,14 @@ def test_loss_and_duplication_do_not_change_delays(
 ) -> None:
     a = Channel(PAPER.model_copy(update={"loss": BernoulliLoss(p=p1)}), seed, 0, 1)
     loss2 = GilbertElliottLoss(p_gb=p2, p_bg=0.3) if ge else BernoulliLoss(p=p2)
-    b = Channel(PAPER.model_copy(update={
-        "loss": loss2, "duplicate": Duplication(p=dup, extra_delay_s=0.01)}), seed, 0, 1)
+    b = Channel(
+        PAPER.model_copy(
+            update={"loss": loss2, "duplicate": Duplication(p=dup, extra_delay_s=0.01)}
+        ),
+        seed,
+        0,
+        1,
+    )
     times = SEND[:500]
     da, db = _delays(times, _run(a, times)), _delays(times, _run(b, times))
     common = da.keys() & db.keys()
@@ -79,8 +92,9 @@ def test_loss_and_duplication_do_not_change_delays(
 
 def test_duplication_and_down_do_not_change_losses() -> None:
     base = PAPER.model_copy(update={"loss": BernoulliLoss(p=0.3)})
-    other = base.model_copy(update={"duplicate": Duplication(p=0.5),
-                                    "down": [DownWindow(start_s=2.0, end_s=5.0)]})
+    other = base.model_copy(
+        update={"duplicate": Duplication(p=0.5), "down": [DownWindow(start_s=2.0, end_s=5.0)]}
+    )
     a, b = Channel(base, 9, 3, 4), Channel(other, 9, 3, 4)
     oa, ob = _run(a), _run(b)
     # outside the window, exactly the same packets are lost
@@ -104,7 +118,8 @@ def test_other_channels_traffic_is_irrelevant() -> None:
 # --------------------------------------------------------------------------- down windows
 windows = st.lists(
     st.tuples(st.floats(0.0, 10.0), st.floats(0.001, 3.0)).map(
-        lambda w: DownWindow(start_s=w[0], end_s=w[0] + w[1])),
+        lambda w: DownWindow(start_s=w[0], end_s=w[0] + w[1])
+    ),
     max_size=5,
 )
 
@@ -131,8 +146,9 @@ def test_down_windows_drop_exactly_inside(
 
 
 def test_down_takes_precedence_over_loss() -> None:
-    ch = Channel(ChannelModel(loss=BernoulliLoss(p=1.0),
-                              down=[DownWindow(start_s=1.0, end_s=2.0)]), 0, 0, 1)
+    ch = Channel(
+        ChannelModel(loss=BernoulliLoss(p=1.0), down=[DownWindow(start_s=1.0, end_s=2.0)]), 0, 0, 1
+    )
     _run(ch, [0.5, 1.5, 2.5])
     assert (ch.dropped_down, ch.dropped_loss, ch.dropped) == (1, 2, 3)
 
@@ -160,9 +176,12 @@ def test_duplication_rate() -> None:
 
 # --------------------------------------------------------------------------- statistics
 def test_stats_match_realised_delays() -> None:
-    model = ChannelModel(delay=UniformDelay(min_s=0.1, max_s=0.3), loss=BernoulliLoss(p=0.2),
-                         duplicate=Duplication(p=0.1, extra_delay_s=0.05),
-                         down=[DownWindow(start_s=5.0, end_s=6.0)])
+    model = ChannelModel(
+        delay=UniformDelay(min_s=0.1, max_s=0.3),
+        loss=BernoulliLoss(p=0.2),
+        duplicate=Duplication(p=0.1, extra_delay_s=0.05),
+        down=[DownWindow(start_s=5.0, end_s=6.0)],
+    )
     ch = Channel(model, 3, 0, 1)
     out = _run(ch)
     d = list(_delays(SEND, out).values())
@@ -183,9 +202,11 @@ def test_stats_match_realised_delays() -> None:
 
 # --------------------------------------------------------------------------- set_model
 def test_set_model_same_model_continues_streams() -> None:
-    model = ChannelModel(delay=RandomWalkDelay(min_s=0.2, max_s=0.4),
-                         loss=GilbertElliottLoss(p_gb=0.05, p_bg=0.3),
-                         duplicate=Duplication(p=0.1, extra_delay_s=0.01))
+    model = ChannelModel(
+        delay=RandomWalkDelay(min_s=0.2, max_s=0.4),
+        loss=GilbertElliottLoss(p_gb=0.05, p_bg=0.3),
+        duplicate=Duplication(p=0.1, extra_delay_s=0.01),
+    )
     ref = _run(Channel(model, 11, 0, 1))
     ch = Channel(model, 11, 0, 1)
     got = []
@@ -197,8 +218,7 @@ def test_set_model_same_model_continues_streams() -> None:
 
 
 def test_set_model_keeps_walk_continuous_and_takes_effect() -> None:
-    ch = Channel(ChannelModel(delay=RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5)),
-                 2, 0, 1)
+    ch = Channel(ChannelModel(delay=RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5)), 2, 0, 1)
     before = _delays(SEND[:1000], _run(ch, SEND[:1000]))
     last = before[999]
     # wider bounds containing the current value: no jump, slope bound holds across the switch
@@ -239,8 +259,10 @@ def _scenario_dict() -> dict:
         ],
         "graph": {"topology": "explicit", "edges": [[0, 1], [1, 2]]},
         "network": {
-            "default": {"delay": {"kind": "random_walk", "min_s": 0.2, "max_s": 0.4},
-                        "loss": {"kind": "bernoulli", "p": 0.05}},
+            "default": {
+                "delay": {"kind": "random_walk", "min_s": 0.2, "max_s": 0.4},
+                "loss": {"kind": "bernoulli", "p": 0.05},
+            },
             "channels": {"2-1": {"delay": {"kind": "trace", "path": "d.csv", "scale": 2}}},
         },
     }
@@ -279,8 +301,12 @@ def _stack(*entries: dict) -> ChannelModel:
 
 
 def test_explicit_stack_with_the_shorthand_names_draws_the_same_streams() -> None:
-    short = PAPER.model_copy(update={"duplicate": Duplication(p=0.2, extra_delay_s=0.003),
-                                     "down": [DownWindow(start_s=3.0, end_s=4.0)]})
+    short = PAPER.model_copy(
+        update={
+            "duplicate": Duplication(p=0.2, extra_delay_s=0.003),
+            "down": [DownWindow(start_s=3.0, end_s=4.0)],
+        }
+    )
     explicit = _stack(
         {"name": "down", "kind": "down", "windows": [{"start_s": 3.0, "end_s": 4.0}]},
         {"name": "loss", "kind": "bernoulli", "p": 0.05},
@@ -289,8 +315,11 @@ def test_explicit_stack_with_the_shorthand_names_draws_the_same_streams() -> Non
     )
     assert _run(Channel(short, 8, 0, 1)) == _run(Channel(explicit, 8, 0, 1))
     # the order of delay and duplication does not matter; names decide the streams
-    swapped = _stack(*[e.model_dump() for e in explicit.stack()[:2]],
-                     explicit.stack()[3].model_dump(), explicit.stack()[2].model_dump())
+    swapped = _stack(
+        *[e.model_dump() for e in explicit.stack()[:2]],
+        explicit.stack()[3].model_dump(),
+        explicit.stack()[2].model_dump(),
+    )
     assert _run(Channel(short, 8, 0, 1)) == _run(Channel(swapped, 8, 0, 1))
     renamed = _stack({"name": "other", "kind": "bernoulli", "p": 0.05})
     base = _stack({"name": "loss", "kind": "bernoulli", "p": 0.05})
@@ -298,27 +327,39 @@ def test_explicit_stack_with_the_shorthand_names_draws_the_same_streams() -> Non
 
 
 def test_fate_names_the_dropping_impairment() -> None:
-    ch = Channel(_stack(
-        {"name": "outage", "kind": "down", "windows": [{"start_s": 1.0, "end_s": 2.0}]},
-        {"name": "burst", "kind": "bernoulli", "p": 1.0},
-    ), 0, 0, 1)
+    ch = Channel(
+        _stack(
+            {"name": "outage", "kind": "down", "windows": [{"start_s": 1.0, "end_s": 2.0}]},
+            {"name": "burst", "kind": "bernoulli", "p": 1.0},
+        ),
+        0,
+        0,
+        1,
+    )
     assert ch.send(1.5) == ((), "outage", "down")  # the first dropping one is the cause
     assert ch.send(2.5) == ((), "burst", "loss")
     st = ch.stats()
     assert st.dropped_by == {"down": 1, "loss": 1} and st.dropped_by_name == {
-        "outage": 1, "burst": 1}
+        "outage": 1,
+        "burst": 1,
+    }
     assert (st.dropped, st.dropped_down, st.dropped_loss) == (2, 1, 1)
     ok = Channel(_stack({"name": "lag", "kind": "constant", "value_s": 0.25}), 0, 0, 1)
     assert ok.send(1.0) == ((1.25,), None, None)
 
 
 def test_delays_add_up_and_copies_lag_the_original() -> None:
-    ch = Channel(_stack(
-        {"name": "a", "kind": "constant", "value_s": 0.25},
-        {"name": "twice", "kind": "duplicate", "p": 1.0, "extra_delay_s": 0.5},
-        {"name": "b", "kind": "constant", "value_s": 0.125},
-        {"name": "thrice", "kind": "duplicate", "p": 1.0, "extra_delay_s": 1.0},
-    ), 0, 0, 1)
+    ch = Channel(
+        _stack(
+            {"name": "a", "kind": "constant", "value_s": 0.25},
+            {"name": "twice", "kind": "duplicate", "p": 1.0, "extra_delay_s": 0.5},
+            {"name": "b", "kind": "constant", "value_s": 0.125},
+            {"name": "thrice", "kind": "duplicate", "p": 1.0, "extra_delay_s": 1.0},
+        ),
+        0,
+        0,
+        1,
+    )
     assert ch.send(1.0).arrivals == (1.375, 1.875, 2.375)
     assert ch.duplicated == 2 and ch.delivered == 1
     assert ch.max_delay_s == 0.25 + 0.5 + 0.125 + 1.0
@@ -363,14 +404,21 @@ def test_removed_and_re_added_stream_continues() -> None:
 
 
 def test_update_keeps_the_state() -> None:
-    ch = Channel(_stack({"name": "ge", "kind": "gilbert_elliott", "p_gb": 1.0, "p_bg": 0.0,
-                         "loss_bad": 1.0}), 0, 0, 1)
+    ch = Channel(
+        _stack(
+            {"name": "ge", "kind": "gilbert_elliott", "p_gb": 1.0, "p_bg": 0.0, "loss_bad": 1.0}
+        ),
+        0,
+        0,
+        1,
+    )
     ch.send(0.0)
     ch.send(0.01)  # bad for ever now
     ch.update("ge", {"p_gb": 0.0, "p_bg": 0.0001})
     assert ch.impairments[0].bad is True
-    walk = Channel(_stack({"name": "w", "kind": "random_walk", "min_s": 0.2, "max_s": 0.4}),
-                   0, 0, 1)
+    walk = Channel(
+        _stack({"name": "w", "kind": "random_walk", "min_s": 0.2, "max_s": 0.4}), 0, 0, 1
+    )
     last = walk.send(1.0).arrivals[0] - 1.0
     walk.update("w", {"min_s": 0.0, "max_s": 1.0, "max_slope": 0.1})
     assert abs(walk.send(1.01).arrivals[0] - 1.01 - last) <= 0.1 * 0.01 + 1e-12

@@ -38,8 +38,7 @@ def test_build_delay_types_and_errors() -> None:
     rng = np.random.default_rng(0)
     assert isinstance(build_delay(ConstantDelay(value_s=0.1), rng), ConstantDelayProcess)
     assert isinstance(build_delay(UniformDelay(min_s=0, max_s=1), rng), UniformDelayProcess)
-    assert isinstance(build_delay(RandomWalkDelay(min_s=0, max_s=1), rng),
-                      RandomWalkDelayProcess)
+    assert isinstance(build_delay(RandomWalkDelay(min_s=0, max_s=1), rng), RandomWalkDelayProcess)
     with pytest.raises(ValueError, match="unknown impairment kind"):
         build_delay(object(), rng)
     # the builder names it after the family unless told otherwise
@@ -94,13 +93,20 @@ gaps = st.lists(
     seed=st.integers(0, 2**32),
 )
 def test_random_walk_bounds_slope_order(
-    lo: float, w: float, slope: float, init: float | None, t0: float, gaps: list[float],
+    lo: float,
+    w: float,
+    slope: float,
+    init: float | None,
+    t0: float,
+    gaps: list[float],
     seed: int,
 ) -> None:
     hi = lo + w
     initial = None if init is None else lo + init * w
-    p = build_delay(RandomWalkDelay(min_s=lo, max_s=hi, max_slope=slope, initial_s=initial),
-                    channel_rng(seed, 0, 1, "delay"))
+    p = build_delay(
+        RandomWalkDelay(min_s=lo, max_s=hi, max_slope=slope, initial_s=initial),
+        channel_rng(seed, 0, 1, "delay"),
+    )
     t = [t0]
     for g in gaps:
         t.append(t[-1] + g)
@@ -116,8 +122,9 @@ def test_random_walk_bounds_slope_order(
 
 
 def test_random_walk_is_not_degenerate() -> None:
-    p = build_delay(RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5),
-                    channel_rng(0, 0, 1, "delay"))
+    p = build_delay(
+        RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.5), channel_rng(0, 0, 1, "delay")
+    )
     T = np.array([p.delay(0.01 * k) for k in range(100_000)])
     steps = np.abs(np.diff(T))
     assert steps.max() <= 0.005 + TOL and steps.mean() > 0.001  # E|ΔT| = 0.0025
@@ -126,8 +133,10 @@ def test_random_walk_is_not_degenerate() -> None:
 
 
 def test_random_walk_zero_slope_and_zero_width() -> None:
-    p = build_delay(RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.0, initial_s=0.3),
-                    np.random.default_rng(0))
+    p = build_delay(
+        RandomWalkDelay(min_s=0.2, max_s=0.4, max_slope=0.0, initial_s=0.3),
+        np.random.default_rng(0),
+    )
     assert {p.delay(0.01 * k) for k in range(100)} == {0.3}
     q = build_delay(RandomWalkDelay(min_s=0.2, max_s=0.2), np.random.default_rng(0))
     assert {q.delay(0.01 * k) for k in range(100)} == {0.2}

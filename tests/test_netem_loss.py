@@ -35,8 +35,9 @@ def test_registry_and_build() -> None:
     rng = np.random.default_rng(0)
     assert isinstance(build_loss(NoLoss(), rng), NoLossProcess)
     assert isinstance(build_loss(BernoulliLoss(p=0.1), rng), BernoulliLossProcess)
-    assert isinstance(build_loss(GilbertElliottLoss(p_gb=0.1, p_bg=0.5), rng),
-                      GilbertElliottLossProcess)
+    assert isinstance(
+        build_loss(GilbertElliottLoss(p_gb=0.1, p_bg=0.5), rng), GilbertElliottLossProcess
+    )
     with pytest.raises(ValueError, match="unknown impairment kind"):
         build_loss(object(), rng)
 

@@ -44,8 +44,9 @@ def _apply(raw: bytes, chans: dict[str, Channel], limits: SetLimits = DEFAULT_LI
 # --------------------------------------------------------------------------- the hostile inputs
 def test_loss_one_on_every_channel_is_a_valid_request() -> None:
     chans = _chans()
-    assert _apply(_msg(channel="*", model={"loss": {"kind": "bernoulli", "p": 1.0}}),
-                  chans) == list(chans)
+    assert _apply(
+        _msg(channel="*", model={"loss": {"kind": "bernoulli", "p": 1.0}}), chans
+    ) == list(chans)
     assert all(c.model.loss == BernoulliLoss(p=1.0) for c in chans.values())
 
 
@@ -59,16 +60,18 @@ def test_huge_delay_is_rejected_by_the_cap() -> None:
     assert chans["0-1"].model == PAPER
     # a configured cap, and the bound is the sum over the stack
     small = SetLimits(max_delay_s=0.5)
-    add = _msg(op="add", channel="0-1", impairment={"name": "x", "kind": "constant",
-                                                    "value_s": 0.2})
+    add = _msg(
+        op="add", channel="0-1", impairment={"name": "x", "kind": "constant", "value_s": 0.2}
+    )
     with pytest.raises(RequestError, match="delay bound 0.6 s"):
         plan(admit(add, small).request, chans, small)
 
 
 @pytest.mark.parametrize("number", [b"Infinity", b"-Infinity", b"NaN", b"1e999", b"-1e400"])
 def test_non_finite_numbers_are_rejected(number: bytes) -> None:
-    raw = b'{"channel": "0-1", "model": {"delay": {"kind": "constant", "value_s": ' + number \
-        + b'}}}'
+    raw = (
+        b'{"channel": "0-1", "model": {"delay": {"kind": "constant", "value_s": ' + number + b"}}}"
+    )
     v = admit(raw)
     assert not v.ok and v.category == "invalid"
     assert "non-finite" in v.error or "out of range" in v.error
@@ -84,12 +87,14 @@ def test_oversized_message_is_rejected_without_parsing() -> None:
 
 def test_attacker_strings_are_not_echoed() -> None:
     junk = "A" * 50_000
-    for raw in (_msg(channel="0-1", model={"loss": {"kind": junk}}),
-                _msg(channel="0-1", model={junk: 1}),
-                _msg(op=junk, channel="0-1"),
-                _msg(channel=junk, model={}),
-                _msg(channel="0-1", id=junk, model={}),
-                (b'{"channel": "0-1", "model": ' + b'[' * 30_000 + b']' * 30_000 + b'}')):
+    for raw in (
+        _msg(channel="0-1", model={"loss": {"kind": junk}}),
+        _msg(channel="0-1", model={junk: 1}),
+        _msg(op=junk, channel="0-1"),
+        _msg(channel=junk, model={}),
+        _msg(channel="0-1", id=junk, model={}),
+        (b'{"channel": "0-1", "model": ' + b"[" * 30_000 + b"]" * 30_000 + b"}"),
+    ):
         v = admit(raw)
         assert not v.ok
         assert len(v.error) < 1000, v.error[:200]
@@ -101,10 +106,12 @@ def test_every_problem_names_its_field() -> None:
         _msg(channel="0-1", model={"loss": {"kind": "bernoulli", "p": 1.5}}): "model.loss.p",
         _msg(channel="0-1", model={"loss": {"kind": "warp"}}): "model.loss.kind: unknown kind",
         _msg(channel="0-1", model={"jitter": 1}): "model.jitter: Extra inputs",
-        _msg(op="add", channel="0-1", impairment={"name": "x", "kind": "duplicate", "p": 2}):
-            "impairment.p",
-        _msg(op="add", channel="0-1", impairment={"name": "x", "kind": "bernoulli", "p": 0.1,
-                                                  "q": 1}): "impairment.q: Extra inputs",
+        _msg(
+            op="add", channel="0-1", impairment={"name": "x", "kind": "duplicate", "p": 2}
+        ): "impairment.p",
+        _msg(
+            op="add", channel="0-1", impairment={"name": "x", "kind": "bernoulli", "p": 0.1, "q": 1}
+        ): "impairment.q: Extra inputs",
         _msg(op="remove", channel="0-1"): "name: Field required",
         _msg(op="drop", channel="0-1"): "op: unknown op 'drop'",
         _msg(channel="0_1", model={}): "channel: String should match pattern",
@@ -120,16 +127,20 @@ def test_the_request_id_is_read_even_from_a_rejected_message() -> None:
     v = admit(_msg(channel="0-1", id="r7", model={"loss": {"kind": "bernoulli", "p": 9}}))
     assert not v.ok and v.request_id == "r7"
     assert admit(_msg(channel="0-1", id="r8", model={})).request_id == "r8"
-    nan = admit(b'{"channel": "0-1", "id": "r9", "model": {"loss": {"kind": "bernoulli", '
-                b'"p": NaN}}}')
+    nan = admit(
+        b'{"channel": "0-1", "id": "r9", "model": {"loss": {"kind": "bernoulli", "p": NaN}}}'
+    )
     assert not nan.ok and nan.request_id == "r9"
 
 
 # --------------------------------------------------------------------------- planning
 def test_plan_is_all_or_nothing() -> None:
     chans = _chans()
-    chans["1-2"].add(AddRequest.model_validate({
-        "op": "add", "channel": "1-2", "impairment": {"name": "x", "kind": "none"}}).impairment)
+    chans["1-2"].add(
+        AddRequest.model_validate(
+            {"op": "add", "channel": "1-2", "impairment": {"name": "x", "kind": "none"}}
+        ).impairment
+    )
     before = {n: c.entries for n, c in chans.items()}
     v = admit(_msg(op="remove", channel="1-*", name="x"))
     with pytest.raises(RequestError, match="1-0: no impairment named 'x'") as err:
@@ -142,16 +153,22 @@ def test_plan_is_all_or_nothing() -> None:
 
 def test_add_update_remove_and_patterns() -> None:
     chans = _chans()
-    add = _msg(op="add", channel="*-1", index=0,
-               impairment={"name": "burst", "kind": "gilbert_elliott", "p_gb": 0.1, "p_bg": 0.5})
+    add = _msg(
+        op="add",
+        channel="*-1",
+        index=0,
+        impairment={"name": "burst", "kind": "gilbert_elliott", "p_gb": 0.1, "p_bg": 0.5},
+    )
     assert _apply(add, chans) == ["0-1", "2-1"]
     assert chans["0-1"].entries[0].name == "burst" and chans["1-0"].entries[0].name == "down"
-    assert _apply(_msg(op="update", channel="2-1", name="burst", params={"p_bg": 0.25}),
-                  chans) == ["2-1"]
+    assert _apply(_msg(op="update", channel="2-1", name="burst", params={"p_bg": 0.25}), chans) == [
+        "2-1"
+    ]
     assert chans["2-1"].entries[0].p_bg == 0.25 and chans["0-1"].entries[0].p_bg == 0.5
     with pytest.raises(RequestError, match=r"params\.p_bg"):
-        plan(admit(_msg(op="update", channel="2-1", name="burst", params={"p_bg": 7})).request,
-             chans)
+        plan(
+            admit(_msg(op="update", channel="2-1", name="burst", params={"p_bg": 7})).request, chans
+        )
     with pytest.raises(RequestError, match="exists already"):
         plan(admit(add).request, chans)
     assert _apply(_msg(op="remove", channel="*-1", name="burst"), chans) == ["0-1", "2-1"]
@@ -161,11 +178,15 @@ def test_add_update_remove_and_patterns() -> None:
 def test_stack_length_is_limited() -> None:
     chans = {"0-1": Channel(PAPER, 1, 0, 1)}
     limits = SetLimits(max_impairments=5)
-    _apply(_msg(op="add", channel="0-1", impairment={"name": "a", "kind": "none"}), chans,
-           limits)
+    _apply(_msg(op="add", channel="0-1", impairment={"name": "a", "kind": "none"}), chans, limits)
     with pytest.raises(RequestError, match="limit 5") as err:
-        plan(admit(_msg(op="add", channel="0-1", impairment={"name": "b", "kind": "none"}),
-                   limits).request, chans, limits)
+        plan(
+            admit(
+                _msg(op="add", channel="0-1", impairment={"name": "b", "kind": "none"}), limits
+            ).request,
+            chans,
+            limits,
+        )
     assert err.value.category == "too_many"
 
 

@@ -37,8 +37,9 @@ def test_register_checks_the_parameter_model() -> None:
         params_type = NoLoss
 
         @classmethod
-        def from_params(cls, params: object, src: UniformSource,
-                        base_dir: Path | None) -> Impairment:
+        def from_params(
+            cls, params: object, src: UniformSource, base_dir: Path | None
+        ) -> Impairment:
             return cls()
 
         def apply(self, t_send: float) -> Effect:

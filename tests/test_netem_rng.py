@@ -20,8 +20,14 @@ def test_stable_hash_is_pinned() -> None:
 def test_channel_rng_streams_differ() -> None:
     draws = {
         key: tuple(channel_rng(*key).random(3))
-        for key in [(0, 1, 2, "delay"), (0, 2, 1, "delay"), (0, 1, 2, "loss"),
-                    (1, 1, 2, "delay"), (0, 1, 3, "delay"), (-1, 1, 2, "delay")]
+        for key in [
+            (0, 1, 2, "delay"),
+            (0, 2, 1, "delay"),
+            (0, 1, 2, "loss"),
+            (1, 1, 2, "delay"),
+            (0, 1, 3, "delay"),
+            (-1, 1, 2, "delay"),
+        ]
     }
     assert len(set(draws.values())) == len(draws)
 
@@ -30,11 +36,18 @@ def test_channel_rng_stable_across_processes() -> None:
     import subprocess
     import sys
 
-    code = ("from rpbc_dist.netem.rng import channel_rng;"
-            "print(repr(channel_rng(3, 0, 1, 'dup').random()))")
+    code = (
+        "from rpbc_dist.netem.rng import channel_rng;"
+        "print(repr(channel_rng(3, 0, 1, 'dup').random()))"
+    )
     outs = {
-        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                       env={"PYTHONHASHSEED": str(h)}).stdout
+        subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            check=True,
+            env={"PYTHONHASHSEED": str(h)},
+        ).stdout
         for h in (1, 2)
     }
     assert outs == {repr(channel_rng(3, 0, 1, "dup").random()) + "\n"}
@@ -45,5 +58,3 @@ def test_uniform_source_matches_generator(block: int, n: int) -> None:
     src = UniformSource(np.random.default_rng(5), block=block)
     got = [src.next() for _ in range(n)]
     np.testing.assert_array_equal(got, np.random.default_rng(5).random(n))
-
-

@@ -30,8 +30,16 @@ def test_trace_zero_order_hold(tmp_path: Path) -> None:
     _trace(tmp_path, "# recorded\nt_s,delay_s\n1.0, 0.10\n2.0,0.20  # spike\n\n4.0 0.05\n")
     p = build_delay(TraceDelay(path="trace.csv"), _g(), base_dir=tmp_path)
     assert isinstance(p, TraceDelayProcess)
-    cases = {0.0: 0.10, 0.99: 0.10, 1.0: 0.10, 1.5: 0.10, 2.0: 0.20, 3.999: 0.20, 4.0: 0.05,
-             100.0: 0.05}
+    cases = {
+        0.0: 0.10,
+        0.99: 0.10,
+        1.0: 0.10,
+        1.5: 0.10,
+        2.0: 0.20,
+        3.999: 0.20,
+        4.0: 0.05,
+        100.0: 0.05,
+    }
     for t, d in cases.items():
         assert p.delay(t) == d, t
 
@@ -41,8 +49,16 @@ def test_trace_loop_and_scale(tmp_path: Path) -> None:
     path = _trace(tmp_path, "0,0.1\n1,0.2\n2,0.3\n")
     p = build_delay(TraceDelay(path=str(path), loop=True, scale=2.0), _g())
     assert isinstance(p, TraceDelayProcess) and p.period_s == 3.0
-    for t, d in {0.5: 0.2, 1.5: 0.4, 2.5: 0.6, 3.0: 0.2, 3.5: 0.2, 4.2: 0.4, 5.9: 0.6,
-                 302.5: 0.6}.items():
+    for t, d in {
+        0.5: 0.2,
+        1.5: 0.4,
+        2.5: 0.6,
+        3.0: 0.2,
+        3.5: 0.2,
+        4.2: 0.4,
+        5.9: 0.6,
+        302.5: 0.6,
+    }.items():
         assert p.delay(t) == pytest.approx(d), t
     q = build_delay(TraceDelay(path=str(path), loop=False), _g())
     assert q.delay(3.5) == 0.3

@@ -44,8 +44,9 @@ MAX_MISS_FRACTION = 0.30
 
 pytestmark = [
     pytest.mark.root,
-    pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0,
-                       reason="network namespaces need root"),
+    pytest.mark.skipif(
+        not hasattr(os, "geteuid") or os.geteuid() != 0, reason="network namespaces need root"
+    ),
     pytest.mark.skipif(IP is None, reason="the iproute2 'ip' command is missing"),
 ]
 
@@ -76,8 +77,9 @@ class Hosts:
         self._ip("-n", hub, "link", "set", "br0", "up")
         for host, veth in (("panda-pc", "vpanda"), ("robots-pc", "vrobots")):
             ns = self.ns[host]
-            self._ip("-n", hub, "link", "add", veth, "type", "veth", "peer", "name", "eth0",
-                     "netns", ns)
+            self._ip(
+                "-n", hub, "link", "add", veth, "type", "veth", "peer", "name", "eth0", "netns", ns
+            )
             self._ip("-n", hub, "link", "set", veth, "master", "br0", "up")
             self._ip("-n", ns, "addr", "add", f"{self.ADDR[host]}/24", "dev", "eth0")
             self._ip("-n", ns, "link", "set", "eth0", "up")
@@ -85,23 +87,36 @@ class Hosts:
     def popen(self, host: str, argv: list[str], log: Path) -> subprocess.Popen:
         env = {k: v for k, v in os.environ.items() if k != "RPBC_ZENOH_CONFIG"}
         with open(log, "wb") as fh:
-            p = subprocess.Popen([IP, "netns", "exec", self.ns[host], *argv], cwd=ROOT,
-                                 stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                 start_new_session=True, env=env)
+            p = subprocess.Popen(
+                [IP, "netns", "exec", self.ns[host], *argv],
+                cwd=ROOT,
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+                env=env,
+            )
         self.procs.append(p)
         return p
 
     def run(self, host: str, argv: list[str], timeout: float) -> subprocess.CompletedProcess:
         env = {k: v for k, v in os.environ.items() if k != "RPBC_ZENOH_CONFIG"}
-        return subprocess.run([IP, "netns", "exec", self.ns[host], *argv], cwd=ROOT,
-                              capture_output=True, text=True, timeout=timeout, env=env,
-                              start_new_session=True)
+        return subprocess.run(
+            [IP, "netns", "exec", self.ns[host], *argv],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            env=env,
+            start_new_session=True,
+        )
 
     def pids(self) -> list[int]:
         out: list[int] = []
         for ns in self.created:
-            r = subprocess.run([IP, "netns", "pids", ns], capture_output=True, text=True,
-                               timeout=10)
+            r = subprocess.run(
+                [IP, "netns", "pids", ns], capture_output=True, text=True, timeout=10
+            )
             out += [int(x) for x in r.stdout.split()]
         return out
 
@@ -155,8 +170,22 @@ def hosts():
 
 # --------------------------------------------------------------------------- helpers
 def _launch_argv(scenario: Path, host: str, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-u", "-m", "rpbc_dist.cli", "launch", str(scenario),
-            "--host", host, "-o", str(out), "-q", "--wait", "90", *extra]
+    return [
+        sys.executable,
+        "-u",
+        "-m",
+        "rpbc_dist.cli",
+        "launch",
+        str(scenario),
+        "--host",
+        host,
+        "-o",
+        str(out),
+        "-q",
+        "--wait",
+        "90",
+        *extra,
+    ]
 
 
 def _wait_for(cond, timeout: float, what: str) -> None:
@@ -173,8 +202,10 @@ def _started(out: Path, agent: int) -> bool:
     if not f.exists():
         return False
     try:
-        return any(topic == "/agent/tick" or obj.get("event") == "started"
-                   for topic, *_r, obj in read_records(f, topics={"/events", "/agent/tick"}))
+        return any(
+            topic == "/agent/tick" or obj.get("event") == "started"
+            for topic, *_r, obj in read_records(f, topics={"/events", "/agent/tick"})
+        )
     except Exception:
         return False
 
@@ -188,8 +219,9 @@ def _finish(procs: dict[str, subprocess.Popen], timeout: float) -> dict[str, int
 
 
 def _logs(tmp: Path) -> str:
-    return "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}"
-                     for f in sorted(tmp.glob("*.out")))
+    return "\n".join(
+        f"--- {f.name}\n{f.read_text(errors='replace')[-3000:]}" for f in sorted(tmp.glob("*.out"))
+    )
 
 
 def _assert_finished_mcaps(out: Path) -> None:
@@ -280,15 +312,19 @@ close_session(ear)
 
 # --------------------------------------------------------------------------- tests
 @pytest.mark.slow
-def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Hosts,
-                                                                      tmp_path: Path) -> None:
+def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(
+    hosts: Hosts, tmp_path: Path
+) -> None:
     from rpbc_dist.runtime.certs import make_certs
     from rpbc_dist.schemas.scenario import parse_scenario
 
     doc = yaml.safe_load(PAPER_HOSTS.read_text())
     doc["duration_s"] = 25.0
-    doc["hosts"]["router"] = {"host": "hub", "endpoint": f"tls/{HUB_IP}:7447",
-                              "listen": "tls/0.0.0.0:7447"}
+    doc["hosts"]["router"] = {
+        "host": "hub",
+        "endpoint": f"tls/{HUB_IP}:7447",
+        "listen": "tls/0.0.0.0:7447",
+    }
     sc = tmp_path / "paper_hosts_tls.yaml"
     sc.write_text(yaml.safe_dump(doc, sort_keys=False))
     scenario = parse_scenario(doc)
@@ -300,27 +336,56 @@ def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Host
     zd = ["--zenoh-dir", str(certs.dir)]
     t0 = time.monotonic()
     procs = {
-        "robots-pc": hosts.popen("robots-pc", _launch_argv(sc, "robots-pc", out, *zd,
-                                                           "--clock-offset", "3.0",
-                                                           "--clock-rate-ppm", "100"),
-                                 tmp_path / "robots-pc.out"),  # no --run: asks the router
-        "panda-pc": hosts.popen("panda-pc", _launch_argv(sc, "panda-pc", out, "--run", run, *zd),
-                                tmp_path / "panda-pc.out"),
-        "hub": hosts.popen("hub", _launch_argv(sc, "hub", out, "--run", run, *zd),
-                           tmp_path / "hub.out"),
+        "robots-pc": hosts.popen(
+            "robots-pc",
+            _launch_argv(
+                sc, "robots-pc", out, *zd, "--clock-offset", "3.0", "--clock-rate-ppm", "100"
+            ),
+            tmp_path / "robots-pc.out",
+        ),  # no --run: asks the router
+        "panda-pc": hosts.popen(
+            "panda-pc",
+            _launch_argv(sc, "panda-pc", out, "--run", run, *zd),
+            tmp_path / "panda-pc.out",
+        ),
+        "hub": hosts.popen(
+            "hub", _launch_argv(sc, "hub", out, "--run", run, *zd), tmp_path / "hub.out"
+        ),
     }
     try:
         _wait_for(lambda: (out / "run.json").exists(), 60, "the router")
-        probe = hosts.run("panda-pc", [
-            sys.executable, "-c", PROBE, f"tls/{HUB_IP}:7447", f"tcp/{HUB_IP}:7447",
-            str(certs.dir / "ca.pem"), str(certs.dir / "launcher.json5"),
-            str(rogue.dir / "agent-1.pem"), str(rogue.dir / "agent-1.key")], timeout=60)
+        probe = hosts.run(
+            "panda-pc",
+            [
+                sys.executable,
+                "-c",
+                PROBE,
+                f"tls/{HUB_IP}:7447",
+                f"tcp/{HUB_IP}:7447",
+                str(certs.dir / "ca.pem"),
+                str(certs.dir / "launcher.json5"),
+                str(rogue.dir / "agent-1.pem"),
+                str(rogue.dir / "agent-1.key"),
+            ],
+            timeout=60,
+        )
         assert probe.returncode == 0, probe.stderr
         attempts = json.loads(probe.stdout.strip().splitlines()[-1])
         _wait_for(lambda: all(_started(out, i) for i in (0, 1, 2)), 90, "the agents to start")
-        intr = hosts.run("robots-pc", [
-            sys.executable, "-c", INTRUDER, str(certs.dir / "agent-1.json5"),
-            f"tls/{HUB_IP}:7447", run, str(INTRUDER_SEQ0), "3.0"], timeout=60)
+        intr = hosts.run(
+            "robots-pc",
+            [
+                sys.executable,
+                "-c",
+                INTRUDER,
+                str(certs.dir / "agent-1.json5"),
+                f"tls/{HUB_IP}:7447",
+                run,
+                str(INTRUDER_SEQ0),
+                "3.0",
+            ],
+            timeout=60,
+        )
         assert intr.returncode == 0, intr.stderr
         intruder = json.loads(intr.stdout.strip().splitlines()[-1])
         rcs = _finish(procs, timeout=120)
@@ -332,8 +397,12 @@ def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Host
     assert rcs == {"robots-pc": 0, "panda-pc": 0, "hub": 0}, logs
 
     # a client without a valid certificate cannot connect; one with a valid one can
-    assert attempts == {"no_certificate": "refused", "foreign_ca_certificate": "refused",
-                        "plain_tcp": "refused", "valid_launcher_certificate": "connected"}
+    assert attempts == {
+        "no_certificate": "refused",
+        "foreign_ca_certificate": "refused",
+        "plain_tcp": "refused",
+        "valid_launcher_certificate": "connected",
+    }
     # the intruder holds agent 1's certificate: it connects and may read agent 1's inbox ...
     assert intruder["opened"] and intruder["sent"] > 600, intruder
     assert intruder["rx_own"] > 0, intruder
@@ -341,11 +410,15 @@ def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Host
     assert intruder["rx_other"] == 0, intruder
 
     summary = json.loads((out / "summary.json").read_text())
-    loop = {k: (v["misses"], v["miss_fraction"], v["lateness_p99_us"])
-            for k, v in summary["loop"].items()}
-    print(f"\nnetns paper run: wall {wall:.1f} s, settling {summary['settling_time_s']} s, "
-          f"final error {summary['final_formation_error_m']}, loop (misses, fraction, p99 us) "
-          f"{loop}, attempts {attempts}, intruder {intruder}")
+    loop = {
+        k: (v["misses"], v["miss_fraction"], v["lateness_p99_us"])
+        for k, v in summary["loop"].items()
+    }
+    print(
+        f"\nnetns paper run: wall {wall:.1f} s, settling {summary['settling_time_s']} s, "
+        f"final error {summary['final_formation_error_m']}, loop (misses, fraction, p99 us) "
+        f"{loop}, attempts {attempts}, intruder {intruder}"
+    )
     assert summary["converged"] is True, logs
     assert summary["passivity"]["violations"] == 0
     assert summary["hosts"] == ["hub", "panda-pc", "robots-pc"]
@@ -365,8 +438,13 @@ def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(hosts: Host
     # packets carry the sender's clock: the robots' host runs 3 s ahead, nothing broke
     skew = {}
     for agent, src in ((0, 1), (0, 2), (1, 0)):
-        d = [(pt - lt) * 1e-9 for topic, lt, pt, _s, obj in
-             read_records(out / f"agent-{agent}.mcap", topics={"/net/rx"}) if obj["src"] == src]
+        d = [
+            (pt - lt) * 1e-9
+            for topic, lt, pt, _s, obj in read_records(
+                out / f"agent-{agent}.mcap", topics={"/net/rx"}
+            )
+            if obj["src"] == src
+        ]
         skew[(src, agent)] = statistics.median(d)
     assert 2.4 < skew[(1, 0)] < 3.0 and 2.4 < skew[(2, 0)] < 3.0, skew  # +3 s − delay
     assert -3.6 < skew[(0, 1)] < -3.0, skew  # −3 s − delay
@@ -400,27 +478,42 @@ hosts:
 """
 
 
-def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(hosts: Hosts,
-                                                                 tmp_path: Path) -> None:
+def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(
+    hosts: Hosts, tmp_path: Path
+) -> None:
     sc = tmp_path / "ring3_hosts.yaml"
     sc.write_text(_ring3(120.0))
     out = tmp_path / "run"
     run = f"netns-{secrets.token_hex(3)}"
     procs = {
-        "hub": hosts.popen("hub", _launch_argv(sc, "hub", out, "--run", run),
-                           tmp_path / "hub.out"),
-        "panda-pc": hosts.popen("panda-pc", _launch_argv(sc, "panda-pc", out, "--run", run),
-                                tmp_path / "panda-pc.out"),
-        "robots-pc": hosts.popen("robots-pc", _launch_argv(sc, "robots-pc", out),
-                                 tmp_path / "robots-pc.out"),
+        "hub": hosts.popen("hub", _launch_argv(sc, "hub", out, "--run", run), tmp_path / "hub.out"),
+        "panda-pc": hosts.popen(
+            "panda-pc", _launch_argv(sc, "panda-pc", out, "--run", run), tmp_path / "panda-pc.out"
+        ),
+        "robots-pc": hosts.popen(
+            "robots-pc", _launch_argv(sc, "robots-pc", out), tmp_path / "robots-pc.out"
+        ),
     }
     try:
         _wait_for(lambda: all(_started(out, i) for i in (0, 1, 2)), 60, "the agents to start")
         time.sleep(2.0)
         t0 = time.monotonic()
-        stop = hosts.run("panda-pc", [sys.executable, "-m", "rpbc_dist.cli", "stop",
-                                      "--run", run, "--connect", f"tcp/{HUB_IP}:7447",
-                                      "--timeout", "30"], timeout=60)
+        stop = hosts.run(
+            "panda-pc",
+            [
+                sys.executable,
+                "-m",
+                "rpbc_dist.cli",
+                "stop",
+                "--run",
+                run,
+                "--connect",
+                f"tcp/{HUB_IP}:7447",
+                "--timeout",
+                "30",
+            ],
+            timeout=60,
+        )
         rcs = _finish(procs, timeout=40)
         elapsed = time.monotonic() - t0
     except BaseException:
@@ -432,8 +525,11 @@ def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(hosts: Hosts,
     assert rcs["panda-pc"] == 0 and rcs["robots-pc"] == 0, logs
     assert rcs["hub"] in (0, 1), logs  # 1: interrupted before it converged
     # each host started exactly its own processes
-    for host, procs_here in (("hub", ["router", "netem"]), ("panda-pc", ["agent-0"]),
-                             ("robots-pc", ["agent-1", "agent-2"])):
+    for host, procs_here in (
+        ("hub", ["router", "netem"]),
+        ("panda-pc", ["agent-0"]),
+        ("robots-pc", ["agent-1", "agent-2"]),
+    ):
         info = json.loads((out / f"host-{host}.json").read_text())
         assert info["run_id"] == run and sorted(info["pids"]) == sorted(procs_here), info
     summary = json.loads((out / "summary.json").read_text())

@@ -45,8 +45,15 @@ def make(waves=((0.1, -0.2, 0.3),), extra: float = 0.25, **kw: object) -> WavePa
     """A valid packet: e_cum = the carried waves' energy + ``extra`` (earlier packets)."""
     w = np.array(waves, dtype=float).reshape(len(waves), -1)
     fields: dict[str, object] = dict(
-        run_tag=TAG, src=1, dst=2, incarnation=3, seq=7, t_send_ns=-123_456_789, period=42,
-        e_cum=carried(w) + extra, waves=w,
+        run_tag=TAG,
+        src=1,
+        dst=2,
+        incarnation=3,
+        seq=7,
+        t_send_ns=-123_456_789,
+        period=42,
+        e_cum=carried(w) + extra,
+        waves=w,
     )
     fields.update(kw)
     return WavePacket(**fields)  # type: ignore[arg-type]
@@ -61,7 +68,14 @@ def dec(buf: object, dim: int = 3, **kw: object) -> WavePacket:
 def same(p: WavePacket, q: WavePacket) -> None:
     """Field by field, waves bit for bit."""
     assert (p.run_tag, p.src, p.dst, p.incarnation, p.seq, p.t_send_ns, p.period) == (
-        q.run_tag, q.src, q.dst, q.incarnation, q.seq, q.t_send_ns, q.period)
+        q.run_tag,
+        q.src,
+        q.dst,
+        q.incarnation,
+        q.seq,
+        q.t_send_ns,
+        q.period,
+    )
     assert struct.pack("<d", p.e_cum) == struct.pack("<d", q.e_cum)
     assert p.waves.shape == q.waves.shape
     assert np.ascontiguousarray(p.waves, "<f8").tobytes() == q.waves.tobytes()
@@ -96,7 +110,8 @@ def test_layout() -> None:
 
 
 @pytest.mark.parametrize(
-    "dim,n_prev,size", [(2, 16, 327), (3, 16, 463), (2, 0, 71), (1, 255, 2103), (0, 3, 55)])
+    "dim,n_prev,size", [(2, 16, 327), (3, 16, 463), (2, 0, 71), (1, 255, 2103), (0, 3, 55)]
+)
 def test_size(dim: int, n_prev: int, size: int) -> None:
     assert packet_size(dim, n_prev) == 55 + 8 * dim * (1 + n_prev) == size
     p = make(waves=np.full((1 + n_prev, dim), 0.5))
@@ -107,8 +122,11 @@ def test_size(dim: int, n_prev: int, size: int) -> None:
 # ============================================================================ roundtrip
 @settings(max_examples=200, deadline=None)
 @given(
-    waves=st.integers(0, 4).flatmap(lambda d: st.integers(1, 17).flatmap(
-        lambda r: arrays(np.float64, (r, d), elements=st.floats(-1e6, 1e6)))),
+    waves=st.integers(0, 4).flatmap(
+        lambda d: st.integers(1, 17).flatmap(
+            lambda r: arrays(np.float64, (r, d), elements=st.floats(-1e6, 1e6))
+        )
+    ),
     extra=st.floats(0.0, 1e300),
     inc=st.integers(0, 2**32 - 1),
     seq=st.integers(0, 2**32 - 1),
@@ -135,7 +153,7 @@ def test_decoded_waves_are_read_only_and_independent_of_the_buffer() -> None:
     buf = bytearray(encode(make()))
     q = dec(buf)
     assert not q.waves.flags.writeable
-    buf[HEADER_SIZE:HEADER_SIZE + 8] = struct.pack("<d", 99.0)
+    buf[HEADER_SIZE : HEADER_SIZE + 8] = struct.pack("<d", 99.0)
     assert q.waves[0, 0] == 0.1
 
 
@@ -147,8 +165,15 @@ def test_decode_accepts_bytearray_and_memoryview() -> None:
 
 
 def test_encode_rejects_out_of_range_fields() -> None:
-    for kw in ({"src": 70000}, {"dst": -1}, {"seq": -1}, {"seq": 2**32}, {"incarnation": 2**32},
-               {"period": -1}, {"t_send_ns": 2**63}):
+    for kw in (
+        {"src": 70000},
+        {"dst": -1},
+        {"seq": -1},
+        {"seq": 2**32},
+        {"incarnation": 2**32},
+        {"period": -1},
+        {"t_send_ns": 2**63},
+    ):
         with pytest.raises(ValueError):
             encode(make(**kw))
     with pytest.raises(ValueError):
@@ -196,7 +221,7 @@ def test_every_decode_reason() -> None:
     assert r(list(good)) == "size"
     assert r(b"") == "size"
     assert r(good[:10]) == "size"
-    assert r(good[:HEADER_SIZE + TAG_SIZE - 1]) == "size"
+    assert r(good[: HEADER_SIZE + TAG_SIZE - 1]) == "size"
     assert r(good[:-1]) == "size"
     assert r(good + b"\0") == "size"
     assert r(good[:30] + bytes([0]) + good[31:]) == "size"  # n_prev says 0, 1 row too many
@@ -275,14 +300,22 @@ def test_packet_energy_and_wave_energies() -> None:
 # ============================================================================ fuzzing
 _GOOD = {
     (d, r): encode(make(waves=np.arange(d * (1 + r), dtype=float).reshape(1 + r, d) * 0.1 - 0.3))
-    for d in (0, 1, 3) for r in (0, 2, 16)
+    for d in (0, 1, 3)
+    for r in (0, 2, 16)
 }
 
 
 def _check_decode(buf: object, dim: int, period_s: float = T_N, max_abs: float = 1e6) -> None:
     try:
-        p = decode(buf, run_tag=TAG, src=1, dst=2, dim=dim, max_abs=max_abs,  # type: ignore[arg-type]
-                   period_s=period_s)
+        p = decode(
+            buf,
+            run_tag=TAG,
+            src=1,
+            dst=2,
+            dim=dim,
+            max_abs=max_abs,  # type: ignore[arg-type]
+            period_s=period_s,
+        )
     except PacketError as exc:
         assert exc.reason in REASONS and exc.reason not in NOT_DECODE
         return
@@ -311,7 +344,7 @@ def test_fuzz_random_bytes(buf: bytes, dim: int, head: bool) -> None:
 def test_fuzz_truncations(which: tuple[int, int], cut: int) -> None:
     good = _GOOD[which]
     _check_decode(good[: min(cut, len(good))], which[0])
-    _check_decode(good[min(cut, len(good)):], which[0])
+    _check_decode(good[min(cut, len(good)) :], which[0])
 
 
 @settings(max_examples=500, deadline=None)
@@ -330,8 +363,11 @@ def test_fuzz_bit_flips(which: tuple[int, int], flips: list[int]) -> None:
 
 @settings(max_examples=300, deadline=None)
 @given(
-    waves=st.integers(0, 4).flatmap(lambda d: st.integers(1, 4).flatmap(
-        lambda r: arrays(np.float64, (r, d), elements=st.floats()))),
+    waves=st.integers(0, 4).flatmap(
+        lambda d: st.integers(1, 4).flatmap(
+            lambda r: arrays(np.float64, (r, d), elements=st.floats())
+        )
+    ),
     e_cum=st.floats(),
     period_s=st.floats(1e-6, 10.0),
     max_abs=st.floats(0.0, math.inf),
@@ -347,7 +383,13 @@ def test_fuzz_odd_buffer_objects() -> None:
     """Anything bytes-like the transport might hand over, or not bytes-like at all."""
     good = _GOOD[(3, 2)]
     odd: list[object] = [
-        1, 2.0, "x" * 200, good.decode("latin-1"), [2] * 200, {"a": 1}, object(),
+        1,
+        2.0,
+        "x" * 200,
+        good.decode("latin-1"),
+        [2] * 200,
+        {"a": 1},
+        object(),
         memoryview(np.frombuffer(good, dtype=np.uint8)),
         memoryview(np.zeros((4, 50))),  # multi-dimensional
         memoryview(np.zeros((60, 2)))[::2],  # non-contiguous

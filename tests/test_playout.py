@@ -108,9 +108,13 @@ def traffic(draw):
     """Arbitrary arrivals (any seq order, duplicates, any transit, any redundancy rows) and
     increasing ticks, with any configuration."""
     base = draw(st.integers(0, 10 * P))
-    events = draw(st.lists(
-        st.tuples(st.integers(1, 80), st.integers(0, 20 * P), st.integers(0, 16)),
-        min_size=0, max_size=80))
+    events = draw(
+        st.lists(
+            st.tuples(st.integers(1, 80), st.integers(0, 20 * P), st.integers(0, 16)),
+            min_size=0,
+            max_size=80,
+        )
+    )
     n_ticks = draw(st.integers(1, 150))
     wobble = draw(st.lists(st.integers(-P // 2 + 1, P // 2 - 1), max_size=n_ticks))
     wobble += [0] * (n_ticks - len(wobble))
@@ -275,7 +279,7 @@ def test_resync_after_a_run_of_late_packets() -> None:
     assert pl.resyncs == 1  # the later late packets would re-anchor on the same minimum: no
     assert pl.o_ns == d2
     assert pl.gaps > 0  # the schedule moved later by about 8 periods
-    assert rec.played[-(60 - first_resync_slot):] == list(range(first_resync_slot, 60))
+    assert rec.played[-(60 - first_resync_slot) :] == list(range(first_resync_slot, 60))
 
 
 def test_resync_needs_consecutive_late_packets() -> None:
@@ -301,8 +305,9 @@ def test_resync_needs_consecutive_late_packets() -> None:
 
 # ============================================================================ adaptive depth
 def test_adaptive_depth_grows_with_jitter_and_is_capped() -> None:
-    pl = Playout(cfg(depth_ns=2 * MS, margin_ns=3 * MS, adaptive=True, max_depth_ns=80 * MS,
-                     drift_ppm=0))
+    pl = Playout(
+        cfg(depth_ns=2 * MS, margin_ns=3 * MS, adaptive=True, max_depth_ns=80 * MS, drift_ppm=0)
+    )
     pl.arrive(1, waves(1), P + 100 * MS)
     assert pl.depth_ns == 3 * MS  # 0 jitter + margin > initial depth
     pl.arrive(2, waves(2), 2 * P + 130 * MS)
@@ -333,7 +338,7 @@ def test_adaptive_depth_absorbs_jitter() -> None:
             i += 1
         rec.take(t)
     assert 38 * MS <= pl.depth_ns <= 42 * MS
-    half = rec.slots[len(rec.slots) // 2:]
+    half = rec.slots[len(rec.slots) // 2 :]
     assert all(k in rec.played for k in half)
 
 
@@ -357,7 +362,7 @@ def test_newest_mode_plays_the_newest_buffered_slot() -> None:
     assert rec.played == [3, 6] and pl.skipped == 2  # 4 and 5
     # the schedule plays no part: a tick long before any due time still plays
     pl.arrive(7, waves(7), 6)
-    assert rec.take(-10**15)[0] == 7
+    assert rec.take(-(10**15))[0] == 7
 
 
 # ============================================================================ whole channels

@@ -35,8 +35,13 @@ LOSSY = {
     "formation": {"kind": "circle", "radius": 0.1},
     "agents": [
         {"id": 0, "kind": "point_mass", "control_rate_hz": 200, "z0": [0.1, 0.0]},
-        {"id": 1, "kind": "diff_drive", "control_rate_hz": 100, "pose0": [-0.1, 0.05, 0.3],
-         "position_noise_std_m": 0.001},
+        {
+            "id": 1,
+            "kind": "diff_drive",
+            "control_rate_hz": 100,
+            "pose0": [-0.1, 0.05, 0.3],
+            "position_noise_std_m": 0.001,
+        },
         {"id": 2, "kind": "point_mass", "control_rate_hz": 100, "z0": [0.0, -0.1]},
     ],
 }
@@ -102,7 +107,10 @@ def test_summary_from_logs_equals_the_live_summary(sim_run) -> None:
 def _analyze(run_dir: Path, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "rpbc_dist.cli", "analyze", str(run_dir), "--check", *extra],
-        capture_output=True, text=True, cwd=ROOT, timeout=300,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
     )
 
 
@@ -129,7 +137,10 @@ def test_replay_of_a_distributed_run_with_drops_is_bit_exact(tmp_path: Path) -> 
     out = tmp_path / "run"
     p = subprocess.run(
         [sys.executable, "-m", "rpbc_dist.cli", "run", str(sc), "-o", str(out), "-q"],
-        capture_output=True, text=True, cwd=ROOT, timeout=240,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=240,
     )
     s = json.loads((out / "summary.json").read_text())
     assert sum(c["dropped"] for c in s["network"].values()) > 20, p.stdout + p.stderr
@@ -139,6 +150,9 @@ def test_replay_of_a_distributed_run_with_drops_is_bit_exact(tmp_path: Path) -> 
         assert r.max_abs_diff == 0.0, (a, r.per_field, r.first_mismatch_tick)
     cli = subprocess.run(
         [sys.executable, "-m", "rpbc_dist.cli", "replay", str(out), "--agent", "1"],
-        capture_output=True, text=True, cwd=ROOT, timeout=240,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=240,
     )
     assert cli.returncode == 0 and "max absolute difference: 0.0" in cli.stdout

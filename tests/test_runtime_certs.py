@@ -34,13 +34,11 @@ def test_make_certs_files_chain_names_and_reuse(tmp_path: Path) -> None:
     router = x509.load_pem_x509_certificate((d / "router.pem").read_bytes())
     san = router.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
     assert "hub.local" in san.get_values_for_type(x509.DNSName)
-    assert {str(a) for a in san.get_values_for_type(x509.IPAddress)} >= {"10.77.0.1",
-                                                                          "127.0.0.1"}
+    assert {str(a) for a in san.get_values_for_type(x509.IPAddress)} >= {"10.77.0.1", "127.0.0.1"}
     for cfg in res.configs:
         zenoh.Config.from_file(str(d / cfg))
     again = make_certs(s, d)
     assert again.ca_reused and again.issued == [] and again.kept == names
     forced = make_certs(s, d, force=True)
     assert forced.ca_reused and forced.issued == names
-    (x509.load_pem_x509_certificate((d / "agent-1.pem").read_bytes())
-     .verify_directly_issued_by(ca))
+    (x509.load_pem_x509_certificate((d / "agent-1.pem").read_bytes()).verify_directly_issued_by(ca))

@@ -30,13 +30,21 @@ TLS = "transport/link/tls/"
 
 def _ring3(endpoint: str, emulate: bool = True) -> dict:
     return {
-        "name": "ring3", "duration_s": 5.0,
+        "name": "ring3",
+        "duration_s": 5.0,
         "network": {"rate_hz": 100, "emulate": emulate},
         "graph": {"topology": "ring"},
-        "agents": [{"id": i, "kind": "point_mass", "control_rate_hz": 100, "z0": [0.0, 0.0]}
-                   for i in range(3)],
-        "hosts": {"router": {"host": "hub", "endpoint": endpoint}, "agent-0": "a",
-                  "agent-1": "b", "agent-2": "b", **({"netem": "hub"} if emulate else {})},
+        "agents": [
+            {"id": i, "kind": "point_mass", "control_rate_hz": 100, "z0": [0.0, 0.0]}
+            for i in range(3)
+        ],
+        "hosts": {
+            "router": {"host": "hub", "endpoint": endpoint},
+            "agent-0": "a",
+            "agent-1": "b",
+            "agent-2": "b",
+            **({"netem": "hub"} if emulate else {}),
+        },
     }
 
 
@@ -45,8 +53,13 @@ def test_acl_is_deny_by_default_and_loads_into_zenoh() -> None:
     s = load_scenario(PAPER_HOSTS)
     acl = acl_config(s)
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
-    assert [x["id"] for x in acl["subjects"]] == ["agent-0", "agent-1", "agent-2", "netem",
-                                                   "launcher"]
+    assert [x["id"] for x in acl["subjects"]] == [
+        "agent-0",
+        "agent-1",
+        "agent-2",
+        "netem",
+        "launcher",
+    ]
     assert all(x["cert_common_names"] == [x["id"]] for x in acl["subjects"])
     rule_ids = {r["id"] for r in acl["rules"]}
     assert len(rule_ids) == len(acl["rules"])
@@ -81,10 +94,11 @@ def test_acl_variants() -> None:
 def test_committed_example_acl_is_up_to_date() -> None:
     s = load_scenario(PAPER_HOSTS)
     committed = (ROOT / "deploy" / "zenoh" / "paper_hosts.acl.json5").read_text()
-    body = committed[committed.index("{"):]
-    assert json.loads(body) == {"access_control": acl_config(s)}, \
-        "regenerate: rpbc-dist deploy acl deploy/scenarios/paper_hosts.yaml " \
+    body = committed[committed.index("{") :]
+    assert json.loads(body) == {"access_control": acl_config(s)}, (
+        "regenerate: rpbc-dist deploy acl deploy/scenarios/paper_hosts.yaml "
         "-o deploy/zenoh/paper_hosts.acl.json5"
+    )
 
 
 ZENOH_FILES = sorted(p.name for p in (ROOT / "deploy" / "zenoh").glob("*.json5"))
@@ -110,6 +124,7 @@ class _Box:
         def _cb(sample) -> None:
             with self.lock:
                 self.got.setdefault(tag, []).append(sample.payload.to_string())
+
         return _cb
 
     def __getitem__(self, tag: str) -> list[str]:
@@ -129,8 +144,9 @@ def mtls(tmp_path: Path):
     sessions: list[zenoh.Session] = []
 
     def client(name: str | None = None, extra: dict | None = None) -> zenoh.Session:
-        cfg = client_config(ep, extra=extra,
-                            config_file=res.dir / f"{name}.json5" if name else None)
+        cfg = client_config(
+            ep, extra=extra, config_file=res.dir / f"{name}.json5" if name else None
+        )
         z = zenoh.open(cfg)
         sessions.append(z)
         return z
@@ -151,15 +167,20 @@ def test_mtls_refuses_clients_without_a_valid_certificate(mtls) -> None:
         "certificate but enable_mtls off": {
             TLS + "root_ca_certificate": ca,
             TLS + "connect_certificate": str(res.dir / "agent-1.pem"),
-            TLS + "connect_private_key": str(res.dir / "agent-1.key")},
+            TLS + "connect_private_key": str(res.dir / "agent-1.key"),
+        },
         "certificate of another CA": {
-            TLS + "root_ca_certificate": ca, TLS + "enable_mtls": True,
+            TLS + "root_ca_certificate": ca,
+            TLS + "enable_mtls": True,
             TLS + "connect_certificate": str(rogue.dir / "agent-1.pem"),
-            TLS + "connect_private_key": str(rogue.dir / "agent-1.key")},
-        "router not trusted": {TLS + "root_ca_certificate": str(rogue.dir / "ca.pem"),
-                               TLS + "enable_mtls": True,
-                               TLS + "connect_certificate": str(res.dir / "agent-1.pem"),
-                               TLS + "connect_private_key": str(res.dir / "agent-1.key")},
+            TLS + "connect_private_key": str(rogue.dir / "agent-1.key"),
+        },
+        "router not trusted": {
+            TLS + "root_ca_certificate": str(rogue.dir / "ca.pem"),
+            TLS + "enable_mtls": True,
+            TLS + "connect_certificate": str(res.dir / "agent-1.pem"),
+            TLS + "connect_private_key": str(res.dir / "agent-1.key"),
+        },
     }
     for what, extra in attempts.items():
         with pytest.raises(zenoh.ZError):
@@ -183,32 +204,38 @@ def test_acl_allows_exactly_the_runtime_flows(mtls) -> None:
         a2.declare_subscriber(keys.control_key(run), box.cb("agent2_ctl")),
         eavesdropper.declare_subscriber(keys.in_wildcard(run, 2), box.cb("eaves")),
         eavesdropper.declare_subscriber(keys.in_wildcard(run, 1), box.cb("eaves_own")),
-        la.liveliness().declare_subscriber(keys.alive_wildcard(run), box.cb("alive"),
-                                           history=True),
+        la.liveliness().declare_subscriber(keys.alive_wildcard(run), box.cb("alive"), history=True),
     ]
-    q = a1.declare_queryable(keys.status_key(run, "agent-1"),
-                             lambda query: query.reply(keys.status_key(run, "agent-1"), "ok1"))
-    tokens = [a1.liveliness().declare_token(keys.alive_key(run, "agent-1")),
-              a1.liveliness().declare_token(keys.alive_key(run, "agent-2")),  # forged: denied
-              la.liveliness().declare_token(keys.alive_key(run, "launcher-hub"))]
-    pubs = {"a1_out": a1.declare_publisher(keys.out_key(run, 1, 2)),
-            "ne_in2": ne.declare_publisher(keys.in_key(run, 2, 1)),
-            "ne_in1": ne.declare_publisher(keys.in_key(run, 1, 0)),
-            "la_ctl": la.declare_publisher(keys.control_key(run))}
+    q = a1.declare_queryable(
+        keys.status_key(run, "agent-1"),
+        lambda query: query.reply(keys.status_key(run, "agent-1"), "ok1"),
+    )
+    tokens = [
+        a1.liveliness().declare_token(keys.alive_key(run, "agent-1")),
+        a1.liveliness().declare_token(keys.alive_key(run, "agent-2")),  # forged: denied
+        la.liveliness().declare_token(keys.alive_key(run, "launcher-hub")),
+    ]
+    pubs = {
+        "a1_out": a1.declare_publisher(keys.out_key(run, 1, 2)),
+        "ne_in2": ne.declare_publisher(keys.in_key(run, 2, 1)),
+        "ne_in1": ne.declare_publisher(keys.in_key(run, 1, 0)),
+        "la_ctl": la.declare_publisher(keys.control_key(run)),
+    }
     time.sleep(0.5)
     for _ in range(3):
-        pubs["a1_out"].put("legit")                          # agent 1 -> netem: allowed
-        a1.put(keys.out_key(run, 2, 1), "posing-as-2")       # denied
-        a1.put(keys.in_key(run, 2, 1), "bypass-netem")       # denied
-        a1.put(keys.control_key(run), "agent-stop")          # denied
-        a1.put(keys.netem_set_key(run), "agent-set")         # denied
-        pubs["ne_in2"].put("forwarded")                      # netem -> agent 2: allowed
-        pubs["ne_in1"].put("for-1")                          # netem -> agent 1: allowed
-        pubs["la_ctl"].put("start")                          # launcher -> all: allowed
-        la.put(keys.netem_set_key(run), "launcher-set")      # allowed
+        pubs["a1_out"].put("legit")  # agent 1 -> netem: allowed
+        a1.put(keys.out_key(run, 2, 1), "posing-as-2")  # denied
+        a1.put(keys.in_key(run, 2, 1), "bypass-netem")  # denied
+        a1.put(keys.control_key(run), "agent-stop")  # denied
+        a1.put(keys.netem_set_key(run), "agent-set")  # denied
+        pubs["ne_in2"].put("forwarded")  # netem -> agent 2: allowed
+        pubs["ne_in1"].put("for-1")  # netem -> agent 1: allowed
+        pubs["la_ctl"].put("start")  # launcher -> all: allowed
+        la.put(keys.netem_set_key(run), "launcher-set")  # allowed
     deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and (len(box["agent2"]) < 3 or len(box["netem"]) < 3
-                                           or len(box["eaves_own"]) < 3):
+    while time.monotonic() < deadline and (
+        len(box["agent2"]) < 3 or len(box["netem"]) < 3 or len(box["eaves_own"]) < 3
+    ):
         time.sleep(0.05)
     time.sleep(0.3)
     assert box["netem"] == ["legit"] * 3
@@ -217,11 +244,17 @@ def test_acl_allows_exactly_the_runtime_flows(mtls) -> None:
     assert box["netem_set"] == ["launcher-set"] * 3
     assert box["eaves_own"] == ["for-1"] * 3
     assert box["eaves"] == []
-    replies = [r.ok.payload.to_string() for r in la.get(keys.status_wildcard(run), timeout=2)
-               if r.ok is not None]
+    replies = [
+        r.ok.payload.to_string()
+        for r in la.get(keys.status_wildcard(run), timeout=2)
+        if r.ok is not None
+    ]
     assert replies == ["ok1"]
-    alive = {str(r.ok.key_expr) for r in la.liveliness().get(keys.alive_wildcard(run), timeout=2)
-             if r.ok is not None}
+    alive = {
+        str(r.ok.key_expr)
+        for r in la.liveliness().get(keys.alive_wildcard(run), timeout=2)
+        if r.ok is not None
+    }
     assert alive == {keys.alive_key(run, "agent-1"), keys.alive_key(run, "launcher-hub")}
     for x in [*subs, q, *tokens]:
         x.undeclare()
@@ -233,13 +266,26 @@ def test_acl_by_usernames_with_user_password_authentication(tmp_path: Path) -> N
     dictionary.write_text("agent-1:pw-1\nnetem:pw-n\n")
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"
     s = parse_scenario(_ring3(ep))
-    router = zenoh.open(router_config(ep, extra={
-        "transport/auth/usrpwd/dictionary_file": str(dictionary),
-        "access_control": acl_config(s, subject_key="usernames")}))
+    router = zenoh.open(
+        router_config(
+            ep,
+            extra={
+                "transport/auth/usrpwd/dictionary_file": str(dictionary),
+                "access_control": acl_config(s, subject_key="usernames"),
+            },
+        )
+    )
 
     def client(user: str, password: str) -> zenoh.Session:
-        return zenoh.open(client_config(ep, extra={"transport/auth/usrpwd/user": user,
-                                                   "transport/auth/usrpwd/password": password}))
+        return zenoh.open(
+            client_config(
+                ep,
+                extra={
+                    "transport/auth/usrpwd/user": user,
+                    "transport/auth/usrpwd/password": password,
+                },
+            )
+        )
 
     box = _Box()
     a1, ne = client("agent-1", "pw-1"), client("netem", "pw-n")

@@ -64,9 +64,10 @@ def _write(tmp: Path, text: str, **kw) -> Path:
 
 def _launch(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.cli", "run", str(scenario), "-o", str(out), "-q",
-         *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=ROOT,
+        [sys.executable, "-m", "rpbc_dist.cli", "run", str(scenario), "-o", str(out), "-q", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        cwd=ROOT,
     )
 
 
@@ -180,8 +181,9 @@ def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: 
     assert rej["src"] >= 10  # wrong header id + non-neighbour key
     assert rej["run"] >= 5
     # the replayed packet passed validation but the CMM found its slot long played out
-    ledger = [obj for topic, *_r, obj in read_records(out / "agent-1.mcap",
-                                                       topics={"/loop/summary"})][-1]["ledger"]
+    ledger = [
+        obj for topic, *_r, obj in read_records(out / "agent-1.mcap", topics={"/loop/summary"})
+    ][-1]["ledger"]
     assert ledger["0"]["late"] + ledger["0"]["duplicate"] + ledger["0"]["rejected"] >= 5
     rejected = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
     assert len(rejected) >= 30 and all("reason" in r[-1] for r in rejected)
@@ -226,8 +228,9 @@ def test_sigkill_of_one_agent_leaves_the_others_running(tmp_path: Path) -> None:
         assert recs and recs[-1][-1]["ticks"] >= 1100
     assert s["passivity"]["violations"] == 0
     # the killed agent's torn log is still readable up to shortly before the kill
-    ticks = [obj["period"] for _t, *_r, obj in
-             read_records(out / "agent-2.mcap", topics={"/agent/tick"})]
+    ticks = [
+        obj["period"] for _t, *_r, obj in read_records(out / "agent-2.mcap", topics={"/agent/tick"})
+    ]
     assert len(ticks) > 100
 
 
@@ -247,8 +250,7 @@ def test_paper_scenario_distributed_matches_sim(tmp_path: Path) -> None:
     assert live["converged"] and sim["converged"]
     assert live["passivity"]["violations"] == 0
     for k in ("0", "1", "2"):
-        assert not any(live["events"][k].get(e, 0) for e in
-                       ("joint_limit", "torque_saturation"))
+        assert not any(live["events"][k].get(e, 0) for e in ("joint_limit", "torque_saturation"))
     # same formation: every inter-agent offset within 2 mm of the simulated one
     pl, ps = live["final_positions"], sim["final_positions"]
     for i, j in (("0", "1"), ("0", "2"), ("1", "2")):

@@ -42,17 +42,40 @@ def test_host_launcher_rejects_bad_input(tmp_path: Path) -> None:
 def test_three_launchers_on_one_machine_share_a_run(tmp_path: Path) -> None:
     """Three `launch` commands (one per host of the plan) on 127.0.0.1: one run, one summary."""
     port = free_tcp_port()
-    doc = _doc({"router": {"host": "hub", "endpoint": f"tcp/127.0.0.1:{port}"},
-                "netem": "hub", "agent-0": "a", "agent-1": "b", "agent-2": "b"})
+    doc = _doc(
+        {
+            "router": {"host": "hub", "endpoint": f"tcp/127.0.0.1:{port}"},
+            "netem": "hub",
+            "agent-0": "a",
+            "agent-1": "b",
+            "agent-2": "b",
+        }
+    )
     sc = tmp_path / "ring3.yaml"
     sc.write_text(yaml.safe_dump(doc))
     out = tmp_path / "run"
 
     def launch(host: str, *extra: str) -> subprocess.Popen:
         return subprocess.Popen(
-            [sys.executable, "-m", "rpbc_dist.cli", "launch", str(sc), "--host", host,
-             "-o", str(out), "-q", "--wait", "60", *extra],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                "-m",
+                "rpbc_dist.cli",
+                "launch",
+                str(sc),
+                "--host",
+                host,
+                "-o",
+                str(out),
+                "-q",
+                "--wait",
+                "60",
+                *extra,
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
 
     procs = {"b": launch("b")}  # before the router exists, without --run
     time.sleep(0.5)
@@ -83,8 +106,15 @@ def test_a_process_failing_before_the_start_stops_the_whole_run(tmp_path: Path) 
     """Per-process Zenoh files (--zenoh-dir) reach each process; agent-2's is broken: its host
     publishes the stop command, and every host ends quickly instead of waiting for agent-2."""
     port = free_tcp_port()
-    doc = _doc({"router": {"host": "hub", "endpoint": f"tcp/127.0.0.1:{port}"},
-                "netem": "hub", "agent-0": "a", "agent-1": "b", "agent-2": "b"})
+    doc = _doc(
+        {
+            "router": {"host": "hub", "endpoint": f"tcp/127.0.0.1:{port}"},
+            "netem": "hub",
+            "agent-0": "a",
+            "agent-1": "b",
+            "agent-2": "b",
+        }
+    )
     doc["duration_s"] = 60.0
     sc = tmp_path / "ring3.yaml"
     sc.write_text(yaml.safe_dump(doc))
@@ -94,10 +124,32 @@ def test_a_process_failing_before_the_start_stops_the_whole_run(tmp_path: Path) 
         (zd / f"{name}.json5").write_text("{ scouting: { multicast: { enabled: false } } }\n")
     (zd / "agent-2.json5").write_text("{ transport: { no_such_key: 1 } }\n")
     out = tmp_path / "run"
-    procs = {h: subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.cli", "launch", str(sc), "--host", h,
-         "-o", str(out), "-q", "--wait", "60", "--run", "r-fail", "--zenoh-dir", str(zd)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for h in ("hub", "a", "b")}
+    procs = {
+        h: subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "rpbc_dist.cli",
+                "launch",
+                str(sc),
+                "--host",
+                h,
+                "-o",
+                str(out),
+                "-q",
+                "--wait",
+                "60",
+                "--run",
+                "r-fail",
+                "--zenoh-dir",
+                str(zd),
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
+        for h in ("hub", "a", "b")
+    }
     t0 = time.monotonic()
     outs = {}
     try:
@@ -118,22 +170,50 @@ def test_a_process_failing_before_the_start_stops_the_whole_run(tmp_path: Path) 
 def test_stop_command_ends_every_host(tmp_path: Path) -> None:
     port = free_tcp_port()
     ep = f"tcp/127.0.0.1:{port}"
-    doc = _doc({"router": {"host": "hub", "endpoint": ep},
-                "netem": "hub", "agent-0": "a", "agent-1": "b", "agent-2": "b"})
+    doc = _doc(
+        {
+            "router": {"host": "hub", "endpoint": ep},
+            "netem": "hub",
+            "agent-0": "a",
+            "agent-1": "b",
+            "agent-2": "b",
+        }
+    )
     doc["duration_s"] = 120.0
     sc = tmp_path / "ring3.yaml"
     sc.write_text(yaml.safe_dump(doc))
     out = tmp_path / "run"
-    procs = {h: subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.cli", "launch", str(sc), "--host", h,
-         "-o", str(out), "-q", "--wait", "60", "--run", "r-stop"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for h in ("hub", "a", "b")}
+    procs = {
+        h: subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "rpbc_dist.cli",
+                "launch",
+                str(sc),
+                "--host",
+                h,
+                "-o",
+                str(out),
+                "-q",
+                "--wait",
+                "60",
+                "--run",
+                "r-stop",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
+        for h in ("hub", "a", "b")
+    }
     try:
         t_end = time.monotonic() + 60
         while time.monotonic() < t_end:
             f = out / "agent-2.mcap"
-            if f.exists() and any(o.get("event") == "started"
-                                  for *_r, o in read_records(f, topics={"/events"})):
+            if f.exists() and any(
+                o.get("event") == "started" for *_r, o in read_records(f, topics={"/events"})
+            ):
                 break
             time.sleep(0.2)
         t0 = time.monotonic()

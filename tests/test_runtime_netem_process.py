@@ -83,7 +83,10 @@ def endpoint(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     err = open(tmp_path_factory.mktemp("router") / "router.stderr", "wb")  # noqa: SIM115
     proc = subprocess.Popen(
         [PY, "-m", "rpbc_dist.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
-        stdout=subprocess.PIPE, stderr=err, text=True)
+        stdout=subprocess.PIPE,
+        stderr=err,
+        text=True,
+    )
     try:
         line = _readline(proc, 30).strip()
         assert line.startswith("tcp/"), f"router did not start: {line!r}"
@@ -108,21 +111,39 @@ def _start_netem(tmp_path: Path, endpoint: str, run: str) -> tuple[subprocess.Po
     out = tmp_path / "out"
     err = open(tmp_path / "netem.stderr", "wb")  # noqa: SIM115 - lives as long as the process
     proc = subprocess.Popen(
-        [PY, "-m", "rpbc_dist.cli", "netem", str(scen), "--connect", endpoint, "--run", run,
-         "-o", str(out)],
-        stdout=subprocess.PIPE, stderr=err, text=True)
+        [
+            PY,
+            "-m",
+            "rpbc_dist.cli",
+            "netem",
+            str(scen),
+            "--connect",
+            endpoint,
+            "--run",
+            run,
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=err,
+        text=True,
+    )
     line = _readline(proc, 30)
     if line.strip() != f"netem ready run={run} channels=2":
         _stop(proc)
-        raise AssertionError(f"netem did not start: {line!r}; stderr: "
-                             f"{(tmp_path / 'netem.stderr').read_text()}")
+        raise AssertionError(
+            f"netem did not start: {line!r}; stderr: {(tmp_path / 'netem.stderr').read_text()}"
+        )
     return proc, out / "netem.mcap"
 
 
 def _netem_set(endpoint: str, run: str, *args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [PY, "-m", "rpbc_dist.cli", "netem-set", "--run", run, "--connect", endpoint,
-         *args], capture_output=True, text=True, timeout=30)
+        [PY, "-m", "rpbc_dist.cli", "netem-set", "--run", run, "--connect", endpoint, *args],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
 
 
 def _read_mcap(path: Path) -> tuple[Any, dict[str, list[tuple[int, dict[str, Any]]]]]:
@@ -160,21 +181,32 @@ def test_netem_end_to_end(tmp_path: Path, endpoint: str, session: zenoh.Session)
     try:
         rx = _Rx()
         sub = session.declare_subscriber(keys.in_key(run, 1, 0), rx)
-        pub = session.declare_publisher(keys.out_key(run, 0, 1),
-                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        pub = session.declare_publisher(
+            keys.out_key(run, 0, 1), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         # liveliness token
-        alive = [r.ok for r in session.liveliness().get(keys.alive_key(run, "netem"),
-                                                        timeout=2.0) if r.ok is not None]
+        alive = [
+            r.ok
+            for r in session.liveliness().get(keys.alive_key(run, "netem"), timeout=2.0)
+            if r.ok is not None
+        ]
         assert alive, "no liveliness token"
 
         # garbage that must never crash it
-        garbage_keys = [f"rpbc/{run}/out/abc/1", f"rpbc/{run}/out/01/1", f"rpbc/{run}/out/0/7",
-                        f"rpbc/{run}/out/0/0", f"rpbc/{run}/out/99999/1"]
+        garbage_keys = [
+            f"rpbc/{run}/out/abc/1",
+            f"rpbc/{run}/out/01/1",
+            f"rpbc/{run}/out/0/7",
+            f"rpbc/{run}/out/0/0",
+            f"rpbc/{run}/out/99999/1",
+        ]
         for k in garbage_keys:
             session.put(k, b"\x00garbage\xff")
         session.put(keys.netem_set_key(run), b"not json {")
-        session.put(keys.netem_set_key(run), json.dumps(
-            {"channel": "0-1", "model": {"loss": {"kind": "bernoulli", "p": 7}}}))
+        session.put(
+            keys.netem_set_key(run),
+            json.dumps({"channel": "0-1", "model": {"loss": {"kind": "bernoulli", "p": 7}}}),
+        )
         session.put(keys.netem_set_key(run), json.dumps({"channel": "5-6", "model": {}}))
         session.put(keys.netem_set_key(run), json.dumps([1, 2]))
         session.put(keys.control_key(run), b"\xff\xfe")
@@ -317,9 +349,19 @@ def test_stop_on_control_message(tmp_path: Path, endpoint: str, session: zenoh.S
     proc, mcap_path = _start_netem(tmp_path, endpoint, run)
     try:
         # a raw set message (as netem-set sends it): every packet of 1→0 duplicated, no loss
-        session.put(keys.netem_set_key(run), json.dumps(
-            {"channel": "1-0", "id": "dup1", "model": {
-                "loss": {"kind": "none"}, "duplicate": {"p": 1.0, "extra_delay_s": 0.01}}}))
+        session.put(
+            keys.netem_set_key(run),
+            json.dumps(
+                {
+                    "channel": "1-0",
+                    "id": "dup1",
+                    "model": {
+                        "loss": {"kind": "none"},
+                        "duplicate": {"p": 1.0, "extra_delay_s": 0.01},
+                    },
+                }
+            ),
+        )
         t_end = time.monotonic() + 10
         while time.monotonic() < t_end:
             st = _status(session, run)
@@ -375,8 +417,12 @@ def test_netem_set_cli_errors(tmp_path: Path, endpoint: str) -> None:
     # an invalid scenario: exit 2
     bad = tmp_path / "bad.yaml"
     bad.write_text("agents: []\n")
-    p = subprocess.run([PY, "-m", "rpbc_dist.cli", "netem", str(bad), "--connect", endpoint,
-                        "--run", "x"], capture_output=True, text=True, timeout=30)
+    p = subprocess.run(
+        [PY, "-m", "rpbc_dist.cli", "netem", str(bad), "--connect", endpoint, "--run", "x"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert p.returncode == 2 and "agents" in p.stderr
 
 
@@ -389,10 +435,15 @@ def test_build_override() -> None:
     assert o.delay is not None and o.delay.kind == "constant" and o.loss is not None
     o = build_override(json_text='{"duplicate": {"p": 0.5, "extra_delay_s": 0.01}}')
     assert o.duplicate is not None and o.duplicate.p == 0.5
-    for kwargs in ({}, {"delay_constant": 0.1, "delay_min": 0.1}, {"delay_max": 0.1},
-                   {"json_text": "[]"}, {"json_text": '{"delay": {"kind": "warp"}}'},
-                   {"delay_min": 0.3, "delay_max": 0.1}, {"slope": 1.5, "delay_min": 0,
-                                                           "delay_max": 1}):
+    for kwargs in (
+        {},
+        {"delay_constant": 0.1, "delay_min": 0.1},
+        {"delay_max": 0.1},
+        {"json_text": "[]"},
+        {"json_text": '{"delay": {"kind": "warp"}}'},
+        {"delay_min": 0.3, "delay_max": 0.1},
+        {"slope": 1.5, "delay_min": 0, "delay_max": 1},
+    ):
         with pytest.raises(ValueError):
             build_override(**kwargs)  # type: ignore[arg-type]
 
@@ -400,21 +451,38 @@ def test_build_override() -> None:
 MiB = 1 << 20
 
 
-def test_hostile_set_messages_keep_the_netem_working(tmp_path: Path, endpoint: str,
-                                                     session: zenoh.Session) -> None:
+def test_hostile_set_messages_keep_the_netem_working(
+    tmp_path: Path, endpoint: str, session: zenoh.Session
+) -> None:
     run = "thostile"
     proc, mcap_path = _start_netem(tmp_path, endpoint, run)
     try:
         key = keys.netem_set_key(run)
         # the messages of the hardening report (issue 9), as an attacker sent them
-        session.put(key, json.dumps({"channel": "*", "id": "h1",
-                                     "model": {"loss": {"kind": "bernoulli", "p": 1.0}}}))
-        session.put(key, json.dumps({"channel": "*", "id": "h2",
-                                     "model": {"delay": {"kind": "constant", "value_s": 1e9}}}))
-        session.put(key, '{"channel": "*", "id": "h3", "model": {"delay": {"kind": "constant",'
-                         ' "value_s": Infinity}}}')
-        session.put(key, json.dumps({"channel": "0-1", "id": "h4",
-                                     "model": {"loss": {"kind": "A" * MiB}}}))
+        session.put(
+            key,
+            json.dumps(
+                {"channel": "*", "id": "h1", "model": {"loss": {"kind": "bernoulli", "p": 1.0}}}
+            ),
+        )
+        session.put(
+            key,
+            json.dumps(
+                {
+                    "channel": "*",
+                    "id": "h2",
+                    "model": {"delay": {"kind": "constant", "value_s": 1e9}},
+                }
+            ),
+        )
+        session.put(
+            key,
+            '{"channel": "*", "id": "h3", "model": {"delay": {"kind": "constant",'
+            ' "value_s": Infinity}}}',
+        )
+        session.put(
+            key, json.dumps({"channel": "0-1", "id": "h4", "model": {"loss": {"kind": "A" * MiB}}})
+        )
         t_end = time.monotonic() + 15
         while time.monotonic() < t_end:
             st = _status(session, run)
@@ -451,25 +519,52 @@ def test_netem_set_verbs(tmp_path: Path, endpoint: str, session: zenoh.Session) 
     run = "tverbs"
     proc, _mcap = _start_netem(tmp_path, endpoint, run)
     try:
-        r = _netem_set(endpoint, run, "add", "--channel", "0-*", "--name", "burst", "--kind",
-                       "gilbert_elliott", "--param", "p_gb=0.5", "--param", "p_bg=0.5",
-                       "--index", "0")
+        r = _netem_set(
+            endpoint,
+            run,
+            "add",
+            "--channel",
+            "0-*",
+            "--name",
+            "burst",
+            "--kind",
+            "gilbert_elliott",
+            "--param",
+            "p_gb=0.5",
+            "--param",
+            "p_bg=0.5",
+            "--index",
+            "0",
+        )
         assert r.returncode == 0, r.stderr
         assert "add on 0-1" in r.stdout
-        r = _netem_set(endpoint, run, "update", "--channel", "0-1", "--name", "burst",
-                       "--param", "loss_bad=0.5")
+        r = _netem_set(
+            endpoint,
+            run,
+            "update",
+            "--channel",
+            "0-1",
+            "--name",
+            "burst",
+            "--param",
+            "loss_bad=0.5",
+        )
         assert r.returncode == 0, r.stderr
         listed = _netem_set(endpoint, run, "list", "--channel", "0-1")
         assert listed.returncode == 0, listed.stderr
         rows = [line.split("\t") for line in listed.stdout.splitlines()]
         assert [(c, n, k) for c, n, k, _p in rows] == [
-            ("0-1", "burst", "gilbert_elliott"), ("0-1", "down", "down"),
-            ("0-1", "loss", "bernoulli"), ("0-1", "dup", "duplicate"),
-            ("0-1", "delay", "random_walk")]
+            ("0-1", "burst", "gilbert_elliott"),
+            ("0-1", "down", "down"),
+            ("0-1", "loss", "bernoulli"),
+            ("0-1", "dup", "duplicate"),
+            ("0-1", "delay", "random_walk"),
+        ]
         assert json.loads(rows[0][3])["loss_bad"] == 0.5
         # rejected by the netem (the kind is only known there): exit 1 with its reason
-        r = _netem_set(endpoint, run, "update", "--channel", "0-1", "--name", "burst",
-                       "--param", "p_gb=3")
+        r = _netem_set(
+            endpoint, run, "update", "--channel", "0-1", "--name", "burst", "--param", "p_gb=3"
+        )
         assert r.returncode == 1 and "params.p_gb" in r.stderr
         r = _netem_set(endpoint, run, "remove", "--channel", "0-1", "--name", "nope")
         assert r.returncode == 1 and "no impairment named 'nope'" in r.stderr
@@ -486,11 +581,25 @@ def test_netem_set_verbs_reject_bad_input_locally() -> None:
     ep, run = "tcp/127.0.0.1:1", "nobody"
     for args, want in [
         (("add", "--channel", "0-1", "--kind", "bernoulli", "--param", "p=0.1"), "--name"),
-        (("add", "--channel", "0-1", "--name", "x", "--kind", "bernoulli", "--param", "p=2"),
-         "impairment.p"),
+        (
+            ("add", "--channel", "0-1", "--name", "x", "--kind", "bernoulli", "--param", "p=2"),
+            "impairment.p",
+        ),
         (("add", "--channel", "0-1", "--name", "x", "--kind", "warp"), "unknown kind 'warp'"),
-        (("add", "--channel", "0-1", "--name", "x", "--kind", "constant", "--param",
-          "value_s=Infinity"), "non-finite"),
+        (
+            (
+                "add",
+                "--channel",
+                "0-1",
+                "--name",
+                "x",
+                "--kind",
+                "constant",
+                "--param",
+                "value_s=Infinity",
+            ),
+            "non-finite",
+        ),
         (("update", "--channel", "0-1", "--name", "x"), "--param"),
         (("update", "--channel", "0-1", "--name", "x", "--loss", "0.1"), "--param"),
         (("remove", "--name", "x"), "--channel"),

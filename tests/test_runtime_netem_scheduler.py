@@ -22,8 +22,15 @@ class _Pub:
 
 
 def _chan(s: int = 0, d: int = 1) -> ChanState:
-    return ChanState(src=s, dst=d, name=f"{s}-{d}", channel=Channel(ChannelModel(), 0, s, d),
-                     out_key="o", in_key="i", publisher=_Pub())
+    return ChanState(
+        src=s,
+        dst=d,
+        name=f"{s}-{d}",
+        channel=Channel(ChannelModel(), 0, s, d),
+        out_key="o",
+        in_key="i",
+        publisher=_Pub(),
+    )
 
 
 def test_error_histogram() -> None:

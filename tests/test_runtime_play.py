@@ -25,9 +25,27 @@ def test_play_timing_follows_the_rate(tmp_path: Path, router: str, rate: float) 
     try:
         time.sleep(0.3)
         p = subprocess.run(
-            [sys.executable, "-m", "rpbc_dist.cli", "play", str(f), "--rate",
-             str(rate), "--connect", router, "--prefix", "rpbc/test-play", "--topics",
-             "/agent/tick", "-q"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+            [
+                sys.executable,
+                "-m",
+                "rpbc_dist.cli",
+                "play",
+                str(f),
+                "--rate",
+                str(rate),
+                "--connect",
+                router,
+                "--prefix",
+                "rpbc/test-play",
+                "--topics",
+                "/agent/tick",
+                "-q",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
         assert p.returncode == 0, p.stdout + p.stderr
         sub.wait_count(40, 5.0)
     finally:
@@ -49,8 +67,14 @@ def test_play_start_offset_topics_and_loop(tmp_path: Path, router: str) -> None:
     loops = {"n": 0}
     try:
         time.sleep(0.3)
-        st = play([f], router, rate=4.0, start_offset_s=0.1, prefix="rpbc/p2",
-                        topics=["/agent-5/agent/tick"])
+        st = play(
+            [f],
+            router,
+            rate=4.0,
+            start_offset_s=0.1,
+            prefix="rpbc/p2",
+            topics=["/agent-5/agent/tick"],
+        )
         assert st.published == 10 and st.loops == 1
         sub.wait_count(10, 5.0)
         ks = [json.loads(g[2])["k"] for g in sub.got]
@@ -61,8 +85,7 @@ def test_play_start_offset_topics_and_loop(tmp_path: Path, router: str) -> None:
             loops["n"] += 1
             return len(sub.got) >= 25
 
-        st = play([f], router, rate=8.0, prefix="rpbc/p2", topics=["/events"],
-                        loop=True, stop=stop)
+        st = play([f], router, rate=8.0, prefix="rpbc/p2", topics=["/events"], loop=True, stop=stop)
         assert st.interrupted and st.loops >= 2
         sub.wait_count(25, 3.0)
         assert {g[1] for g in sub.got} == {"rpbc/p2/agent-5/events"}
@@ -75,8 +98,12 @@ def test_play_a_real_run(tmp_path_factory: pytest.TempPathFactory, router: str) 
     rc, out = run_cli("info", "--json", str(run))
     assert rc == 0
     infos = {Path(i["file"]).name: i for i in json.loads(out)}
-    n_ticks = {a: next(t["messages"] for t in infos[f"agent-{a}.mcap"]["topics"]
-                       if t["topic"] == "/agent/tick") for a in (0, 1)}
+    n_ticks = {
+        a: next(
+            t["messages"] for t in infos[f"agent-{a}.mcap"]["topics"] if t["topic"] == "/agent/tick"
+        )
+        for a in (0, 1)
+    }
     # play the ticks of both agents, 10x faster
     sub = Sub(router, "rpbc/real/**")
     try:

@@ -103,8 +103,11 @@ def test_two_clients_exchange_through_router_and_sigterm(tmp_path: Path) -> None
 
             def send() -> bool:
                 nonlocal seq
-                pub.put(encode(packet(tag, 1, 2, seq + 1, [(0.5, -0.25)],
-                                      t_send_ns=time.monotonic_ns())))
+                pub.put(
+                    encode(
+                        packet(tag, 1, 2, seq + 1, [(0.5, -0.25)], t_send_ns=time.monotonic_ns())
+                    )
+                )
                 seq += 1
                 return bool(got)
 

@@ -48,8 +48,9 @@ def test_config_keys_exist_in_this_zenoh() -> None:
 
 def test_base_config_hook(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     f = tmp_path / "z.json5"
-    f.write_text("// comment\n{ transport: { link: { tls: { root_ca_certificate: '/x/ca.pem' "
-                 "} } } }")
+    f.write_text(
+        "// comment\n{ transport: { link: { tls: { root_ca_certificate: '/x/ca.pem' } } } }"
+    )
     c = client_config("tcp/127.0.0.1:1", config_file=f)
     assert json.loads(c.get_json("transport/link/tls/root_ca_certificate")) == "/x/ca.pem"
     assert json.loads(c.get_json("mode")) == "client"  # our settings win over the file's

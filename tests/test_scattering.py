@@ -190,7 +190,8 @@ def test_packet_energy_lives_in_the_packet_schema() -> None:
     assert "packet_energy" in scattering.__all__
     w = np.array([[3.0, 4.0], [0.5, -0.5]])
     assert packet.wave_energies(w, 0.01) == pytest.approx(
-        [packet_energy(row, 0.01) for row in w], rel=1e-15)
+        [packet_energy(row, 0.01) for row in w], rel=1e-15
+    )
 
 
 # --------------------------------------------------------------------------- one period

@@ -23,8 +23,14 @@ SCENARIOS = sorted((ROOT / "deploy" / "scenarios").glob("*.yaml"))
 
 
 def _pm(i: int, z0=(0.0, 0.0), **kw) -> dict:
-    return {"id": i, "kind": "point_mass", "dim": len(z0), "control_rate_hz": 1000,
-            "z0": list(z0), **kw}
+    return {
+        "id": i,
+        "kind": "point_mass",
+        "dim": len(z0),
+        "control_rate_hz": 1000,
+        "z0": list(z0),
+        **kw,
+    }
 
 
 BASE = {
@@ -94,12 +100,24 @@ INVALID = [
     ("duplicate_id", _set("agents.2.id", 0), "agents[2].id", "duplicate"),
     ("edge_unknown_agent", _unknown_edge, "graph.edges[1][1]", "unknown agent id 9"),
     ("disconnected", _disconnected, "graph", "disconnected"),
-    ("rate_not_multiple", _set("agents.1.control_rate_hz", 150), "agents[1].control_rate_hz",
-     "integer multiple"),
-    ("rate_below_network", _set("agents.0.control_rate_hz", 50), "agents[0].control_rate_hz",
-     "integer multiple"),
-    ("network_rate_mismatch", _set("network.rate_hz", 300), "agents[0].control_rate_hz",
-     "integer multiple"),
+    (
+        "rate_not_multiple",
+        _set("agents.1.control_rate_hz", 150),
+        "agents[1].control_rate_hz",
+        "integer multiple",
+    ),
+    (
+        "rate_below_network",
+        _set("agents.0.control_rate_hz", 50),
+        "agents[0].control_rate_hz",
+        "integer multiple",
+    ),
+    (
+        "network_rate_mismatch",
+        _set("network.rate_hz", 300),
+        "agents[0].control_rate_hz",
+        "integer multiple",
+    ),
     ("lambda_zero", _set("lambda", 0.0), "lambda", "greater than 0"),
     ("lambda_negative", _set("lambda", -1.0), "lambda", "greater than 0"),
     ("K_negative", _set("graph.K", -1.0), "graph.K", "greater than or equal to 0"),
@@ -107,8 +125,12 @@ INVALID = [
     ("b_zero", _set("graph.b", 0.0), "graph.b", "greater than 0"),
     ("override_K_negative", _override_negative_K, "graph.overrides[0].K", "greater than"),
     ("offsets_not_antisymmetric", _bad_offsets, "formation.offsets.0-1", "not"),
-    ("leader_axis_missing", _set("agents.0.leader", {"z": {"ref": 0.3}}), "agents[0].leader.z",
-     "no axis 'z'"),
+    (
+        "leader_axis_missing",
+        _set("agents.0.leader", {"z": {"ref": 0.3}}),
+        "agents[0].leader.z",
+        "no axis 'z'",
+    ),
     ("no_shared_coop_axis", _no_shared_axis, "graph", "share no cooperative axis"),
     ("unknown_agent_field", _set("agents.0.colour", "red"), "agents[0].colour", "unknown field"),
     ("unknown_top_field", _set("colour", "red"), "colour", "unknown field"),
@@ -255,8 +277,13 @@ def test_explicit_edges_normalised_and_deduplicated() -> None:
 
 
 def test_edge_overrides() -> None:
-    s = _with([0, 1, 2], "complete", K=1.5, b=1.0,
-              overrides=[{"between": [2, 0], "K": 3.0}, {"between": [1, 2], "b": 0.5}])
+    s = _with(
+        [0, 1, 2],
+        "complete",
+        K=1.5,
+        b=1.0,
+        overrides=[{"between": [2, 0], "K": 3.0}, {"between": [1, 2], "b": 0.5}],
+    )
     assert s.edge_params(0, 2) == (3.0, 1.0) and s.edge_params(2, 0) == (3.0, 1.0)
     assert s.edge_params(1, 2) == (1.5, 0.5)
     assert s.edge_params(0, 1) == (1.5, 1.0)

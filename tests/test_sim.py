@@ -115,7 +115,7 @@ def test_shipped_point_mass_scenario_converges(path: Path) -> None:
     for key, m in res.margins.items():
         assert np.all(m >= -1e-12), key
     # and it is a real margin, not a constant: energy flowed on every channel
-    for (src, dst) in s.directed_channels():
+    for src, dst in s.directed_channels():
         assert res.agents[src].edges[dst].ledger.sent_j > 0.0
         assert res.agents[dst].edges[src].ledger.used_j > 0.0
 
@@ -160,13 +160,31 @@ def test_circle_at_90_percent_loss_reports_honestly() -> None:
 
 # --------------------------------------------------------------------------- summary fields
 SUMMARY_KEYS = {
-    "scenario", "seed", "duration_s", "converged", "settling_time_s",
-    "final_formation_error_m", "final_leader_error_m", "final_coop_speed_max",
-    "final_positions", "passivity", "network", "events", "runner",
+    "scenario",
+    "seed",
+    "duration_s",
+    "converged",
+    "settling_time_s",
+    "final_formation_error_m",
+    "final_leader_error_m",
+    "final_coop_speed_max",
+    "final_positions",
+    "passivity",
+    "network",
+    "events",
+    "runner",
 }
 CHANNEL_KEYS = {
-    "sent", "delivered", "dropped", "duplicated", "late", "reconstructed", "startup_j",
-    "delay_min_s", "delay_mean_s", "delay_max_s",
+    "sent",
+    "delivered",
+    "dropped",
+    "duplicated",
+    "late",
+    "reconstructed",
+    "startup_j",
+    "delay_min_s",
+    "delay_mean_s",
+    "delay_max_s",
 }
 
 
@@ -176,8 +194,16 @@ def test_summary_fields() -> None:
     assert SUMMARY_KEYS <= set(sm)
     assert sm["scenario"] == "point_mass_consensus" and sm["seed"] == 7
     assert sm["runner"] == "sim"
-    assert set(sm["passivity"]) == {"criterion", "credit_j", "violations", "min_margin_j",
-                                    "credit_used_j_max", "credit_exceeded", "port", "channels"}
+    assert set(sm["passivity"]) == {
+        "criterion",
+        "credit_j",
+        "violations",
+        "min_margin_j",
+        "credit_used_j_max",
+        "credit_exceeded",
+        "port",
+        "channels",
+    }
     assert sm["passivity"]["credit_j"] == s.cmm.credit_j
     assert sm["passivity"]["port"]["periods"] > 0
     assert sm["passivity"]["port"]["mismatches"] == 0
@@ -229,7 +255,7 @@ def test_network_stats_account_for_every_packet(net: str) -> None:
     extra = model.duplicate.extra_delay_s if model.duplicate.p > 0 else 0.0
     assert sm["passivity"]["violations"] == 0
     total_dup = 0
-    for (src, dst) in s.directed_channels():
+    for src, dst in s.directed_channels():
         st = sm["network"][f"{src}-{dst}"]
         arrivals = _replay_arrivals(s, src, dst, n_periods)
         delivered = [a for pkt in arrivals for a in pkt if a <= t_end + 1e-12]
@@ -274,8 +300,10 @@ def test_clock_offset_and_rate_change_neither_convergence_nor_the_audit() -> Non
     clock; nothing assumes synchronised hosts)."""
     s = _scenario(CIRCLE)
     ref = simulate(s, 20.0)
-    for clocks in ({1: AgentClock(3.0, 100.0)}, {0: AgentClock(-3.0, -100.0),
-                                                  2: AgentClock(0.0, 100.0)}):
+    for clocks in (
+        {1: AgentClock(3.0, 100.0)},
+        {0: AgentClock(-3.0, -100.0), 2: AgentClock(0.0, 100.0)},
+    ):
         r = simulate(s, 20.0, clocks=clocks)
         assert r.summary["converged"] == ref.summary["converged"] is True
         assert r.summary["passivity"]["violations"] == 0

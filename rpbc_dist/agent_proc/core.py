@@ -46,7 +46,7 @@ def build_coupling(scenario: Scenario) -> Coupling:
 
 
 def delay_spread_s(scenario: Scenario, src: int, dst: int) -> float | None:
-    """max − min of the emulated delay of channel src → dst [s] (delays of a stack add up),
+    """Max − min of the emulated delay of channel src → dst [s] (delays of a stack add up),
     None when unknown (a real network, or a delay trace)."""
     if not scenario.network.emulate:
         return None
@@ -83,8 +83,13 @@ def channel_params(scenario: Scenario, src: int, dst: int, max_abs: float) -> Ch
         drift_ppm=po.drift_ppm,
         newest=po.mode == "newest",
     )
-    return ChannelParams(period_s=T_N, redundancy=scenario.cmm.redundancy,
-                         credit_j=scenario.cmm.credit_j, playout=cfg, max_abs=max_abs)
+    return ChannelParams(
+        period_s=T_N,
+        redundancy=scenario.cmm.redundancy,
+        credit_j=scenario.cmm.credit_j,
+        playout=cfg,
+        max_abs=max_abs,
+    )
 
 
 @dataclass(slots=True)
@@ -185,6 +190,8 @@ class AgentCore:
 
     # ------------------------------------------------------------------ control tick
     def control_tick(self) -> TickRecord:
+        """One control tick Δt: read the plant, r = ż + λ(z − z_o), τ_c from the CMM, command the
+        plant, step it."""
         plant, ctrl = self.plant, self.controller
         ps = plant.read()
         ts = ctrl.task_state(ps)
@@ -203,5 +210,5 @@ class AgentCore:
         return self.controller.task_state(self.plant.true_state())
 
     def events(self) -> dict[str, int]:
+        """Event counters of the plant and the controller (limits hit, saturations)."""
         return {**self.plant.events, **self.controller.events}
-

@@ -87,9 +87,11 @@ class DiffDrivePlant(Plant):
         return np.array([self.v * math.cos(self.theta), self.v * math.sin(self.theta), self.omega])
 
     def true_state(self) -> PlantState:
+        """Noise-free state (x [m], y [m], θ [rad]) and its rates, for logging."""
         return PlantState(np.array([self.x, self.y, self.theta]), self._velocity())
 
     def read(self) -> PlantState:
+        """Measured state: the true pose plus camera noise on x, y [m]."""
         q = np.array([self.x + self._noise[0], self.y + self._noise[1], self.theta])
         return PlantState(q, self._velocity())
 
@@ -109,6 +111,7 @@ class DiffDrivePlant(Plant):
         self.omega = float(clipped[1] - clipped[0]) / self.d
 
     def step(self) -> None:
+        """Integrate the unicycle over Δt with the held wheel speeds (saturated) [m/s]."""
         v, w, dt, th = self.v, self.omega, self.dt, self.theta
         if abs(w * dt) > 1e-9:  # exact arc
             th1 = th + w * dt
@@ -155,7 +158,7 @@ class DiffDriveController(LocalController):
         return np.array([[c, -L * s], [s, L * c]])
 
     def task_state(self, ps: PlantState) -> TaskState:
-        """h = p + L(cos θ, sin θ) [m], ḣ = (ẋ − L sin θ θ̇, ẏ + L cos θ θ̇) [m/s]."""
+        """H = p + L(cos θ, sin θ) [m], ḣ = (ẋ − L sin θ θ̇, ẏ + L cos θ θ̇) [m/s]."""
         x, y, th = ps.q
         xd, yd, thd = ps.dq
         c, s, L = math.cos(th), math.sin(th), self.L

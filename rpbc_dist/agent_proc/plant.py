@@ -77,7 +77,7 @@ class LocalController(ABC):
 
     @abstractmethod
     def task_state(self, ps: PlantState) -> TaskState:
-        """z and ż on :attr:`axes` from a plant state."""
+        """Z and ż on :attr:`axes` from a plant state."""
 
     @abstractmethod
     def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
@@ -113,13 +113,16 @@ class PointMassPlant(Plant):
         self.u = np.zeros_like(self.z)
 
     def read(self) -> PlantState:
+        """Measured state: position z [m] and velocity ż [m/s]."""
         # step() rebinds z and v to new arrays, so handing out references is safe
         return PlantState(self.z, self.v)
 
     def apply(self, command: np.ndarray) -> None:
+        """Hold the force command u [N] for the next step."""
         self.u = command
 
     def step(self) -> None:
+        """Integrate m z̈ = u over Δt (semi-implicit Euler)."""
         self.v = self.v + self.u * (self.dt / self.mass)
         self.z = self.z + self.v * self.dt
 
@@ -141,7 +144,10 @@ class PointMassController(LocalController):
         self._c_v = self.mass * (self.gamma / self.eta + self.lam)
 
     def task_state(self, ps: PlantState) -> TaskState:
+        """The point mass's task coordinates are its coordinates: z = q, ż = q̇."""
         return TaskState(ps.q, ps.dq)
 
     def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
+        """The force u = m z̈ [N] with z̈ = (τ_c − γ ż)/η − λ ż (the r-passive law,
+        docs/design.md §1.5)."""
         return self._c_tau * tau_c - self._c_v * ps.dq

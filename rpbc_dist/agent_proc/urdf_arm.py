@@ -139,10 +139,12 @@ class ArmModel:
 
     @property
     def R_base(self) -> np.ndarray:
+        """Rotation of the base frame in the world frame (3 × 3)."""
         return np.array(self.base.rotation)
 
     @property
     def p_base(self) -> np.ndarray:
+        """Position of the base frame's origin in the world frame [m]."""
         return np.array(self.base.translation)
 
 
@@ -281,6 +283,7 @@ class UrdfArmPlant(Plant):
         }
 
     def read(self) -> PlantState:
+        """Measured joint state q [rad], q̇ [rad/s] (copies)."""
         return PlantState(self.q.copy(), self.dq.copy())
 
     def apply(self, command: np.ndarray) -> None:
@@ -296,6 +299,8 @@ class UrdfArmPlant(Plant):
         self.tau = clipped
 
     def step(self) -> None:
+        """Forward dynamics (pinocchio ABA) with the held torques over Δt, semi-implicit Euler;
+        joint, velocity and torque limits are enforced and counted."""
         ddq = pin.aba(self.model, self.data, self.q, self.dq, self.tau)
         dq = self.dq + ddq * self.dt
         q = pin.integrate(self.model, self.q, dq * self.dt)
@@ -414,6 +419,7 @@ class UrdfArmController(LocalController):
 
     # ---------------------------------------------------------------- LocalController
     def task_state(self, ps: PlantState) -> TaskState:
+        """End-effector position z [m] and velocity ż = J q̇ [m/s] in the world frame."""
         z, zdot, _, _ = self.kinematics(ps.q, ps.dq)
         return TaskState(z.copy(), zdot.copy())
 

@@ -1,0 +1,1 @@
+"""Post-hoc analysis from MCAP logs: summary and passivity audit, replay, figures, clocks."""

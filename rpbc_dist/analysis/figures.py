@@ -32,21 +32,22 @@ agent's run clock (same-host runs), otherwise they are shown relative to the fir
 
 from __future__ import annotations
 
-import gc
-import json
 import math
 import os
-import re
 import textwrap
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rpbc_dist.analysis.logsummary import summary_from_logs
-from rpbc_dist.logs.scan import McapScan, Msg, read_metadata, read_records
-from rpbc_dist.schemas.scenario import Scenario, parse_scenario
+from rpbc_dist.analysis.series import (
+    AgentSeries,
+    NetemSeries,
+    read_series,
+    run_scenario,
+)
+from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = ["FIGURES", "write_figures"]
 
@@ -61,177 +62,21 @@ AXES = ("x", "y", "z")
 DPI = 120
 
 
-@dataclass
-class _AgentSeries:
-    id: int
-    label: str
-    axes: tuple[str, ...]
-    periods: list[int] = field(default_factory=list)
-    z: list[list[float]] = field(default_factory=list)
-    zdot: list[list[float]] = field(default_factory=list)
-    #: per neighbour: periods of the ticks whose ledger has that neighbour
-    ledger_periods: dict[int, list[int]] = field(default_factory=dict)
-    t0_monotonic_ns: int | None = None
-
-
-@dataclass
-class _NetemSeries:
-    t_out: dict[str, list[float]] = field(default_factory=dict)
-    delay: dict[str, list[float]] = field(default_factory=dict)
-    t_drop: dict[str, list[float]] = field(default_factory=dict)
-    t0_monotonic_ns: int | None = None
-
-
-def agent_label(scenario: Scenario, agent_id: int) -> str:
-    """``agent <id> (<kind>[ <robot>])`` for legends."""
-    a = scenario.agent(agent_id)
-    kind = a.kind
-    robot = getattr(a, "robot", None)
-    if robot:
-        kind += f" {Path(str(robot)).stem}"
-    return f"agent {agent_id} ({kind})"
-
-
-def _read_agent(path: Path, scenario: Scenario, agent_id: int) -> _AgentSeries:
-    s = _AgentSeries(agent_id, agent_label(scenario, agent_id), scenario.agent(agent_id).axes)
-    for topic, _lt, _pt, _seq, obj in read_records(path, {"/agent/tick", "/events"}):
-        if topic == "/agent/tick":
-            try:
-                k = int(obj["period"])
-                z, zd = obj["z"], obj["zdot"]
-            except (KeyError, TypeError, ValueError):
-                continue
-            s.periods.append(k)
-            s.z.append(z)
-            s.zdot.append(zd)
-            for js in obj.get("ledger", {}) or {}:
-                try:
-                    s.ledger_periods.setdefault(int(js), []).append(k)
-                except ValueError:
-                    pass
-        elif obj.get("event") == "started" and "t0_monotonic_ns" in obj:
-            s.t0_monotonic_ns = int(obj["t0_monotonic_ns"])
-    return s
-
-
-#: the numeric fields of the flat ``/netem/out`` and ``/netem/drop`` records that the figure
-#: needs; a regex over the compact JSON is ~3x faster than ``json.loads`` (the netem log is the
-#: biggest thing the figures read); a record it does not fully match is decoded with json
-_NETEM_FIELDS = re.compile(rb'"(src|dst|t_in|delay_s)":(-?[0-9][0-9.eE+-]*|null)')
-_NETEM_KEYS = {b"src", b"dst", b"t_in", b"delay_s"}
-
-
-def _netem_fields(data: bytes, out: bool) -> tuple[str, float, float | None] | None:
-    f = dict(_NETEM_FIELDS.findall(data))
-    need = _NETEM_KEYS if out else _NETEM_KEYS - {b"delay_s"}
-    try:
-        if need <= f.keys():
-            d = f.get(b"delay_s")
-            return (f"{int(f[b'src'])}-{int(f[b'dst'])}", float(f[b"t_in"]),
-                    None if d in (None, b"null") else float(d))
-        obj = json.loads(data)
-        d = obj.get("delay_s")
-        return (f"{obj['src']}-{obj['dst']}", float(obj["t_in"]),
-                None if d is None else float(d))
-    except (KeyError, TypeError, ValueError, AttributeError):
-        return None
-
-
-def _read_netem(path: Path) -> _NetemSeries:
-    n = _NetemSeries()
-    try:
-        n.t0_monotonic_ns = int(read_metadata(path).get("netem", {})["t0_monotonic_ns"])
-    except (KeyError, ValueError, OSError):
-        pass
-    scan = McapScan(path, {"/netem/out", "/netem/drop"})
-    kind: dict[int, bool] = {}  # channel id -> is /netem/out
-    for _g, rec in scan.records():
-        if type(rec) is not Msg:
-            if getattr(rec, "topic", None) in ("/netem/out", "/netem/drop"):
-                kind[rec.id] = rec.topic == "/netem/out"
-            continue
-        is_out = kind.get(rec.channel_id)
-        if is_out is None:
-            continue
-        r = _netem_fields(rec.data, is_out)
-        if r is None:
-            continue
-        ch, t_in, d = r
-        if is_out:
-            if d is None:
-                continue
-            n.t_out.setdefault(ch, []).append(t_in)
-            n.delay.setdefault(ch, []).append(d)
-        else:
-            n.t_drop.setdefault(ch, []).append(t_in)
-    return n
-
-
-def _scenario(run_dir: Path) -> Scenario:
-    """The scenario of the run's metadata (like ``logsummary.scenario_from_run``, but reading
-    only the files' metadata records, not their chunks)."""
-    for f in sorted(run_dir.glob("*.mcap")):
-        try:
-            meta = read_metadata(f)
-        except Exception:
-            continue
-        if "json" in meta.get("scenario", {}):
-            return parse_scenario(json.loads(meta["scenario"]["json"]))
-    raise FileNotFoundError(f"{run_dir}: no MCAP file with scenario metadata")
-
-
-def _read_all(run_dir: Path, sc: Scenario, workers: int
-              ) -> tuple[dict[int, _AgentSeries], _NetemSeries | None]:
-    """Read the agent logs and the netem log, in ``workers`` processes when > 1."""
-    jobs: list[tuple[str, Path, int]] = [
-        ("agent", run_dir / f"agent-{a.id}.mcap", a.id) for a in sc.agents
-        if (run_dir / f"agent-{a.id}.mcap").exists()]
-    nf = run_dir / "netem.mcap"
-    if nf.exists():
-        jobs.insert(0, ("netem", nf, -1))  # the biggest job first
-    results: list[Any] = []
-    if workers > 1 and len(jobs) > 1:
-        try:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            with ProcessPoolExecutor(min(workers, len(jobs)),
-                                     mp_context=mp.get_context("fork")) as ex:
-                futs = [ex.submit(_job, sc, *j) for j in jobs]
-                results = [f.result() for f in futs]
-        except (OSError, ValueError, RuntimeError, ImportError):
-            results = []
-    if not results:
-        results = [_job(sc, *j) for j in jobs]
-    series: dict[int, _AgentSeries] = {}
-    netem = None
-    for (kind, _p, i), r in zip(jobs, results, strict=True):
-        if kind == "netem":
-            netem = r
-        else:
-            series[i] = r
-    return series, netem
-
-
-def _job(sc: Scenario, kind: str, path: Path, agent_id: int) -> Any:
-    # bulk loading creates millions of small acyclic objects: the cyclic GC would rescan them
-    # over and over (measured: ~25 % of the reading time on a 10-minute run)
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return _read_netem(path) if kind == "netem" else _read_agent(path, sc, agent_id)
-    finally:
-        if enabled:
-            gc.enable()
-
-
 def _arrow(key: str) -> str:
     return key.replace("-", "→", 1)
 
 
 def _no_data(ax: Any, text: str) -> None:
-    ax.text(0.5, 0.5, textwrap.fill(text, 70), ha="center", va="center",
-            transform=ax.transAxes, fontsize=10, color="0.3")
+    ax.text(
+        0.5,
+        0.5,
+        textwrap.fill(text, 70),
+        ha="center",
+        va="center",
+        transform=ax.transAxes,
+        fontsize=10,
+        color="0.3",
+    )
     ax.set_xticks([])
     ax.set_yticks([])
 
@@ -243,11 +88,15 @@ def _colors(ids: list[int]) -> dict[int, Any]:
     return {i: cmap(n % 10) for n, i in enumerate(ids)}
 
 
-def _fig_trajectories(plt: Any, sc: Scenario, series: dict[int, _AgentSeries],
-                      colors: dict[int, Any], path: Path) -> None:
+def _fig_trajectories(
+    plt: Any, sc: Scenario, series: dict[int, AgentSeries], colors: dict[int, Any], path: Path
+) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
-    planar = [s for i in sc.ids if (s := series.get(i)) is not None and s.z
-              and "x" in s.axes and "y" in s.axes]
+    planar = [
+        s
+        for i in sc.ids
+        if (s := series.get(i)) is not None and s.z and "x" in s.axes and "y" in s.axes
+    ]
     # the formation is drawn at the last period every agent logged (torn logs end early)
     k_common = min((s.periods[-1] for s in planar), default=0)
     ends_differ = len({s.periods[-1] for s in planar}) > 1
@@ -268,8 +117,9 @@ def _fig_trajectories(plt: Any, sc: Scenario, series: dict[int, _AgentSeries],
             poly = np.asarray(finals + [finals[0]] if len(finals) > 2 else finals)
             label = "final formation"
             if ends_differ:
-                label += f" (at t = {k_common / sc.network.rate_hz:.2f} s, the end of the "\
-                    "shortest log)"
+                label += (
+                    f" (at t = {k_common / sc.network.rate_hz:.2f} s, the end of the shortest log)"
+                )
             ax.plot(poly[:, 0], poly[:, 1], "--", color="0.35", lw=1.2, label=label)
         ax.plot([], [], "s", color="0.3", mfc="none", mew=1.8, label="start")
         ax.plot([], [], "o", color="0.3", label="end")
@@ -284,8 +134,15 @@ def _fig_trajectories(plt: Any, sc: Scenario, series: dict[int, _AgentSeries],
     plt.close(fig)
 
 
-def _fig_series(plt: Any, sc: Scenario, series: dict[int, _AgentSeries],
-                colors: dict[int, Any], path: Path, which: str, T_N: float) -> None:
+def _fig_series(
+    plt: Any,
+    sc: Scenario,
+    series: dict[int, AgentSeries],
+    colors: dict[int, Any],
+    path: Path,
+    which: str,
+    T_N: float,
+) -> None:
     present = [a for a in AXES if any(a in s.axes and s.z for s in series.values())]
     n = max(1, len(present))
     fig, axs = plt.subplots(n, 1, figsize=(9, 2.4 * n + 1.0), sharex=True, squeeze=False)
@@ -302,8 +159,13 @@ def _fig_series(plt: Any, sc: Scenario, series: dict[int, _AgentSeries],
             ax.plot(t, v, color=colors[i], lw=1.2, label=s.label)
             lead = sc.agent(i).leader.get(axis) if not vel else None
             if lead is not None:
-                ax.axhline(lead.ref, color=colors[i], ls="--", lw=0.9,
-                           label=f"agent {i} leader reference {axis}* = {lead.ref:g} m")
+                ax.axhline(
+                    lead.ref,
+                    color=colors[i],
+                    ls="--",
+                    lw=0.9,
+                    label=f"agent {i} leader reference {axis}* = {lead.ref:g} m",
+                )
         sym = f"d{axis}/dt" if vel else axis
         ax.set_ylabel(f"{sym} [{unit}]")
         ax.grid(True, alpha=0.3)
@@ -318,8 +180,87 @@ def _fig_series(plt: Any, sc: Scenario, series: dict[int, _AgentSeries],
     plt.close(fig)
 
 
-def _fig_delays(plt: Any, sc: Scenario, netem: _NetemSeries | None, why: str,
-                series: dict[int, _AgentSeries], path: Path) -> None:
+def _netem_shift(
+    netem: NetemSeries, sc: Scenario, series: dict[int, AgentSeries]
+) -> tuple[float, str]:
+    """(shift [s] that puts netem times on the agents' run clock, the x label)."""
+    t0_agent = next(
+        (
+            s.t0_monotonic_ns
+            for i in sc.ids
+            if (s := series.get(i)) is not None and s.t0_monotonic_ns is not None
+        ),
+        None,
+    )
+    if netem.t0_monotonic_ns is not None and t0_agent is not None:
+        return (
+            (netem.t0_monotonic_ns - t0_agent) * 1e-9,
+            "time [s] (netem clock, shifted onto the agents' run clock)",
+        )
+    firsts = [v[0] for v in (*netem.t_out.values(), *netem.t_drop.values()) if v]
+    return (-min(firsts) if firsts else 0.0), "time since the first packet [s] (netem clock)"
+
+
+def _delay_panel(ax: Any, netem: NetemSeries, ch: str, shift: float) -> None:
+    """One channel: delivered copies' delays and the send times of drops."""
+    t = np.asarray(netem.t_out.get(ch, []), dtype=float) + shift
+    d = np.asarray(netem.delay.get(ch, []), dtype=float) * 1e3
+    td = np.asarray(netem.t_drop.get(ch, []), dtype=float) + shift
+    if t.size:
+        ax.plot(t, d, ".", ms=1.5, color="tab:blue", label="delivered copy")
+    if td.size:
+        ax.plot(
+            td,
+            np.full(td.size, 0.03),
+            "|",
+            ms=9,
+            mew=0.8,
+            color="tab:red",
+            transform=ax.get_xaxis_transform(),
+            label="dropped",
+        )
+    sent = t.size + td.size
+    if sent:
+        stats = f"{td.size} dropped ({100 * td.size / sent:.1f} %)"
+        if d.size:
+            stats = f"mean {d.mean():.0f} ms, max {d.max():.0f} ms, {stats}"
+    else:
+        stats = "no packets"
+    ax.set_title(f"{_arrow(ch)}: {stats}", fontsize=9)
+    ax.grid(True, alpha=0.3)
+
+
+def _delay_legend(ax: Any) -> None:
+    from matplotlib.lines import Line2D
+
+    ax.legend(
+        handles=[
+            Line2D(
+                [],
+                [],
+                ls="none",
+                marker=".",
+                ms=6,
+                color="tab:blue",
+                label="delivered copy (delay)",
+            ),
+            Line2D(
+                [], [], ls="none", marker="|", ms=8, color="tab:red", label="dropped (time sent)"
+            ),
+        ],
+        loc="lower right",
+        fontsize=8,
+    )
+
+
+def _fig_delays(
+    plt: Any,
+    sc: Scenario,
+    netem: NetemSeries | None,
+    why: str,
+    series: dict[int, AgentSeries],
+    path: Path,
+) -> None:
     chans = [f"{s}-{d}" for s, d in sc.directed_channels()]
     if netem is None or not chans:
         fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -329,49 +270,19 @@ def _fig_delays(plt: Any, sc: Scenario, netem: _NetemSeries | None, why: str,
         fig.savefig(path, dpi=DPI)
         plt.close(fig)
         return
-    t0_agent = next((s.t0_monotonic_ns for i in sc.ids if (s := series.get(i)) is not None
-                     and s.t0_monotonic_ns is not None), None)
-    if netem.t0_monotonic_ns is not None and t0_agent is not None:
-        shift = (netem.t0_monotonic_ns - t0_agent) * 1e-9
-        xlabel = "time [s] (netem clock, shifted onto the agents' run clock)"
-    else:
-        firsts = [v[0] for v in (*netem.t_out.values(), *netem.t_drop.values()) if v]
-        shift = -min(firsts) if firsts else 0.0
-        xlabel = "time since the first packet [s] (netem clock)"
+    shift, xlabel = _netem_shift(netem, sc, series)
     ncol = 2 if len(chans) > 1 else 1
     nrow = math.ceil(len(chans) / ncol)
-    fig, axs = plt.subplots(nrow, ncol, figsize=(11, 2.3 * nrow + 1.2), sharex=True,
-                            sharey=True, squeeze=False)
+    fig, axs = plt.subplots(
+        nrow, ncol, figsize=(11, 2.3 * nrow + 1.2), sharex=True, sharey=True, squeeze=False
+    )
     for n, ch in enumerate(chans):
         ax = axs[n // ncol][n % ncol]
-        t = np.asarray(netem.t_out.get(ch, []), dtype=float) + shift
-        d = np.asarray(netem.delay.get(ch, []), dtype=float) * 1e3
-        td = np.asarray(netem.t_drop.get(ch, []), dtype=float) + shift
-        if t.size:
-            ax.plot(t, d, ".", ms=1.5, color="tab:blue", label="delivered copy")
-        if td.size:
-            ax.plot(td, np.full(td.size, 0.03), "|", ms=9, mew=0.8, color="tab:red",
-                    transform=ax.get_xaxis_transform(), label="dropped")
-        sent = t.size + td.size
-        if sent:
-            stats = f"{td.size} dropped ({100 * td.size / sent:.1f} %)"
-            if d.size:
-                stats = f"mean {d.mean():.0f} ms, max {d.max():.0f} ms, {stats}"
-        else:
-            stats = "no packets"
-        ax.set_title(f"{_arrow(ch)}: {stats}", fontsize=9)
-        ax.grid(True, alpha=0.3)
+        _delay_panel(ax, netem, ch, shift)
         if n % ncol == 0:
             ax.set_ylabel("delay [ms]")
         if n == 0:
-            from matplotlib.lines import Line2D
-
-            ax.legend(handles=[
-                Line2D([], [], ls="none", marker=".", ms=6, color="tab:blue",
-                       label="delivered copy (delay)"),
-                Line2D([], [], ls="none", marker="|", ms=8, color="tab:red",
-                       label="dropped (time sent)"),
-            ], loc="lower right", fontsize=8)
+            _delay_legend(ax)
     dmax = max((max(v) for v in netem.delay.values() if v), default=0.0) * 1e3
     axs[0][0].set_ylim(0.0, max(1.0, 1.08 * dmax))  # shared: from 0, so the drop ticks fit
     for n in range(len(chans), nrow * ncol):
@@ -384,8 +295,15 @@ def _fig_delays(plt: Any, sc: Scenario, netem: _NetemSeries | None, why: str,
     plt.close(fig)
 
 
-def _fig_margins(plt: Any, sc: Scenario, audit: dict[str, Any] | None, why: str,
-                 series: dict[int, _AgentSeries], T_N: float, path: Path) -> None:
+def _fig_margins(
+    plt: Any,
+    sc: Scenario,
+    audit: dict[str, Any] | None,
+    why: str,
+    series: dict[int, AgentSeries],
+    T_N: float,
+    path: Path,
+) -> None:
     import matplotlib
 
     fig, ax = plt.subplots(figsize=(9, 5))
@@ -404,11 +322,15 @@ def _fig_margins(plt: Any, sc: Scenario, audit: dict[str, Any] | None, why: str,
         periods = rcv.ledger_periods.get(s_, []) if rcv is not None else []
         if len(periods) >= m.size:
             t = np.asarray(periods[: m.size], dtype=float) * T_N
-            ax.plot(t, m, color=cmap(n % 10), lw=1.1,
-                    label=f"{_arrow(key)} (min {m.min():.3g} J)")
+            ax.plot(t, m, color=cmap(n % 10), lw=1.1, label=f"{_arrow(key)} (min {m.min():.3g} J)")
         else:  # no tick periods (receiver series unreadable): plot against the tick index
-            ax.plot(np.arange(m.size) * T_N, m, color=cmap(n % 10), lw=1.1,
-                    label=f"{_arrow(key)} (min {m.min():.3g} J, t = index / f_N)")
+            ax.plot(
+                np.arange(m.size) * T_N,
+                m,
+                color=cmap(n % 10),
+                lw=1.1,
+                label=f"{_arrow(key)} (min {m.min():.3g} J, t = index / f_N)",
+            )
         mins.append(float(m.min()))
         drawn += 1
     if drawn:
@@ -418,8 +340,10 @@ def _fig_margins(plt: Any, sc: Scenario, audit: dict[str, Any] | None, why: str,
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize=8, title="channel j→i")
         violations = sum(int(np.sum(np.asarray(margins[k]) < -1e-12)) for k in margins)
-        title = (f"{sc.name}: passivity margin per directed channel "
-                 f"(min {min(mins):.3g} J, {violations} violating ticks)")
+        title = (
+            f"{sc.name}: passivity margin per directed channel "
+            f"(min {min(mins):.3g} J, {violations} violating ticks)"
+        )
     else:
         _no_data(ax, why or "no passivity margins (agent logs missing)")
         title = f"{sc.name}: passivity margin per directed channel"
@@ -468,20 +392,24 @@ def write_figures(
     import matplotlib.pyplot as plt
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
-    sc = scenario or _scenario(run_dir)
+    sc = scenario or run_scenario(run_dir)
     T_N = 1.0 / sc.network.rate_hz
     if workers is None:
         size = sum(f.stat().st_size for f in run_dir.glob("*.mcap"))
         workers = 2 if size > 20 * 2**20 and (os.cpu_count() or 1) >= 2 else 1
-    series, netem = _read_all(run_dir, sc, workers)
+    series, netem = read_series(run_dir, sc, workers)
     if netem is not None:
         why_net = ""
     elif sc.network.emulate:
-        why_net = (f"no netem.mcap in {run_dir.name}: the network was emulated but its log is "
-                   "missing, so realised delays and drops are unknown")
+        why_net = (
+            f"no netem.mcap in {run_dir.name}: the network was emulated but its log is "
+            "missing, so realised delays and drops are unknown"
+        )
     else:
-        why_net = (f"no netem.mcap in {run_dir.name}: the scenario does not emulate the network "
-                   "(network.emulate = false), so there are no realised delays to show")
+        why_net = (
+            f"no netem.mcap in {run_dir.name}: the scenario does not emulate the network "
+            "(network.emulate = false), so there are no realised delays to show"
+        )
     why_audit = ""
     if audit is None:
         try:

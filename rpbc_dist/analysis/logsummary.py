@@ -37,6 +37,8 @@ AGENT_FILE = re.compile(r"^agent-(\d+)\.mcap$")
 
 @dataclass
 class AgentLog:
+    """What the summary and the audit need from one agent's MCAP file."""
+
     id: int
     periods: list[int] = field(default_factory=list)
     z: list[list[float]] = field(default_factory=list)
@@ -70,6 +72,7 @@ def scenario_from_run(run_dir: Path) -> Scenario:
 
 
 def read_agent_log(path: Path, agent_id: int) -> AgentLog:
+    """Read the ticks, ledgers, sent packets and loop summary of agent ``agent_id``'s file."""
     a = AgentLog(agent_id)
     for topic, _lt, _pt, _seq, obj in read_records(
         path, topics={"/agent/tick", "/net/tx", "/net/rx", "/loop/summary"}
@@ -87,7 +90,8 @@ def read_agent_log(path: Path, agent_id: int) -> AgentLog:
                 pr = led.get("period")
                 if pr is not None:
                     a.ports.setdefault(j, []).append(
-                        (pr["e_send"], pr["e_in"], pr["port"], bool(pr["startup"])))
+                        (pr["e_send"], pr["e_in"], pr["port"], bool(pr["startup"]))
+                    )
             a.events = obj.get("events", a.events)
         elif topic == "/net/tx":
             j = int(obj["dst"])
@@ -104,6 +108,8 @@ def read_agent_log(path: Path, agent_id: int) -> AgentLog:
 
 @dataclass
 class NetemLog:
+    """Realised delays [s], scheduling errors [s], drops and duplicates per channel."""
+
     delays: dict[str, list[float]] = field(default_factory=dict)
     errors: list[float] = field(default_factory=list)
     dropped: dict[str, int] = field(default_factory=dict)
@@ -112,6 +118,7 @@ class NetemLog:
 
 
 def read_netem_log(path: Path) -> NetemLog:
+    """Read the netem's ``/netem/out``, ``/netem/drop`` and ``/netem/dup`` records."""
     n = NetemLog()
     for topic, _lt, _pt, _seq, obj in read_records(
         path, topics={"/netem/out", "/netem/drop", "/netem/dup"}
@@ -130,19 +137,22 @@ def read_netem_log(path: Path) -> NetemLog:
     return n
 
 
-def _audit_channel(key: str, snd: AgentLog | None, rcv: AgentLog | None, s_: int, d_: int,
-                   problems: list[str]) -> ChannelAudit | None:
+def _audit_channel(
+    key: str, snd: AgentLog | None, rcv: AgentLog | None, s_: int, d_: int, problems: list[str]
+) -> ChannelAudit | None:
     """The causal audit of channel s_ → d_ from the sender's /net/tx and the receiver's
     ledger (None when a log is missing; the problem is reported)."""
     if rcv is None:
         if snd is not None and snd.tx_seq.get(d_):
-            problems.append(f"channel {key}: {len(snd.tx_seq[d_])} packets sent "
-                            f"but no log of receiver {d_}")
+            problems.append(
+                f"channel {key}: {len(snd.tx_seq[d_])} packets sent but no log of receiver {d_}"
+            )
         return None
     if snd is None:
         if any(h >= 1 for _, _, h in rcv.used.get(s_, [])):
-            problems.append(f"channel {key}: receiver {d_} accepted packets but there is "
-                            f"no log of sender {s_}")
+            problems.append(
+                f"channel {key}: receiver {d_} accepted packets but there is no log of sender {s_}"
+            )
         return None
     seqs, cum = snd.tx_seq.get(d_, []), snd.tx_e.get(d_, [])
     startup = snd.tx_startup.get(d_, [])
@@ -165,8 +175,9 @@ def _audit_channel(key: str, snd: AgentLog | None, rcv: AgentLog | None, s_: int
     return audit
 
 
-def _audit(scenario: Scenario, logs: dict[int, AgentLog], problems: list[str]
-           ) -> tuple[dict[str, ChannelAudit], dict[str, PortAudit]]:
+def _audit(
+    scenario: Scenario, logs: dict[int, AgentLog], problems: list[str]
+) -> tuple[dict[str, ChannelAudit], dict[str, PortAudit]]:
     channels: dict[str, ChannelAudit] = {}
     ports: dict[str, PortAudit] = {}
     for s_, d_ in scenario.directed_channels():
@@ -182,8 +193,9 @@ def _audit(scenario: Scenario, logs: dict[int, AgentLog], problems: list[str]
     return channels, ports
 
 
-def _network_figures(scenario: Scenario, logs: dict[int, AgentLog], netem: NetemLog | None
-                     ) -> dict[str, ChannelFigures]:
+def _network_figures(
+    scenario: Scenario, logs: dict[int, AgentLog], netem: NetemLog | None
+) -> dict[str, ChannelFigures]:
     stats: dict[str, ChannelFigures] = {}
     for s_, d_ in scenario.directed_channels():
         key = f"{s_}-{d_}"
@@ -226,17 +238,20 @@ def _present_subset(scenario: Scenario, present: list[int]) -> Scenario:
         return scenario
     data = scenario.model_dump(by_alias=True)
     data["agents"] = [a for a in data["agents"] if a["id"] in present]
-    data["graph"] = {**data["graph"], "topology": "explicit",
-                     "edges": [list(e) for e in scenario.edges()
-                               if e[0] in present and e[1] in present]}
+    data["graph"] = {
+        **data["graph"],
+        "topology": "explicit",
+        "edges": [list(e) for e in scenario.edges() if e[0] in present and e[1] in present],
+    }
     try:
         return parse_scenario(data)
     except ScenarioError:
         return scenario
 
 
-def _read_logs(run_dir: Path, scenario: Scenario, problems: list[str]
-               ) -> tuple[dict[int, AgentLog], NetemLog | None]:
+def _read_logs(
+    run_dir: Path, scenario: Scenario, problems: list[str]
+) -> tuple[dict[int, AgentLog], NetemLog | None]:
     logs: dict[int, AgentLog] = {}
     for a in scenario.agents:
         f = run_dir / keys.agent_file(a.id)
@@ -283,11 +298,21 @@ def summary_from_logs(
     ex = {"runner": "run", "loop": _loop_figures(logs, present), "agents_missing": incomplete}
     ex.update(extra or {})
     summary = build_summary(
-        _present_subset(scenario, present), t, z, zdot, axes, passivity,
+        _present_subset(scenario, present),
+        t,
+        z,
+        zdot,
+        axes,
+        passivity,
         _network_figures(scenario, logs, netem),
-        events={i: logs[i].events for i in present}, extra=ex,
+        events={i: logs[i].events for i in present},
+        extra=ex,
     )
-    audit = {"margins": {k: np.asarray(a.margins, dtype=float) for k, a in channels.items()},
-             "channels": channels, "ports": ports, "problems": problems,
-             "netem_error_s": netem.errors if netem else []}
+    audit = {
+        "margins": {k: np.asarray(a.margins, dtype=float) for k, a in channels.items()},
+        "channels": channels,
+        "ports": ports,
+        "problems": problems,
+        "netem_error_s": netem.errors if netem else [],
+    }
     return summary, audit

@@ -23,11 +23,15 @@ from rpbc_dist.logs.agent_layout import STATE_FIELDS as FIELDS
 from rpbc_dist.logs.agent_layout import decode_state_block
 from rpbc_dist.logs.scan import read_metadata, read_records
 from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import decode, run_tag
+from rpbc_dist.schemas.scenario import Scenario
 
 
 @dataclass
 class ReplayResult:
+    """Outcome of a replay: ticks compared and the largest difference per state field."""
+
     agent: int
     ticks: int = 0
     periods: int = 0
@@ -38,84 +42,128 @@ class ReplayResult:
 
 
 class ReplayError(RuntimeError):
-    pass
+    """The log cannot be replayed (missing, out of order, or not an agent log)."""
+
+
+class _Replayer:
+    """Re-executes one agent record by record (the file order of its log)."""
+
+    def __init__(self, path: Path, scenario: Scenario, agent_id: int, out: McapLog | None):
+        run_id = read_metadata(path).get("run", {}).get("run_id", "")
+        self.tag = run_tag(run_id)
+        self.core = AgentCore(scenario, agent_id, run_tag=self.tag)
+        self.dims = {j: e.dim for j, e in self.core.edges.items()}
+        self.agent = agent_id
+        self.res = ReplayResult(agent_id, per_field={f: 0.0 for f in FIELDS})
+        self.pending: list[tuple[int, dict]] = []
+        self.out = out
+        self.saw_tick = False
+
+    def tick(self, obj: dict) -> None:
+        """A network tick: the period's packets, in their logged order, then the playout."""
+        core = self.core
+        k = int(obj["period"])
+        if k != core.period:
+            raise ReplayError(f"log has tick {k} where replay expected {core.period}")
+        t_ns = int(obj["t_consume_ns"])
+        core.finish_period(t_ns)
+        for kk, rx in self.pending:
+            if kk != k:
+                raise ReplayError(f"packet drained at period {kk} logged before tick {k}")
+            src = int(rx["src"])
+            pkt = decode(
+                base64.b64decode(rx["data"]),
+                run_tag=self.tag,
+                src=src,
+                dst=self.agent,
+                dim=self.dims[src],
+                max_abs=MAX_WAVE,
+                period_s=core.period_s,
+            )
+            core.receive(src, pkt, int(rx["t_recv_ns"]))
+        self.pending = []
+        core.consume(t_ns)
+        self.res.periods += 1
+        self.saw_tick = True
+
+    def state(self, obj: dict, log_ns: int) -> None:
+        """A block of control ticks: run them and compare every field."""
+        core, res = self.core, self.res
+        if not self.saw_tick:
+            raise ReplayError("state record before the first network tick")
+        tick0, rows, layout = decode_state_block(obj)
+        if tick0 != core.tick:
+            raise ReplayError(
+                f"log has control tick {tick0} where replay expected {core.tick} (missing records?)"
+            )
+        for row in rows:
+            n = core.tick
+            rec = core.control_tick()
+            ps = core.plant.true_state()
+            got = {
+                "q": ps.q,
+                "dq": ps.dq,
+                "z": rec.z,
+                "zdot": rec.zdot,
+                "r": rec.r,
+                "tau_c": rec.tau_c,
+                "command": rec.command,
+            }
+            for f in FIELDS:
+                a, b = layout[f]
+                d = float(np.max(np.abs(row[a:b] - got[f]))) if b > a else 0.0
+                res.per_field[f] = max(res.per_field[f], d)
+                if d > 0.0 and res.first_mismatch_tick is None:
+                    res.first_mismatch_tick = n
+            res.ticks += 1
+            res.t_end = n * core.dt
+            if self.out is not None:
+                self.out.log(
+                    "/replay/state",
+                    {"tick": n, **{f: got[f].tolist() for f in FIELDS}},
+                    log_ns,
+                    sequence=n,
+                )
 
 
 def replay(
     run_dir: Path, agent_id: int, until_s: float | None = None, out_mcap: Path | None = None
 ) -> ReplayResult:
+    """Re-execute agent ``agent_id`` of ``run_dir`` from its log and compare every control
+    tick's state with the logged one (up to ``until_s``; ``out_mcap``: write the replayed
+    states there)."""
     run_dir = Path(run_dir)
-    path = run_dir / f"agent-{agent_id}.mcap"
+    path = run_dir / keys.agent_file(agent_id)
     if not path.exists():
         raise ReplayError(f"{path}: no such log")
     scenario = scenario_from_run(run_dir)
     if agent_id not in scenario.ids:
         raise ReplayError(f"agent {agent_id} is not in the run's scenario (ids {scenario.ids})")
-    run_id = read_metadata(path).get("run", {}).get("run_id", "")
-    tag = run_tag(run_id)
-    core = AgentCore(scenario, agent_id, run_tag=tag)
-    dims = {j: e.dim for j, e in core.edges.items()}
-    res = ReplayResult(agent_id, per_field={f: 0.0 for f in FIELDS})
-    pending: list[tuple[int, dict]] = []
-    out = McapLog(out_mcap, metadata={"replay": {"source": str(path), "agent": str(agent_id)}}) \
-        if out_mcap is not None else None
-    saw_tick = False
+    out = (
+        McapLog(out_mcap, metadata={"replay": {"source": str(path), "agent": str(agent_id)}})
+        if out_mcap is not None
+        else None
+    )
+    rp = _Replayer(path, scenario, agent_id, out)
     try:
         for topic, log_ns, _pub, _seq, obj in read_records(
             path, topics={"/net/rx", "/agent/tick", "/agent/state"}
         ):
             if topic == "/net/rx":
-                pending.append((int(obj["drained_period"]), obj))
+                rp.pending.append((int(obj["drained_period"]), obj))
             elif topic == "/agent/tick":
-                k = int(obj["period"])
-                if k != core.period:
-                    raise ReplayError(f"log has tick {k} where replay expected {core.period}")
-                if until_s is not None and k * core.period_s > until_s:
+                if until_s is not None and int(obj["period"]) * rp.core.period_s > until_s:
                     break
-                core.finish_period(int(obj["t_consume_ns"]))
-                for kk, rx in pending:
-                    if kk != k:
-                        raise ReplayError(f"packet drained at period {kk} logged before tick {k}")
-                    raw = base64.b64decode(rx["data"])
-                    src = int(rx["src"])
-                    pkt = decode(raw, run_tag=tag, src=src, dst=agent_id, dim=dims[src],
-                                 max_abs=MAX_WAVE, period_s=core.period_s)
-                    core.receive(src, pkt, int(rx["t_recv_ns"]))
-                pending = []
-                core.consume(int(obj["t_consume_ns"]))
-                res.periods += 1
-                saw_tick = True
-            elif topic == "/agent/state":
-                if not saw_tick:
-                    raise ReplayError("state record before the first network tick")
-                tick0, rows, layout = decode_state_block(obj)
-                if tick0 != core.tick:
-                    raise ReplayError(f"log has control tick {tick0} where replay expected "
-                                      f"{core.tick} (missing records?)")
-                for row in rows:
-                    n = core.tick
-                    rec = core.control_tick()
-                    ps = core.plant.true_state()
-                    got = {"q": ps.q, "dq": ps.dq, "z": rec.z, "zdot": rec.zdot, "r": rec.r,
-                           "tau_c": rec.tau_c, "command": rec.command}
-                    for f in FIELDS:
-                        a, b = layout[f]
-                        d = float(np.max(np.abs(row[a:b] - got[f]))) if b > a else 0.0
-                        if d > res.per_field[f]:
-                            res.per_field[f] = d
-                        if d > 0.0 and res.first_mismatch_tick is None:
-                            res.first_mismatch_tick = n
-                    res.ticks += 1
-                    res.t_end = n * core.dt
-                    if out is not None:
-                        out.log("/replay/state",
-                                {"tick": n, **{f: got[f].tolist() for f in FIELDS}},
-                                log_ns, sequence=n)
+                rp.tick(obj)
+            else:
+                rp.state(obj, log_ns)
     finally:
         if out is not None:
             out.close()
+    res = rp.res
     if res.ticks == 0:
-        raise ReplayError(f"{path}: no /agent/state records (was the run logged with "
-                          f"--no-state-log?)")
+        raise ReplayError(
+            f"{path}: no /agent/state records (was the run logged with --no-state-log?)"
+        )
     res.max_abs_diff = max(res.per_field.values())
     return res

@@ -15,14 +15,23 @@ def cmd_agent(args: argparse.Namespace) -> int:
     """Run agent ``--id`` of the scenario; exit 2 if the scenario or the id is invalid."""
     scenario = load_scenario_or_exit(args.scenario)
     if args.id not in scenario.ids:
-        print(f"--id: agent {args.id} is not in {args.scenario} (ids: {scenario.ids})",
-              file=sys.stderr)
+        print(
+            f"--id: agent {args.id} is not in {args.scenario} (ids: {scenario.ids})",
+            file=sys.stderr,
+        )
         return EXIT_INVALID
     return run_agent_process(
-        scenario, args.id, args.connect, args.run, Path(args.output or "."),
-        clock_offset_s=args.clock_offset, duration_s=args.duration,
-        log_states=not args.no_state_log, rt_priority=args.rt_priority,
-        start_timeout_s=args.start_timeout, clock_rate_ppm=args.clock_rate_ppm,
+        scenario,
+        args.id,
+        args.connect,
+        args.run,
+        Path(args.output or "."),
+        clock_offset_s=args.clock_offset,
+        duration_s=args.duration,
+        log_states=not args.no_state_log,
+        rt_priority=args.rt_priority,
+        start_timeout_s=args.start_timeout,
+        clock_rate_ppm=args.clock_rate_ppm,
     )
 
 
@@ -35,15 +44,34 @@ def add_commands(subparsers: Any) -> None:
     a.add_argument("--run", required=True, help="run id (shared by all processes of a run)")
     a.add_argument("-o", "--output", help="folder of the MCAP log (default .)")
     a.add_argument("--duration", type=float, help="override duration_s [s]")
-    a.add_argument("--clock-offset", type=float, default=0.0,
-                   help="add a fixed offset to this process's clock [s] (tests)")
-    a.add_argument("--clock-rate-ppm", type=float, default=0.0,
-                   help="make this process's clock run this many ppm fast (tests)")
-    a.add_argument("--start-timeout", type=float, default=120.0,
-                   help="give up if no start command comes within this time [s]")
-    a.add_argument("--rt-priority", type=int, default=10,
-                   help="SCHED_FIFO priority of the control thread (0: normal scheduling; "
-                        "needs root or CAP_SYS_NICE, else falls back to normal)")
-    a.add_argument("--no-state-log", action="store_true",
-                   help="do not log the per-control-tick state (benchmarks)")
+    a.add_argument(
+        "--clock-offset",
+        type=float,
+        default=0.0,
+        help="add a fixed offset to this process's clock [s] (tests)",
+    )
+    a.add_argument(
+        "--clock-rate-ppm",
+        type=float,
+        default=0.0,
+        help="make this process's clock run this many ppm fast (tests)",
+    )
+    a.add_argument(
+        "--start-timeout",
+        type=float,
+        default=120.0,
+        help="give up if no start command comes within this time [s]",
+    )
+    a.add_argument(
+        "--rt-priority",
+        type=int,
+        default=10,
+        help="SCHED_FIFO priority of the control thread (0: normal scheduling; "
+        "needs root or CAP_SYS_NICE, else falls back to normal)",
+    )
+    a.add_argument(
+        "--no-state-log",
+        action="store_true",
+        help="do not log the per-control-tick state (benchmarks)",
+    )
     a.set_defaults(func=cmd_agent)

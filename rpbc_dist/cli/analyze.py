@@ -24,17 +24,22 @@ def _compare_with_live(run_dir: Path, summary: dict) -> None:
         return
     live = json.loads(live_path.read_text())
     diff = [k for k in live if k not in LIVE_ONLY and k in summary and live[k] != summary[k]]
-    print("agrees with the live summary" if not diff else
-          f"differs from the live summary in: {', '.join(diff)}")
+    print(
+        "agrees with the live summary"
+        if not diff
+        else f"differs from the live summary in: {', '.join(diff)}"
+    )
 
 
 def _report_problems(summary: dict, audit: dict) -> bool:
     """Print passivity violations and audit problems to stderr; whether there were any."""
     failed = False
     if summary["passivity"]["violations"]:
-        print(f"PASSIVITY VIOLATION: {summary['passivity']['violations']} ticks with "
-              f"E_used > E_sent (min margin {summary['passivity']['min_margin_j']:g} J)",
-              file=sys.stderr)
+        print(
+            f"PASSIVITY VIOLATION: {summary['passivity']['violations']} ticks with "
+            f"E_used > E_sent (min margin {summary['passivity']['min_margin_j']:g} J)",
+            file=sys.stderr,
+        )
         failed = True
     for p in audit["problems"]:
         print(f"audit: {p}", file=sys.stderr)
@@ -68,11 +73,13 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def add_commands(subparsers: Any) -> None:
     """Register ``analyze``."""
-    an = subparsers.add_parser("analyze",
-                               help="summary, passivity audit and figures from MCAP logs")
+    an = subparsers.add_parser(
+        "analyze", help="summary, passivity audit and figures from MCAP logs"
+    )
     an.add_argument("run_dir")
     an.add_argument("-o", "--output", help="output folder (default RUN_DIR/analysis)")
-    an.add_argument("--check", action="store_true",
-                    help="exit 1 on a passivity violation or on missing data")
+    an.add_argument(
+        "--check", action="store_true", help="exit 1 on a passivity violation or on missing data"
+    )
     an.add_argument("--no-figures", action="store_true")
     an.set_defaults(func=cmd_analyze)

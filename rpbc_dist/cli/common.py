@@ -81,6 +81,8 @@ def print_summary(summary: dict, keys: tuple[str, ...] = SUMMARY_KEYS) -> None:
 def print_loop_lines(summary: dict, *, miss_fraction: bool = False) -> None:
     """One line per agent: control-loop lateness percentiles and deadline misses."""
     for name, lp in summary.get("loop", {}).items():
-        print(f"agent {name}: lateness p50 {lp['lateness_p50_us']} us, p99 "
-              f"{lp['lateness_p99_us']} us, misses {lp['misses']}"
-              + (f" ({lp.get('miss_fraction')})" if miss_fraction else ""))
+        print(
+            f"agent {name}: lateness p50 {lp['lateness_p50_us']} us, p99 "
+            f"{lp['lateness_p99_us']} us, misses {lp['misses']}"
+            + (f" ({lp.get('miss_fraction')})" if miss_fraction else "")
+        )

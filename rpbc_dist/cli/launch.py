@@ -20,7 +20,8 @@ from rpbc_dist.cli.common import (
     print_loop_lines,
     print_summary,
 )
-from rpbc_dist.runtime.multihost import HostLauncher, launch_host
+from rpbc_dist.runtime.hostrun import launch_host
+from rpbc_dist.runtime.multihost import HostLauncher
 from rpbc_dist.runtime.runctl import stop_run
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
@@ -34,9 +35,12 @@ def _coordinator_summary(la: HostLauncher) -> int:
     out = la.dir
     missing = la.missing_agent_logs()
     if missing:
-        print(f"agent logs {', '.join(keys.agent_file(i) for i in missing)} are on their hosts: "
-              f"copy every host's {out.name}/ into one folder and run `rpbc-dist analyze` "
-              f"there", file=sys.stderr)
+        print(
+            f"agent logs {', '.join(keys.agent_file(i) for i in missing)} are on their hosts: "
+            f"copy every host's {out.name}/ into one folder and run `rpbc-dist analyze` "
+            f"there",
+            file=sys.stderr,
+        )
         return EXIT_FAIL if la.failed else EXIT_OK
     try:
         summary, audit = la.write_summary()
@@ -52,11 +56,17 @@ def _coordinator_summary(la: HostLauncher) -> int:
 
 
 def _announce(la: HostLauncher, scenario: str) -> None:
-    print(f"host {la.host}: run {la.run}, router {la.endpoint}, processes "
-          f"{', '.join(la.local) or '-'}; logs in {la.dir}"
-          + ("" if not la.coordinator else
-             f"\nstart the other hosts with: rpbc-dist launch {scenario} --host <name> "
-             f"--run {la.run}"), file=sys.stderr)
+    print(
+        f"host {la.host}: run {la.run}, router {la.endpoint}, processes "
+        f"{', '.join(la.local) or '-'}; logs in {la.dir}"
+        + (
+            ""
+            if not la.coordinator
+            else f"\nstart the other hosts with: rpbc-dist launch {scenario} --host <name> "
+            f"--run {la.run}"
+        ),
+        file=sys.stderr,
+    )
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
@@ -66,17 +76,27 @@ def cmd_launch(args: argparse.Namespace) -> int:
         if args.run is not None:
             keys.check_run_id(args.run)
         la = HostLauncher(
-            Path(args.scenario), s, args.host, Path(args.output) if args.output else None,
-            args.run, duration_s=args.duration, live=not args.quiet,
+            Path(args.scenario),
+            s,
+            args.host,
+            Path(args.output) if args.output else None,
+            args.run,
+            duration_s=args.duration,
+            live=not args.quiet,
             zenoh_dir=Path(args.zenoh_dir) if args.zenoh_dir else None,
-            clock_offset_s=args.clock_offset, clock_rate_ppm=args.clock_rate_ppm,
-            wait_s=args.wait, connect=args.connect,
+            clock_offset_s=args.clock_offset,
+            clock_rate_ppm=args.clock_rate_ppm,
+            wait_s=args.wait,
+            connect=args.connect,
         )
     except ValueError as exc:
         print_error("launch", exc)
         return EXIT_INVALID
-    ok = launch_host(la, on_started=lambda la: _announce(la, args.scenario),
-                     on_error=lambda exc: print_error("launch", exc))
+    ok = launch_host(
+        la,
+        on_started=lambda la: _announce(la, args.scenario),
+        on_error=lambda exc: print_error("launch", exc),
+    )
     if la.coordinator:
         rc = _coordinator_summary(la) if la.started.is_set() else EXIT_FAIL
         return rc if ok else EXIT_FAIL
@@ -91,10 +111,12 @@ def cmd_stop(args: argparse.Namespace) -> int:
     run = args.run
     try:
         left = stop_run(
-            run, args.connect,
+            run,
+            args.connect,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None,
             timeout_s=args.timeout,
-            on_sent=lambda: print(f"stop sent to run {run}", file=sys.stderr))
+            on_sent=lambda: print(f"stop sent to run {run}", file=sys.stderr),
+        )
     except ValueError as exc:
         print_error("stop", exc)
         return EXIT_INVALID
@@ -102,8 +124,9 @@ def cmd_stop(args: argparse.Namespace) -> int:
         print_error("stop", exc)
         return EXIT_FAIL
     if left:
-        print(f"run {run}: still present after {args.timeout:g} s: {', '.join(left)}",
-              file=sys.stderr)
+        print(
+            f"run {run}: still present after {args.timeout:g} s: {', '.join(left)}", file=sys.stderr
+        )
         return EXIT_FAIL
     print(f"run {run}: every process has stopped", file=sys.stderr)
     return EXIT_OK
@@ -112,38 +135,68 @@ def cmd_stop(args: argparse.Namespace) -> int:
 def add_commands(subparsers: Any) -> None:
     """Register ``launch`` and ``stop``."""
     la = subparsers.add_parser(
-        "launch", help="start the processes that the scenario's host plan places on one host",
+        "launch",
+        help="start the processes that the scenario's host plan places on one host",
         description="Start exactly the processes placed on --host by the scenario's hosts: "
-                    "plan. The router's host also starts the Zenoh router, waits for every "
-                    "process of the plan and publishes the start command.")
+        "plan. The router's host also starts the Zenoh router, waits for every "
+        "process of the plan and publishes the start command.",
+    )
     la.add_argument("scenario")
     la.add_argument("--host", required=True, help="this host's name in the plan")
-    la.add_argument("--run", help="run id shared by every host (default: the router's host "
-                                  "makes one, the others take it from the router)")
+    la.add_argument(
+        "--run",
+        help="run id shared by every host (default: the router's host "
+        "makes one, the others take it from the router)",
+    )
     la.add_argument("-o", "--output", help="folder of this host's logs (default runs/<run>)")
     la.add_argument("--duration", type=float, help="override duration_s [s]")
-    la.add_argument("--zenoh-dir", help="folder with one Zenoh configuration per process "
-                                        "(<name>.json5, from rpbc-dist deploy certs)")
-    la.add_argument("--connect", help="router endpoint of this host's launcher session "
-                                      "(default: from the plan)")
-    la.add_argument("--clock-offset", type=float, default=0.0,
-                    help="offset added to the run clock of this host's agents [s] (tests)")
-    la.add_argument("--clock-rate-ppm", type=float, default=0.0,
-                    help="make the run clock of this host's agents run this many ppm fast "
-                         "(tests)")
-    la.add_argument("--wait", type=float, default=600.0,
-                    help="how long to wait for the router / every process of the plan [s]")
+    la.add_argument(
+        "--zenoh-dir",
+        help="folder with one Zenoh configuration per process "
+        "(<name>.json5, from rpbc-dist deploy certs)",
+    )
+    la.add_argument(
+        "--connect", help="router endpoint of this host's launcher session (default: from the plan)"
+    )
+    la.add_argument(
+        "--clock-offset",
+        type=float,
+        default=0.0,
+        help="offset added to the run clock of this host's agents [s] (tests)",
+    )
+    la.add_argument(
+        "--clock-rate-ppm",
+        type=float,
+        default=0.0,
+        help="make the run clock of this host's agents run this many ppm fast (tests)",
+    )
+    la.add_argument(
+        "--wait",
+        type=float,
+        default=600.0,
+        help="how long to wait for the router / every process of the plan [s]",
+    )
     la.add_argument("-q", "--quiet", action="store_true", help="no live status")
     la.set_defaults(func=cmd_launch)
 
-    st = subparsers.add_parser("stop", help="stop a (multi-host) run from any host",
-                               description="Publish the stop command of a run and wait until "
-                                           "every process of it has left.")
+    st = subparsers.add_parser(
+        "stop",
+        help="stop a (multi-host) run from any host",
+        description="Publish the stop command of a run and wait until "
+        "every process of it has left.",
+    )
     st.add_argument("--run", required=True, help="run id")
-    st.add_argument("--connect", required=True, action="append",
-                    help="Zenoh endpoint of the run's router (repeatable)")
-    st.add_argument("--zenoh-config", help="Zenoh configuration file of this client, e.g. the "
-                                           "launcher's launcher.json5 (TLS)")
-    st.add_argument("--timeout", type=float, default=30.0,
-                    help="seconds to wait for the processes to leave")
+    st.add_argument(
+        "--connect",
+        required=True,
+        action="append",
+        help="Zenoh endpoint of the run's router (repeatable)",
+    )
+    st.add_argument(
+        "--zenoh-config",
+        help="Zenoh configuration file of this client, e.g. the launcher's launcher.json5 (TLS)",
+    )
+    st.add_argument(
+        "--timeout", type=float, default=30.0, help="seconds to wait for the processes to leave"
+    )
     st.set_defaults(func=cmd_stop)

@@ -96,8 +96,10 @@ def cmd_merge(args: argparse.Namespace) -> int:
         return EXIT_INVALID
     print("\n".join(rep.lines()))
     if rep.unknown_clock:
-        print(f"warning: clock unknown (kept as logged) for {', '.join(rep.unknown_clock)}",
-              file=sys.stderr)
+        print(
+            f"warning: clock unknown (kept as logged) for {', '.join(rep.unknown_clock)}",
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -128,12 +130,21 @@ def cmd_play(args: argparse.Namespace) -> int:
         if not connect:
             router, connect = start_router()
             print(f"router listening on {connect}", flush=True)
-        print(f"publishing on {args.prefix.strip('/')}/<process>/<topic> at rate {args.rate:g}",
-              flush=True)
+        print(
+            f"publishing on {args.prefix.strip('/')}/<process>/<topic> at rate {args.rate:g}",
+            flush=True,
+        )
         stats = play(
-            args.inputs, connect, rate=args.rate, topics=args.topics, loop=args.loop,
-            start_offset_s=args.start_offset, prefix=args.prefix, clock=args.clock,
-            progress=_progress_printer(args.quiet), stop=lambda: stop_flag["stop"],
+            args.inputs,
+            connect,
+            rate=args.rate,
+            topics=args.topics,
+            loop=args.loop,
+            start_offset_s=args.start_offset,
+            prefix=args.prefix,
+            clock=args.clock,
+            progress=_progress_printer(args.quiet),
+            stop=lambda: stop_flag["stop"],
         )
     except (FileNotFoundError, NotMcapError, ValueError, RuntimeError) as exc:
         print(f"rpbc-dist play: {exc}", file=sys.stderr)
@@ -152,21 +163,43 @@ def cmd_play(args: argparse.Namespace) -> int:
 
 
 def _add_play(subparsers: Any) -> None:
-    p = subparsers.add_parser("play", help="republish logged messages on Zenoh with their "
-                              "logged timing (like rosbag play)")
+    p = subparsers.add_parser(
+        "play",
+        help="republish logged messages on Zenoh with their logged timing (like rosbag play)",
+    )
     p.add_argument("inputs", nargs="+", metavar="RUN_DIR|FILE")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC",
-                   help="only these topics (/agent/tick or /agent-0/agent/tick; * globs)")
+    p.add_argument(
+        "--topics",
+        nargs="+",
+        metavar="TOPIC",
+        help="only these topics (/agent/tick or /agent-0/agent/tick; * globs)",
+    )
     p.add_argument("--loop", action="store_true", help="repeat until interrupted")
-    p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
-                   help="skip the first S seconds of log time")
-    p.add_argument("--connect", metavar="ENDPOINT",
-                   help="Zenoh router to publish through (default: start one on a free port)")
-    p.add_argument("--prefix", default="rpbc/play", metavar="KEY",
-                   help="key prefix (default rpbc/play): KEY/<process>/<topic>")
-    p.add_argument("--clock", choices=CLOCKS, default=CLOCK_HOST,
-                   help="host (default): align the processes' clocks; log: log times as written")
+    p.add_argument(
+        "--start-offset",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="skip the first S seconds of log time",
+    )
+    p.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        help="Zenoh router to publish through (default: start one on a free port)",
+    )
+    p.add_argument(
+        "--prefix",
+        default="rpbc/play",
+        metavar="KEY",
+        help="key prefix (default rpbc/play): KEY/<process>/<topic>",
+    )
+    p.add_argument(
+        "--clock",
+        choices=CLOCKS,
+        default=CLOCK_HOST,
+        help="host (default): align the processes' clocks; log: log times as written",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_play)
 
@@ -174,25 +207,34 @@ def _add_play(subparsers: Any) -> None:
 def add_commands(subparsers: Any) -> None:
     """Register ``info``, ``recover``, ``merge`` and ``play`` on an argparse subparsers object
     (each with ``func(args) -> exit code`` as its default)."""
-    i = subparsers.add_parser("info", help="topics, counts, rates, time ranges and metadata of "
-                              "MCAP files (torn ones too)")
+    i = subparsers.add_parser(
+        "info", help="topics, counts, rates, time ranges and metadata of MCAP files (torn ones too)"
+    )
     i.add_argument("inputs", nargs="+", metavar="FILE|RUN_DIR")
     i.add_argument("--json", action="store_true", help="machine-readable output")
     i.set_defaults(func=cmd_info)
 
-    r = subparsers.add_parser("recover", help="salvage every complete chunk of a torn MCAP file "
-                              "(exit 3 if something was lost)")
+    r = subparsers.add_parser(
+        "recover",
+        help="salvage every complete chunk of a torn MCAP file (exit 3 if something was lost)",
+    )
     r.add_argument("file")
     r.add_argument("-o", "--output", required=True, help="output MCAP file")
     r.set_defaults(func=cmd_recover)
 
-    m = subparsers.add_parser("merge", help="merge a run's MCAP files into one timeline "
-                              "(topics prefixed with the process name)")
+    m = subparsers.add_parser(
+        "merge",
+        help="merge a run's MCAP files into one timeline (topics prefixed with the process name)",
+    )
     m.add_argument("inputs", nargs="+", metavar="RUN_DIR|FILE")
     m.add_argument("-o", "--output", required=True, help="output MCAP file")
-    m.add_argument("--clock", choices=CLOCKS, default=CLOCK_LOG,
-                   help="log: keep log times as written (default); host: map every process's "
-                   "clock onto the host monotonic clock (single-host runs)")
+    m.add_argument(
+        "--clock",
+        choices=CLOCKS,
+        default=CLOCK_LOG,
+        help="log: keep log times as written (default); host: map every process's "
+        "clock onto the host monotonic clock (single-host runs)",
+    )
     m.set_defaults(func=cmd_merge)
 
     _add_play(subparsers)

@@ -40,7 +40,8 @@ def cmd_netem(args: argparse.Namespace) -> int:
     """Run the netem router process (the ``netem`` command)."""
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(asctime)s netem %(levelname)s %(message)s", stream=sys.stderr,
+        format="%(asctime)s netem %(levelname)s %(message)s",
+        stream=sys.stderr,
     )
     try:
         run = keys.check_run_id(args.run)
@@ -52,16 +53,25 @@ def cmd_netem(args: argparse.Namespace) -> int:
         report_scenario_error(args.scenario, err)
         return EXIT_INVALID
     if not scenario.network.emulate:
-        print("rpbc-dist netem: warning: the scenario has network.emulate = false; agents will "
-              "not route through the netem", file=sys.stderr)
+        print(
+            "rpbc-dist netem: warning: the scenario has network.emulate = false; agents will "
+            "not route through the netem",
+            file=sys.stderr,
+        )
     if args.switch_interval_ms > 0:
         sys.setswitchinterval(args.switch_interval_ms * 1e-3)
     out = args.out if args.out is not None else Path("runs") / run
     try:
-        router = NetemRouter(scenario, run, args.connect, out,
-                             open_deadline_s=args.open_deadline, express=args.express,
-                             congestion=args.congestion,
-                             limits=SetLimits(max_delay_s=args.max_delay))
+        router = NetemRouter(
+            scenario,
+            run,
+            args.connect,
+            out,
+            open_deadline_s=args.open_deadline,
+            express=args.express,
+            congestion=args.congestion,
+            limits=SetLimits(max_delay_s=args.max_delay),
+        )
     except ValueError as exc:  # e.g. a delay trace file that cannot be read
         print(f"rpbc-dist netem: {args.scenario}: {exc}", file=sys.stderr)
         return EXIT_INVALID
@@ -74,27 +84,57 @@ def cmd_netem(args: argparse.Namespace) -> int:
 
 def _add_netem(sub: Any) -> None:
     p = sub.add_parser(
-        "netem", help="run the network-emulation router of a run",
+        "netem",
+        help="run the network-emulation router of a run",
         description="Forward rpbc/<run>/out/<src>/<dst> to rpbc/<run>/in/<dst>/<src> through "
-                    "the scenario's impairment stacks (delay, loss, duplication, down windows).")
+        "the scenario's impairment stacks (delay, loss, duplication, down windows).",
+    )
     p.add_argument("scenario", help="scenario YAML file")
-    p.add_argument("--connect", required=True, action="append",
-                   help="Zenoh endpoint of the router (repeatable)")
+    p.add_argument(
+        "--connect",
+        required=True,
+        action="append",
+        help="Zenoh endpoint of the router (repeatable)",
+    )
     p.add_argument("--run", required=True, help="run id")
-    p.add_argument("-o", "--out", type=Path, default=None,
-                   help="output folder for netem.mcap (default runs/<run>)")
-    p.add_argument("--open-deadline", type=float, default=10.0,
-                   help="seconds to retry reaching the router (default 10)")
-    p.add_argument("--express", action="store_true",
-                   help="publish forwarded packets with Zenoh's express flag (no batching; "
-                        "each put is a socket write, ~40 µs instead of ~1 µs)")
-    p.add_argument("--congestion", choices=("drop", "block"), default="drop",
-                   help="Zenoh congestion control of the forwarded packets (default drop)")
-    p.add_argument("--switch-interval-ms", type=float, default=0.5,
-                   help="Python GIL switch interval in ms (default 0.5; Python's own is 5)")
-    p.add_argument("--max-delay", type=_positive, default=SetLimits.max_delay_s,
-                   help="largest delay bound [s] a netem-set change may give a channel "
-                        f"(default {SetLimits.max_delay_s:g})")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder for netem.mcap (default runs/<run>)",
+    )
+    p.add_argument(
+        "--open-deadline",
+        type=float,
+        default=10.0,
+        help="seconds to retry reaching the router (default 10)",
+    )
+    p.add_argument(
+        "--express",
+        action="store_true",
+        help="publish forwarded packets with Zenoh's express flag (no batching; "
+        "each put is a socket write, ~40 µs instead of ~1 µs)",
+    )
+    p.add_argument(
+        "--congestion",
+        choices=("drop", "block"),
+        default="drop",
+        help="Zenoh congestion control of the forwarded packets (default drop)",
+    )
+    p.add_argument(
+        "--switch-interval-ms",
+        type=float,
+        default=0.5,
+        help="Python GIL switch interval in ms (default 0.5; Python's own is 5)",
+    )
+    p.add_argument(
+        "--max-delay",
+        type=_positive,
+        default=SetLimits.max_delay_s,
+        help="largest delay bound [s] a netem-set change may give a channel "
+        f"(default {SetLimits.max_delay_s:g})",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="info logging on stderr")
     p.set_defaults(func=cmd_netem)
 
@@ -113,7 +153,8 @@ def _positive(s: str) -> float:
 def _channel_arg(s: str) -> str:
     if not re.match(CHANNEL_PATTERN, s):
         raise argparse.ArgumentTypeError(
-            f"channel must be 'src-dst' (agent ids, '*' for either side) or '*', got {s!r}")
+            f"channel must be 'src-dst' (agent ids, '*' for either side) or '*', got {s!r}"
+        )
     if s == "*":
         return s
     parts = s.split("-")
@@ -121,7 +162,8 @@ def _channel_arg(s: str) -> str:
         return "-".join(x if x == "*" else str(keys.check_agent_id(int(x))) for x in parts)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"channel must be 'src-dst' with agent ids 0..65535, or '*', got {s!r}") from None
+            f"channel must be 'src-dst' with agent ids 0..65535, or '*', got {s!r}"
+        ) from None
 
 
 def parse_params(items: list[str]) -> dict[str, Any]:
@@ -157,15 +199,30 @@ def build_request(args: argparse.Namespace) -> dict[str, Any]:
     verb = args.verb
     if verb == "set":
         override = build_override(
-            delay_min=args.delay_min, delay_max=args.delay_max, slope=args.slope,
-            delay_constant=args.delay_constant, loss=args.loss, json_text=args.json_text)
-        return check_request({"op": "set", "channel": args.channel,
-                              "model": override.model_dump(mode="json", exclude_none=True)})
-    shorthand = [f for f in ("delay_min", "delay_max", "slope", "delay_constant", "loss")
-                 if getattr(args, f) is not None]
+            delay_min=args.delay_min,
+            delay_max=args.delay_max,
+            slope=args.slope,
+            delay_constant=args.delay_constant,
+            loss=args.loss,
+            json_text=args.json_text,
+        )
+        return check_request(
+            {
+                "op": "set",
+                "channel": args.channel,
+                "model": override.model_dump(mode="json", exclude_none=True),
+            }
+        )
+    shorthand = [
+        f
+        for f in ("delay_min", "delay_max", "slope", "delay_constant", "loss")
+        if getattr(args, f) is not None
+    ]
     if shorthand:
-        raise ValueError(f"--{shorthand[0].replace('_', '-')} belongs to the shorthand form "
-                         f"(no verb); with {verb!r} use --param")
+        raise ValueError(
+            f"--{shorthand[0].replace('_', '-')} belongs to the shorthand form "
+            f"(no verb); with {verb!r} use --param"
+        )
     if args.name is None:
         raise ValueError(f"{verb} needs --name")
     req: dict[str, Any] = {"op": verb, "channel": args.channel, "name": args.name}
@@ -199,8 +256,7 @@ def cmd_netem_set(args: argparse.Namespace) -> int:
         return EXIT_INVALID
     try:
         if request is None:
-            return list_stacks(args.run, args.connect, args.channel or "*",
-                               timeout_s=args.timeout)
+            return list_stacks(args.run, args.connect, args.channel or "*", timeout_s=args.timeout)
         return send_request(args.run, args.connect, request, timeout_s=args.timeout)
     except SessionOpenError as exc:
         print(f"rpbc-dist netem-set: {exc}", file=sys.stderr)
@@ -209,35 +265,68 @@ def cmd_netem_set(args: argparse.Namespace) -> int:
 
 def _add_netem_set(sub: Any) -> None:
     p = sub.add_parser(
-        "netem-set", help="add / update / remove / list the impairments of a running netem",
+        "netem-set",
+        help="add / update / remove / list the impairments of a running netem",
         description="Publish one change on rpbc/<run>/netem/set and wait until the netem\n"
-                    "reports it applied (exit 0), or fail (1) / reject input (2).  Without a\n"
-                    "verb, the shorthand flags (--loss, --delay-*) replace the channel's\n"
-                    "'loss' / 'delay' impairments.", epilog=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("verb", nargs="?", choices=VERBS, default="set",
-                   help="what to do (default: set, the shorthand flags)")
+        "reports it applied (exit 0), or fail (1) / reject input (2).  Without a\n"
+        "verb, the shorthand flags (--loss, --delay-*) replace the channel's\n"
+        "'loss' / 'delay' impairments.",
+        epilog=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "verb",
+        nargs="?",
+        choices=VERBS,
+        default="set",
+        help="what to do (default: set, the shorthand flags)",
+    )
     p.add_argument("--run", required=True, help="run id")
-    p.add_argument("--connect", required=True, action="append",
-                   help="Zenoh endpoint of the router (repeatable)")
-    p.add_argument("--channel", type=_channel_arg, default=None,
-                   help="directed channel 'src-dst', a pattern ('0-*', '*-1') or '*' for all")
+    p.add_argument(
+        "--connect",
+        required=True,
+        action="append",
+        help="Zenoh endpoint of the router (repeatable)",
+    )
+    p.add_argument(
+        "--channel",
+        type=_channel_arg,
+        default=None,
+        help="directed channel 'src-dst', a pattern ('0-*', '*-1') or '*' for all",
+    )
     p.add_argument("--name", help="impairment name (add, update, remove)")
     p.add_argument("--kind", help="impairment kind (add; update: change the kind)")
-    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="a parameter of the impairment (repeatable; VALUE as JSON)")
-    p.add_argument("--index", type=int, default=None,
-                   help="add: position in the stack (0 = first; default: last)")
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a parameter of the impairment (repeatable; VALUE as JSON)",
+    )
+    p.add_argument(
+        "--index",
+        type=int,
+        default=None,
+        help="add: position in the stack (0 = first; default: last)",
+    )
     p.add_argument("--delay-min", type=float, default=None, help="random-walk lower bound [s]")
     p.add_argument("--delay-max", type=float, default=None, help="random-walk upper bound [s]")
     p.add_argument("--slope", type=float, default=None, help="random-walk max |dT/dt| (< 1)")
     p.add_argument("--delay-constant", type=float, default=None, help="constant delay [s]")
     p.add_argument("--loss", type=float, default=None, help="Bernoulli loss probability")
-    p.add_argument("--json", dest="json_text", default=None,
-                   help="set: a ChannelOverride; add: the impairment; update: the fields, as "
-                        "JSON, e.g. '{\"loss\": {\"kind\": \"none\"}}'")
-    p.add_argument("--timeout", type=float, default=5.0,
-                   help="seconds to wait for the netem to report the result")
+    p.add_argument(
+        "--json",
+        dest="json_text",
+        default=None,
+        help="set: a ChannelOverride; add: the impairment; update: the fields, as "
+        'JSON, e.g. \'{"loss": {"kind": "none"}}\'',
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        help="seconds to wait for the netem to report the result",
+    )
     p.set_defaults(func=cmd_netem_set)
 
 

@@ -13,13 +13,19 @@ from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, EXIT_OK, print_error
 def cmd_replay(args: argparse.Namespace) -> int:
     """Replay; exit 0 if it reproduces the log exactly, 1 if not, 2 on unusable input."""
     try:
-        res = replay(Path(args.run_dir), args.agent, until_s=args.until,
-                     out_mcap=Path(args.out) if args.out else None)
+        res = replay(
+            Path(args.run_dir),
+            args.agent,
+            until_s=args.until,
+            out_mcap=Path(args.out) if args.out else None,
+        )
     except (ReplayError, FileNotFoundError) as err:
         print_error("replay", err)
         return EXIT_INVALID
-    print(f"agent {res.agent}: replayed {res.ticks} control ticks, {res.periods} network ticks "
-          f"(t = 0 .. {res.t_end:.3f} s)")
+    print(
+        f"agent {res.agent}: replayed {res.ticks} control ticks, {res.periods} network ticks "
+        f"(t = 0 .. {res.t_end:.3f} s)"
+    )
     for f, d in res.per_field.items():
         print(f"  max |{f} - logged| = {d!r}")
     print(f"max absolute difference: {res.max_abs_diff!r}")

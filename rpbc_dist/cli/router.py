@@ -23,9 +23,11 @@ def cmd_router(args: argparse.Namespace) -> int:
 def add_commands(subparsers: Any) -> None:
     """Register ``router``."""
     p = subparsers.add_parser(
-        "router", help="run the Zenoh router (a Python session in router mode)",
+        "router",
+        help="run the Zenoh router (a Python session in router mode)",
         description="The run's Zenoh router: a Python session in router mode (no ``zenohd`` "
-                    "binary needed).")
+        "binary needed).",
+    )
     p.add_argument(
         "--listen",
         default=DEFAULT_LISTEN,

@@ -22,8 +22,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run the experiment; exit 0 if the formation converged, else 1."""
     s = load_scenario_or_exit(args.scenario)
     out = Path(args.output) if args.output else default_run_dir(s, "run")
-    summary, audit = run_experiment(Path(args.scenario), s, out, duration_s=args.duration,
-                                    run_id=args.run, live=not args.quiet)
+    summary, audit = run_experiment(
+        Path(args.scenario), s, out, duration_s=args.duration, run_id=args.run, live=not args.quiet
+    )
     print_summary(summary)
     print_loop_lines(summary)
     for p in audit["problems"]:

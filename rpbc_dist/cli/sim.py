@@ -20,8 +20,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     """Run the scenario in-process; exit 0 if the formation converged, else 1."""
     s = load_scenario_or_exit(args.scenario)
     out = Path(args.output) if args.output else default_run_dir(s, "sim")
-    res = run_sim(s, out, duration_s=args.duration, progress=not args.quiet,
-                  mcap=not args.no_mcap)
+    res = run_sim(s, out, duration_s=args.duration, progress=not args.quiet, mcap=not args.no_mcap)
     print_summary(res.summary)
     print(f"wrote {out / 'summary.json'} ({res.summary['duration_s'] / res.wall_s:.1f}x real time)")
     return EXIT_OK if res.summary["converged"] else EXIT_FAIL
@@ -34,6 +33,9 @@ def add_commands(subparsers: Any) -> None:
     sm.add_argument("-o", "--output", help="run folder (default runs/<name>-sim-<time>)")
     sm.add_argument("--duration", type=float, help="override duration_s [s]")
     sm.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    sm.add_argument("--no-mcap", action="store_true",
-                    help="do not write the MCAP logs (faster; summary.json is the same)")
+    sm.add_argument(
+        "--no-mcap",
+        action="store_true",
+        help="do not write the MCAP logs (faster; summary.json is the same)",
+    )
     sm.set_defaults(func=cmd_sim)

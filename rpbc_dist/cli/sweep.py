@@ -13,7 +13,8 @@ from rpbc_dist.cli.common import (
     load_scenario_or_exit,
     print_error,
 )
-from rpbc_dist.runner.sweep import parse_grid, run_sweep
+from rpbc_dist.runner.sweep import apply_sets, parse_grid, parse_sets, run_sweep
+from rpbc_dist.schemas.scenario import ScenarioError
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -23,12 +24,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         delays = parse_grid(args.delays) if args.delays else []
         losses = parse_grid(args.losses) if args.losses else []
+        sets = parse_sets(args.set or [])
+        apply_sets(s, sets)
     except ValueError as err:
         print_error("sweep", err)
         return EXIT_INVALID
+    except ScenarioError as err:
+        for line in err.problems:
+            print_error("sweep", f"--set: {line}")
+        return EXIT_INVALID
     run_sweep(
-        s, out, delays=delays, losses=losses, duration_s=args.duration, jobs=args.jobs,
+        s,
+        out,
+        delays=delays,
+        losses=losses,
+        duration_s=args.duration,
+        jobs=args.jobs,
         base_delay=(args.loss_delay_min, args.loss_delay_max),
+        sets=sets,
     )
     return EXIT_OK
 
@@ -46,6 +59,13 @@ def add_commands(subparsers: Any) -> None:
     sw.add_argument("--loss-delay-min", type=float, default=0.2)
     sw.add_argument("--loss-delay-max", type=float, default=0.4)
     sw.add_argument("--duration", type=float, help="override duration_s [s]")
+    sw.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario field for every run (dotted path, YAML value; "
+        "repeatable), e.g. --set cmm.redundancy=0 --set origin=[0.4,0.1,0.3]",
+    )
     sw.add_argument("-j", "--jobs", type=int, default=None, help="worker processes")
     sw.add_argument("-o", "--output")
     sw.set_defaults(func=cmd_sweep)

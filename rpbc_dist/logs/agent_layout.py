@@ -46,8 +46,15 @@ STATE_FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
 
 def state_layout(ps, rec: Any) -> dict[str, list[int]]:
     """Column range [start, stop) of each field in an ``/agent/state`` row."""
-    widths = (len(ps.q), len(ps.dq), len(rec.z), len(rec.zdot), len(rec.r), len(rec.tau_c),
-              len(rec.command))
+    widths = (
+        len(ps.q),
+        len(ps.dq),
+        len(rec.z),
+        len(rec.zdot),
+        len(rec.r),
+        len(rec.tau_c),
+        len(rec.command),
+    )
     out, c = {}, 0
     for f, w in zip(STATE_FIELDS, widths):
         out[f] = [c, c + w]
@@ -83,35 +90,68 @@ class AgentLogger:
     def tx(self, t_ns: int, j: int, pkt: WavePacket, raw: bytes, period: int) -> None:
         """A packet sent to neighbour j (raw bytes; E_cum and whether it is a start-up wave)."""
         led = self.core.edges[j].ledger
-        self.log.log_bytes("/net/tx", raw, t_ns, pkt.t_send_ns, pkt.seq, fields={
-            "dst": j, "seq": pkt.seq, "period": period, "e_cum": pkt.e_cum,
-            "e_startup": led.startup_j, "incarnation": pkt.incarnation,
-        })
+        self.log.log_bytes(
+            "/net/tx",
+            raw,
+            t_ns,
+            pkt.t_send_ns,
+            pkt.seq,
+            fields={
+                "dst": j,
+                "seq": pkt.seq,
+                "period": period,
+                "e_cum": pkt.e_cum,
+                "e_startup": led.startup_j,
+                "incarnation": pkt.incarnation,
+            },
+        )
 
     def rx(self, t_recv_ns: int, pkt: WavePacket, raw: bytes, period: int, status: str) -> None:
         """A decoded packet handed to the CMM at network tick ``period`` with its status."""
-        self.log.log_bytes("/net/rx", raw, t_recv_ns, pkt.t_send_ns, pkt.seq, fields={
-            "src": pkt.src, "seq": pkt.seq, "t_recv_ns": t_recv_ns, "drained_period": period,
-            "status": status,
-        })
+        self.log.log_bytes(
+            "/net/rx",
+            raw,
+            t_recv_ns,
+            pkt.t_send_ns,
+            pkt.seq,
+            fields={
+                "src": pkt.src,
+                "seq": pkt.seq,
+                "t_recv_ns": t_recv_ns,
+                "drained_period": period,
+                "status": status,
+            },
+        )
 
-    def tick(self, t_ns: int, k: int, t_consume_ns: int, consumed: dict, drained: list,
-             loop: dict | None = None) -> None:
+    def tick(
+        self,
+        t_ns: int,
+        k: int,
+        t_consume_ns: int,
+        consumed: dict,
+        drained: list,
+        loop: dict | None = None,
+    ) -> None:
         """One network tick; ``loop`` adds the loop timing (agent process: lateness, misses)."""
         core = self.core
         ts = core.task_state()
-        self.log.log("/agent/tick", {
-            **(loop or {}),
-            "period": k,
-            "t": k * core.period_s,
-            "t_consume_ns": t_consume_ns,
-            "z": ts.z.tolist(),
-            "zdot": ts.zdot.tolist(),
-            "consumed": {str(j): v for j, v in consumed.items()},
-            "drained": drained,
-            "ledger": {str(j): edge_record(e) for j, e in core.edges.items()},
-            "events": core.events(),
-        }, t_ns, sequence=k)
+        self.log.log(
+            "/agent/tick",
+            {
+                **(loop or {}),
+                "period": k,
+                "t": k * core.period_s,
+                "t_consume_ns": t_consume_ns,
+                "z": ts.z.tolist(),
+                "zdot": ts.zdot.tolist(),
+                "consumed": {str(j): v for j, v in consumed.items()},
+                "drained": drained,
+                "ledger": {str(j): edge_record(e) for j, e in core.edges.items()},
+                "events": core.events(),
+            },
+            t_ns,
+            sequence=k,
+        )
         self._pose(t_ns, k, ts)
 
     def _pose(self, t_ns: int, k: int, ts: Any) -> None:
@@ -121,12 +161,19 @@ class AgentLogger:
         if self._heading:  # diff drive: q = (x, y, θ) — a 3D panel shows its heading
             th = float(core.plant.true_state().q[2])
             qz, qw = math.sin(0.5 * th), math.cos(0.5 * th)
-        self.log.log("/agent/pose", {
-            "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
-            "frame_id": "world",
-            "pose": {"position": {"x": p[0], "y": p[1], "z": p[2]},
-                     "orientation": {"x": 0.0, "y": 0.0, "z": qz, "w": qw}},
-        }, t_ns, sequence=k)
+        self.log.log(
+            "/agent/pose",
+            {
+                "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+                "frame_id": "world",
+                "pose": {
+                    "position": {"x": p[0], "y": p[1], "z": p[2]},
+                    "orientation": {"x": 0.0, "y": 0.0, "z": qz, "w": qw},
+                },
+            },
+            t_ns,
+            sequence=k,
+        )
 
     def state(self, t_ns: int, n: int, rec: Any) -> None:
         """Buffer one control tick's state (one C call); written as a block per period."""
@@ -138,8 +185,9 @@ class AgentLogger:
             self._rows = np.empty((self.core.M, max(v[1] for v in self.layout.values())))
         if self._m == 0:
             self._tick0, self._t0_ns = n, t_ns
-        np.concatenate((ps.q, ps.dq, rec.z, rec.zdot, rec.r, rec.tau_c, rec.command),
-                       out=self._rows[self._m])
+        np.concatenate(
+            (ps.q, ps.dq, rec.z, rec.zdot, rec.r, rec.tau_c, rec.command), out=self._rows[self._m]
+        )
         self._m += 1
         if self._m == len(self._rows):
             self.flush_states()
@@ -148,11 +196,18 @@ class AgentLogger:
         """Write the buffered ticks (called when the period's block is full, and at the end)."""
         if self._m == 0:
             return
-        self.log.log_bytes(AGENT_STATE, self._rows[: self._m].tobytes(), self._t0_ns,
-                           sequence=self._tick0, fields={
-                               "tick0": self._tick0, "count": self._m,
-                               "t0": self._tick0 * self.core.dt, "layout": self.layout,
-                           })
+        self.log.log_bytes(
+            AGENT_STATE,
+            self._rows[: self._m].tobytes(),
+            self._t0_ns,
+            sequence=self._tick0,
+            fields={
+                "tick0": self._tick0,
+                "count": self._m,
+                "t0": self._tick0 * self.core.dt,
+                "layout": self.layout,
+            },
+        )
         self._m = 0
 
 
@@ -173,11 +228,22 @@ def edge_record(e: Any) -> dict[str, Any]:
     """The ``/agent/tick`` ledger entry of one edge side: energies [J], playout counters and
     the energy flows of the period just closed (for the port audit)."""
     lg, pr, pl = e.ledger, e.last_period, e.playout
-    return {"sent": lg.sent_j, "startup": lg.startup_j, "arrived": lg.arrived_j,
-            "used": lg.used_j, "credit": lg.credit_j, "highest_seq": e.highest_seq,
-            "played": lg.played, "lost": lg.lost, "gaps": lg.gaps, "late": lg.late,
-            "duplicate": lg.duplicate, "rejected": lg.rejected,
-            "clipped": lg.reservoir_clipped, "skipped": pl.skipped,
-            "delay_ns": pl.delay_ns, "depth_ns": pl.depth_ns,
-            "period": {"e_send": pr.e_send, "e_in": pr.e_in, "port": pr.port,
-                       "startup": pr.startup}}
+    return {
+        "sent": lg.sent_j,
+        "startup": lg.startup_j,
+        "arrived": lg.arrived_j,
+        "used": lg.used_j,
+        "credit": lg.credit_j,
+        "highest_seq": e.highest_seq,
+        "played": lg.played,
+        "lost": lg.lost,
+        "gaps": lg.gaps,
+        "late": lg.late,
+        "duplicate": lg.duplicate,
+        "rejected": lg.rejected,
+        "clipped": lg.reservoir_clipped,
+        "skipped": pl.skipped,
+        "delay_ns": pl.delay_ns,
+        "depth_ns": pl.depth_ns,
+        "period": {"e_send": pr.e_send, "e_in": pr.e_in, "port": pr.port, "startup": pr.startup},
+    }

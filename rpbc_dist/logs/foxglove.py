@@ -63,8 +63,9 @@ def check_json_message(data: bytes | bytearray | memoryview | str) -> list[str]:
     return []
 
 
-def check_foxglove_file(path: str | Path, messages: bool = True,
-                        max_problems: int = 50) -> list[str]:
+def check_foxglove_file(
+    path: str | Path, messages: bool = True, max_problems: int = 50
+) -> list[str]:
     """All Foxglove problems of an MCAP file (torn files too): schema encodings and contents,
     channel message encodings and, with ``messages``, every JSON message (at most
     ``max_problems`` lines, then a count)."""
@@ -85,8 +86,9 @@ def check_foxglove_file(path: str | Path, messages: bool = True,
         elif isinstance(rec, Schema) and rec.id not in schemas:
             schemas[rec.id] = rec
             if rec.encoding != "jsonschema":
-                problems.append(f"schema {rec.name!r}: encoding {rec.encoding!r}, "
-                                "expected 'jsonschema'")
+                problems.append(
+                    f"schema {rec.name!r}: encoding {rec.encoding!r}, expected 'jsonschema'"
+                )
                 continue
             try:
                 doc = json.loads(bytes(rec.data), parse_constant=_reject_constant)
@@ -97,8 +99,10 @@ def check_foxglove_file(path: str | Path, messages: bool = True,
         elif isinstance(rec, Channel) and rec.id not in channels:
             channels[rec.id] = rec
             if rec.message_encoding != "json":
-                problems.append(f"channel {rec.topic}: message encoding "
-                                f"{rec.message_encoding!r}, expected 'json'")
+                problems.append(
+                    f"channel {rec.topic}: message encoding "
+                    f"{rec.message_encoding!r}, expected 'json'"
+                )
             if rec.schema_id == 0:
                 problems.append(f"channel {rec.topic}: no schema")
     if bad_msgs > max_problems:
@@ -119,8 +123,9 @@ def _finite(values: Iterable[Any], n: int, what: str) -> list[float]:
     return out
 
 
-def pose_record(frame_id: str, xyz: Iterable[Any], quat_xyzw: Iterable[Any],
-                t_ns: int) -> dict[str, Any]:
+def pose_record(
+    frame_id: str, xyz: Iterable[Any], quat_xyzw: Iterable[Any], t_ns: int
+) -> dict[str, Any]:
     """A ``foxglove.PoseInFrame`` message (a fresh dict, ready for :meth:`McapLog.log`).
 
     Args:

@@ -119,9 +119,15 @@ def _resolve_ref(ref: str, defs: _Defs) -> dict[str, Any]:
 
 def _is_numeric_enum(alts: Any) -> bool:
     """A ``oneOf`` of numeric ``const`` alternatives: the one union Foxglove reads (an enum)."""
-    return isinstance(alts, list) and bool(alts) and all(
-        isinstance(a, Mapping) and isinstance(a.get("const"), int | float)
-        and not isinstance(a.get("const"), bool) for a in alts
+    return (
+        isinstance(alts, list)
+        and bool(alts)
+        and all(
+            isinstance(a, Mapping)
+            and isinstance(a.get("const"), int | float)
+            and not isinstance(a.get("const"), bool)
+            for a in alts
+        )
     )
 
 
@@ -146,8 +152,9 @@ def _flatten_all_of(node: dict[str, Any], defs: _Defs, stack: _Stack) -> dict[st
     return _flatten(merged, defs, stack) if merged else None
 
 
-def _flatten_union(node: dict[str, Any], key: str, defs: _Defs,
-                   stack: _Stack) -> dict[str, Any] | None:
+def _flatten_union(
+    node: dict[str, Any], key: str, defs: _Defs, stack: _Stack
+) -> dict[str, Any] | None:
     """``anyOf`` / ``oneOf``: the first non-null branch (``integer`` ∪ ``number`` → ``number``);
     a numeric-const ``oneOf`` is kept as an enum (alternatives without a title get one)."""
     alts = node.pop(key)

@@ -97,9 +97,11 @@ class MergeReport:
         for p, pre, n in zip(self.sources, self.prefixes, self.messages_in, strict=True):
             torn = " (torn: complete chunks only)" if p in self.torn else ""
             out.append(f"  {p.name}: {n} messages -> topics /{pre}/…{torn}")
-        out.append(f"merged {self.messages_out} messages from {len(self.sources)} files into "
-                   f"{self.out} (topics prefixed with the source process name; metadata names "
-                   f"prefixed '<process>/'; clock: {self.clock})")
+        out.append(
+            f"merged {self.messages_out} messages from {len(self.sources)} files into "
+            f"{self.out} (topics prefixed with the source process name; metadata names "
+            f"prefixed '<process>/'; clock: {self.clock})"
+        )
         return out
 
 
@@ -130,8 +132,9 @@ def open_sources(inputs: Sequence[str | Path], exclude: Path | None = None) -> S
     return Sources(files, surveys, source_prefixes(surveys))
 
 
-def _chunk_order(sv: FileSurvey, offsets: dict[int, int],
-                 ok: Callable[[int], bool]) -> list[tuple[int, int]]:
+def _chunk_order(
+    sv: FileSurvey, offsets: dict[int, int], ok: Callable[[int], bool]
+) -> list[tuple[int, int]]:
     """(earliest mapped time, chunk number) of the chunks holding wanted messages, sorted."""
     order: list[tuple[int, int]] = []
     for g, cm in enumerate(sv.chunk_min):
@@ -142,8 +145,9 @@ def _chunk_order(sv: FileSurvey, offsets: dict[int, int],
     return order
 
 
-def _sorted_source(idx: int, sv: FileSurvey, offsets: dict[int, int],
-                   wanted: set[int] | None = None) -> Iterator[MergedMsg]:
+def _sorted_source(
+    idx: int, sv: FileSurvey, offsets: dict[int, int], wanted: set[int] | None = None
+) -> Iterator[MergedMsg]:
     """Messages of one source in (mapped log time, file order): ``(t, idx, group, k, msg)``.
 
     Chunks are loaded in order of their earliest (mapped) message time, so at any moment only
@@ -154,11 +158,15 @@ def _sorted_source(idx: int, sv: FileSurvey, offsets: dict[int, int],
     # top-level messages: in memory; they sort after every chunk message of the same time
     # (group = chunk count + 1), in file order among themselves
     loose_group = len(sv.chunk_min) + 1
-    heap: list[MergedMsg] = [(m.log_time + offsets.get(m.channel_id, 0), idx, loose_group, k, m)
-                             for k, m in enumerate(sv.loose) if ok(m.channel_id)]
+    heap: list[MergedMsg] = [
+        (m.log_time + offsets.get(m.channel_id, 0), idx, loose_group, k, m)
+        for k, m in enumerate(sv.loose)
+        if ok(m.channel_id)
+    ]
     heapq.heapify(heap)
-    scan = McapScan.rereader(sv.path, sv.report.chunk_spans,
-                             sv.channels if wanted is None else wanted)
+    scan = McapScan.rereader(
+        sv.path, sv.report.chunk_spans, sv.channels if wanted is None else wanted
+    )
     ci = 0
     with open(sv.path, "rb") as f:
         while True:
@@ -168,7 +176,8 @@ def _sorted_source(idx: int, sv: FileSurvey, offsets: dict[int, int],
                 msgs = (rec for rec in scan.load_chunk(f, g) if type(rec) is Msg)
                 for k, rec in enumerate(msgs):
                     heapq.heappush(
-                        heap, (rec.log_time + offsets.get(rec.channel_id, 0), idx, g, k, rec))
+                        heap, (rec.log_time + offsets.get(rec.channel_id, 0), idx, g, k, rec)
+                    )
             if not heap:
                 return
             yield heapq.heappop(heap)
@@ -183,8 +192,7 @@ def merged_messages(
     ``t`` = log time [ns] + the channel's offset; ``wanted[i]``: channel ids of source ``i``
     (``None``: all)."""
     gens = [
-        _sorted_source(i, sv, offsets[i] if offsets else {},
-                       None if wanted is None else wanted[i])
+        _sorted_source(i, sv, offsets[i] if offsets else {}, None if wanted is None else wanted[i])
         for i, sv in enumerate(surveys)
     ]
     return heapq.merge(*gens)
@@ -195,7 +203,7 @@ def _merge_metadata(src: Sources, clock: str) -> dict[str, str]:
         "sources": ",".join(p.name for p in src.files),
         "prefixes": ",".join(src.prefixes),
         "topics": "each source topic T is written as /<process>/T (T without its "
-                  "leading slash); process = source metadata run.process",
+        "leading slash); process = source metadata run.process",
         "metadata": "each source metadata record N is written as <process>/N",
         "clock": clock,
         "order": "log time, then source (order above), then file order",
@@ -225,7 +233,8 @@ def _declare(w: Writer, src: Sources, tl: Timeline) -> dict[tuple[int, int], int
             if tl.clock != CLOCK_LOG:
                 meta["clock"] = tl.label(i).get(cid) or "unknown"
             chan[(i, cid)] = w.register_channel(
-                f"/{pre}/{ch.topic.lstrip('/')}", ch.message_encoding, sid, meta)
+                f"/{pre}/{ch.topic.lstrip('/')}", ch.message_encoding, sid, meta
+            )
     return chan
 
 
@@ -234,14 +243,19 @@ def merge_sources(src: Sources, out: str | Path, timeline: Timeline | None = Non
     renamed); see the module docstring."""
     out = Path(out)
     tl = timeline or Timeline()
-    rep = MergeReport(out, src.files, src.prefixes, [sv.message_count for sv in src.surveys],
-                      clock=tl.clock)
+    rep = MergeReport(
+        out, src.files, src.prefixes, [sv.message_count for sv in src.surveys], clock=tl.clock
+    )
     rep.torn = [sv.path for sv in src.surveys if not sv.summary]
     if tl.clock != CLOCK_LOG:
-        rep.unknown_clock = sorted({f"{src.prefixes[i]}:{sv.channels[c].topic}"
-                                    for i, sv in enumerate(src.surveys)
-                                    for c, lab in tl.label(i).items()
-                                    if lab is None or lab.endswith("?")})
+        rep.unknown_clock = sorted(
+            {
+                f"{src.prefixes[i]}:{sv.channels[c].topic}"
+                for i, sv in enumerate(src.surveys)
+                for c, lab in tl.label(i).items()
+                if lab is None or lab.endswith("?")
+            }
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".part")
     n = 0
@@ -253,8 +267,9 @@ def merge_sources(src: Sources, out: str | Path, timeline: Timeline | None = Non
             chan = _declare(w, src, tl)
             offsets = [tl.offset(i) for i in range(len(src.surveys))]
             for t, i, _g, _k, m in merged_messages(src.surveys, offsets):
-                w.add_message(chan[(i, m.channel_id)], max(0, t), m.data, m.publish_time,
-                              m.sequence)
+                w.add_message(
+                    chan[(i, m.channel_id)], max(0, t), m.data, m.publish_time, m.sequence
+                )
                 n += 1
             w.finish()
         os.replace(tmp, out)
@@ -265,8 +280,11 @@ def merge_sources(src: Sources, out: str | Path, timeline: Timeline | None = Non
     return rep
 
 
-def merge_files(inputs: Sequence[str | Path], out: str | Path,
-                align: Callable[[Sequence[FileSurvey]], Timeline] | None = None) -> MergeReport:
+def merge_files(
+    inputs: Sequence[str | Path],
+    out: str | Path,
+    align: Callable[[Sequence[FileSurvey]], Timeline] | None = None,
+) -> MergeReport:
     """Merge MCAP files (or run folders) into ``out`` (never into itself, if ``out`` is in a run
     folder); ``align`` maps the surveys to a :class:`Timeline` (default: log times as written).
 

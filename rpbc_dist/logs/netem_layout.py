@@ -66,52 +66,121 @@ class NetemLayout:
         for topic, schema in SCHEMAS.items():
             log.register(topic, schema)
 
-    def packet(self, t_in_ns: int, src: int, dst: int, n: int, data: bytes,
-               arrivals: Sequence[float], dropped_by: str | None = None,
-               reason: str | None = None) -> None:
+    def packet(
+        self,
+        t_in_ns: int,
+        src: int,
+        dst: int,
+        n: int,
+        data: bytes,
+        arrivals: Sequence[float],
+        dropped_by: str | None = None,
+        reason: str | None = None,
+    ) -> None:
         """One packet received at ``t_in_ns`` [ns] on ``src → dst`` (the ``n``-th of that
         channel, from 0): ``/netem/in``, then ``/netem/drop`` if ``arrivals`` is empty
         (``reason``, ``dropped_by`` from the channel's fate), else one ``/netem/dup`` per copy
         after the first (``arrivals`` [s]: the scheduled times of its copies)."""
         t_in = t_in_ns * 1e-9
         log = self.log.log
-        log(NETEM_IN, {"data": data, "len": len(data), "src": src, "dst": dst, "n": n,
-                          "t_in": t_in}, t_in_ns)
+        log(
+            NETEM_IN,
+            {"data": data, "len": len(data), "src": src, "dst": dst, "n": n, "t_in": t_in},
+            t_in_ns,
+        )
         if not arrivals:
-            log(NETEM_DROP, {"src": src, "dst": dst, "n": n, "t_in": t_in,
-                                "reason": reason or "loss", "impairment": dropped_by or ""},
-                t_in_ns)
+            log(
+                NETEM_DROP,
+                {
+                    "src": src,
+                    "dst": dst,
+                    "n": n,
+                    "t_in": t_in,
+                    "reason": reason or "loss",
+                    "impairment": dropped_by or "",
+                },
+                t_in_ns,
+            )
             return
         for scheduled in arrivals[1:]:
-            log(NETEM_DUP, {"src": src, "dst": dst, "n": n, "t_in": t_in,
-                               "scheduled_s": scheduled}, t_in_ns)
+            log(
+                NETEM_DUP,
+                {"src": src, "dst": dst, "n": n, "t_in": t_in, "scheduled_s": scheduled},
+                t_in_ns,
+            )
 
-    def forwarded(self, t_ns: int, src: int, dst: int, n: int, copy: int, t_in_ns: int,
-                  scheduled_s: float, actual_s: float) -> None:
+    def forwarded(
+        self,
+        t_ns: int,
+        src: int,
+        dst: int,
+        n: int,
+        copy: int,
+        t_in_ns: int,
+        scheduled_s: float,
+        actual_s: float,
+    ) -> None:
         """Copy ``copy`` of packet ``n`` of ``src → dst`` left at ``actual_s`` [s] (log time
         ``t_ns`` [ns]), scheduled for ``scheduled_s`` [s]: ``/netem/out``."""
         t_in = t_in_ns * 1e-9
-        self.log.log(NETEM_OUT, {
-            "src": src, "dst": dst, "n": n, "copy": copy, "t_in": t_in,
-            "scheduled_s": scheduled_s, "actual_s": actual_s, "delay_s": actual_s - t_in,
-            "error_s": actual_s - scheduled_s,
-        }, t_ns)
+        self.log.log(
+            NETEM_OUT,
+            {
+                "src": src,
+                "dst": dst,
+                "n": n,
+                "copy": copy,
+                "t_in": t_in,
+                "scheduled_s": scheduled_s,
+                "actual_s": actual_s,
+                "delay_s": actual_s - t_in,
+                "error_s": actual_s - scheduled_s,
+            },
+            t_ns,
+        )
 
-    def config(self, t_ns: int, channel: str, src: int, dst: int, source: str,
-               request_id: str, change_json: str, model_json: str) -> None:
+    def config(
+        self,
+        t_ns: int,
+        channel: str,
+        src: int,
+        dst: int,
+        source: str,
+        request_id: str,
+        change_json: str,
+        model_json: str,
+    ) -> None:
         """The model of channel ``channel`` from ``t_ns`` [ns] on: ``/netem/config``."""
-        self.log.log(NETEM_CONFIG, {
-            "channel": channel, "src": src, "dst": dst, "source": source, "id": request_id,
-            "t_s": t_ns * 1e-9, "override_json": change_json, "model_json": model_json,
-        }, t_ns)
+        self.log.log(
+            NETEM_CONFIG,
+            {
+                "channel": channel,
+                "src": src,
+                "dst": dst,
+                "source": source,
+                "id": request_id,
+                "t_s": t_ns * 1e-9,
+                "override_json": change_json,
+                "model_json": model_json,
+            },
+            t_ns,
+        )
 
     def rejected(self, t_ns: int, kind: str, key: str, reason: str, data: bytes) -> None:
         """A rejected packet or message (``data`` is cut to :data:`REJECTED_DATA_BYTES`; the
         caller bounds ``key`` and ``reason``): ``/netem/rejected``."""
-        self.log.log(NETEM_REJECTED, {
-            "kind": kind, "key": key, "reason": reason, "t_s": t_ns * 1e-9,
-            "data": data[:REJECTED_DATA_BYTES], "len": len(data),
-        }, t_ns)
+        self.log.log(
+            NETEM_REJECTED,
+            {
+                "kind": kind,
+                "key": key,
+                "reason": reason,
+                "t_s": t_ns * 1e-9,
+                "data": data[:REJECTED_DATA_BYTES],
+                "len": len(data),
+            },
+            t_ns,
+        )
 
     def event(self, t_ns: int, event: str, detail: str = "") -> None:
         """A lifecycle event: ``/events``."""

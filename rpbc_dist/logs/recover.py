@@ -56,9 +56,11 @@ class RecoverReport:
         """What was kept, as printed by ``rpbc-dist recover``."""
         s = self.scan
         assert s is not None
-        out = [f"kept: {self.messages} messages on {len(self.topics)} topics, {self.metadata} "
-               f"metadata records, {s.chunks} complete chunks (data up to byte "
-               f"{s.last_chunk_end} of {s.size})"]
+        out = [
+            f"kept: {self.messages} messages on {len(self.topics)} topics, {self.metadata} "
+            f"metadata records, {s.chunks} complete chunks (data up to byte "
+            f"{s.last_chunk_end} of {s.size})"
+        ]
         out += [f"  {t}: {n}" for t, n in sorted(self.topics.items())]
         return out
 
@@ -72,17 +74,14 @@ class RecoverReport:
         if s.torn:
             why.append(s.torn)
         if s.data_end is None or s.corrupt_chunks:
-            why.append(f"{s.bytes_after_last_chunk} bytes after the last complete chunk "
-                       "dropped")
+            why.append(f"{s.bytes_after_last_chunk} bytes after the last complete chunk dropped")
         if s.lost_time_range:
             a, b = s.lost_time_range
-            why.append(f"an incomplete chunk held messages logged {a * 1e-9:.6f}…"
-                       f"{b * 1e-9:.6f} s")
+            why.append(f"an incomplete chunk held messages logged {a * 1e-9:.6f}…{b * 1e-9:.6f} s")
         for off, err in s.corrupt_chunks:
             why.append(f"corrupt chunk at byte {off} skipped ({err})")
         if self.summary_messages is not None and self.summary_messages != self.messages:
-            why.append(f"summary counts {self.summary_messages} messages, "
-                       f"{self.messages} salvaged")
+            why.append(f"summary counts {self.summary_messages} messages, {self.messages} salvaged")
         return why
 
 
@@ -113,8 +112,11 @@ class _Copier:
         elif isinstance(rec, Channel):
             if rec.id not in self.channel_ids:
                 self.channel_ids[rec.id] = w.register_channel(
-                    rec.topic, rec.message_encoding, self.schema_ids.get(rec.schema_id, 0),
-                    dict(rec.metadata))
+                    rec.topic,
+                    rec.message_encoding,
+                    self.schema_ids.get(rec.schema_id, 0),
+                    dict(rec.metadata),
+                )
                 self.topic_of[rec.id] = rec.topic
                 rep.topics.setdefault(rec.topic, 0)
         elif isinstance(rec, Metadata):

@@ -35,8 +35,7 @@ class SampledTopic:
         burst: records that may be written at once after a quiet period (≥ 1).
     """
 
-    def __init__(self, log: Any, topic: str, max_per_s: float,
-                 burst: int | None = None) -> None:
+    def __init__(self, log: Any, topic: str, max_per_s: float, burst: int | None = None) -> None:
         if not max_per_s > 0:
             raise ValueError("max_per_s must be > 0")
         self.log_file = log
@@ -55,8 +54,9 @@ class SampledTopic:
         with self._lock:
             self.seen += 1
             if self._t_last is not None and t_ns > self._t_last:
-                self._tokens = min(float(self.burst),
-                                   self._tokens + (t_ns - self._t_last) * 1e-9 * self.max_per_s)
+                self._tokens = min(
+                    float(self.burst), self._tokens + (t_ns - self._t_last) * 1e-9 * self.max_per_s
+                )
             if self._t_last is None or t_ns > self._t_last:
                 self._t_last = t_ns
             if self._tokens < 1.0:
@@ -67,8 +67,13 @@ class SampledTopic:
             self.written += 1
             return True, self.seen, skipped
 
-    def log(self, obj: Mapping[str, Any], log_time_ns: int, publish_time_ns: int | None = None,
-            sequence: int = 0) -> bool:
+    def log(
+        self,
+        obj: Mapping[str, Any],
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        sequence: int = 0,
+    ) -> bool:
         """Count one record and write it if the rate allows; ``True`` if it was queued."""
         ok, seen, skipped = self._admit(log_time_ns)
         if not ok:
@@ -76,19 +81,24 @@ class SampledTopic:
         rec = {**obj, "sample_seen": seen, "sample_skipped": skipped}
         return self.log_file.log(self.topic, rec, log_time_ns, publish_time_ns, sequence)
 
-    def log_bytes(self, data: bytes | bytearray | memoryview, log_time_ns: int,
-                  publish_time_ns: int | None = None, sequence: int = 0,
-                  fields: Mapping[str, Any] | None = None) -> bool:
+    def log_bytes(
+        self,
+        data: bytes | bytearray | memoryview,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        sequence: int = 0,
+        fields: Mapping[str, Any] | None = None,
+    ) -> bool:
         """Like ``McapLog.log_bytes``, rate-limited; ``True`` if it was queued."""
         ok, seen, skipped = self._admit(log_time_ns)
         if not ok:
             return False
         extra = {**(fields or {}), "sample_seen": seen, "sample_skipped": skipped}
-        return self.log_file.log_bytes(self.topic, data, log_time_ns, publish_time_ns, sequence,
-                                       fields=extra)
+        return self.log_file.log_bytes(
+            self.topic, data, log_time_ns, publish_time_ns, sequence, fields=extra
+        )
 
     def counts(self) -> dict[str, int]:
         """``{"seen": calls, "written": records queued, "skipped": calls not written}``."""
         with self._lock:
-            return {"seen": self.seen, "written": self.written,
-                    "skipped": self.seen - self.written}
+            return {"seen": self.seen, "written": self.written, "skipped": self.seen - self.written}

@@ -46,10 +46,23 @@ MAGIC = b"\x89MCAP0\r\n"
 
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL = 0x01, 0x02, 0x03, 0x04
 OP_MESSAGE, OP_CHUNK, OP_ATTACHMENT, OP_METADATA, OP_DATA_END = 0x05, 0x06, 0x09, 0x0C, 0x0F
-_OPNAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message",
-            0x06: "Chunk", 0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment",
-            0x0A: "AttachmentIndex", 0x0B: "Statistics", 0x0C: "Metadata",
-            0x0D: "MetadataIndex", 0x0E: "SummaryOffset", 0x0F: "DataEnd"}
+_OPNAMES = {
+    0x01: "Header",
+    0x02: "Footer",
+    0x03: "Schema",
+    0x04: "Channel",
+    0x05: "Message",
+    0x06: "Chunk",
+    0x07: "MessageIndex",
+    0x08: "ChunkIndex",
+    0x09: "Attachment",
+    0x0A: "AttachmentIndex",
+    0x0B: "Statistics",
+    0x0C: "Metadata",
+    0x0D: "MetadataIndex",
+    0x0E: "SummaryOffset",
+    0x0F: "DataEnd",
+}
 _HDR = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")
@@ -142,8 +155,9 @@ class McapScan:
             that matches it is a torn, empty MCAP file).
     """
 
-    def __init__(self, path: str | Path, topics: Iterable[str] | None = None,
-                 chunks: bool = True) -> None:
+    def __init__(
+        self, path: str | Path, topics: Iterable[str] | None = None, chunks: bool = True
+    ) -> None:
         self.path = Path(path)
         self.topics = None if topics is None else set(topics)
         self.chunks = chunks
@@ -215,8 +229,10 @@ class McapScan:
         """Record in the report that the record at ``pos`` runs past the end of the file."""
         rep = self.report
         name = _OPNAMES.get(op, f"opcode 0x{op:02x}")
-        rep.torn = (f"{name} record at byte {pos} truncated "
-                    f"({rep.size - pos - 9} of {length} bytes present)")
+        rep.torn = (
+            f"{name} record at byte {pos} truncated "
+            f"({rep.size - pos - 9} of {length} bytes present)"
+        )
         if op == OP_CHUNK:
             part = f.read(min(length, 28))
             if len(part) >= 16:
@@ -262,8 +278,11 @@ class McapScan:
             while True:
                 hdr = f.read(9)
                 if len(hdr) < 9:
-                    rep.torn = (f"truncated record header at byte {pos}" if hdr
-                                else f"file ends at byte {pos} without a DataEnd record")
+                    rep.torn = (
+                        f"truncated record header at byte {pos}"
+                        if hdr
+                        else f"file ends at byte {pos} without a DataEnd record"
+                    )
                     return
                 op, length = _HDR.unpack(hdr)
                 end = pos + 9 + length
@@ -292,8 +311,9 @@ class McapScan:
         return self._chunk_records(f.read(end - start - 9))
 
     @classmethod
-    def rereader(cls, path: str | Path, chunk_spans: list[tuple[int, int]],
-                 channel_ids: Iterable[int]) -> McapScan:
+    def rereader(
+        cls, path: str | Path, chunk_spans: list[tuple[int, int]], channel_ids: Iterable[int]
+    ) -> McapScan:
         """A scanner for :meth:`load_chunk` only, on a file already scanned: ``chunk_spans``
         from that scan's report, messages of ``channel_ids`` kept."""
         scan = cls(path, topics=())  # channel records inside chunks add nothing

@@ -210,8 +210,9 @@ def file_info(sv: FileSurvey, label: dict[int, str | None] | None = None) -> dic
         "torn": rep.torn,
         "corrupt_chunks": [{"offset": o, "error": e} for o, e in rep.corrupt_chunks],
         "bytes_after_last_chunk": rep.bytes_after_last_chunk if not rep.complete else 0,
-        "lost_time_range_s": (None if rep.lost_time_range is None
-                              else [t * 1e-9 for t in rep.lost_time_range]),
+        "lost_time_range_s": (
+            None if rep.lost_time_range is None else [t * 1e-9 for t in rep.lost_time_range]
+        ),
         "library": rep.header.library if rep.header else None,
         "profile": rep.header.profile if rep.header else None,
         "chunks": rep.chunks,
@@ -256,14 +257,18 @@ def _state(info: dict[str, Any]) -> str:
 
 def _topic_lines(topics: list[dict[str, Any]]) -> list[str]:
     w = max(12, *(len(t["topic"]) for t in topics))
-    lines = [f"  {'topic':<{w}} {'messages':>9} {'rate/s':>9} {'first [s]':>14} "
-             f"{'last [s]':>14}  clock  schema"]
+    lines = [
+        f"  {'topic':<{w}} {'messages':>9} {'rate/s':>9} {'first [s]':>14} "
+        f"{'last [s]':>14}  clock  schema"
+    ]
     for t in topics:
         rate = "-" if t["rate_hz"] is None else f"{t['rate_hz']:.1f}"
         sch = t["schema"]["name"] if t["schema"] else "-"
-        lines.append(f"  {t['topic']:<{w}} {t['messages']:>9} {rate:>9} "
-                     f"{_fmt_s(t['first_s']):>14} {_fmt_s(t['last_s']):>14}  "
-                     f"{t['clock'] or '-':<5}  {sch}")
+        lines.append(
+            f"  {t['topic']:<{w}} {t['messages']:>9} {rate:>9} "
+            f"{_fmt_s(t['first_s']):>14} {_fmt_s(t['last_s']):>14}  "
+            f"{t['clock'] or '-':<5}  {sch}"
+        )
     return lines
 
 
@@ -274,9 +279,11 @@ def format_info(info: dict[str, Any]) -> str:
     summary = ""
     if info["summary_messages"] not in (None, info["messages"]):
         summary = f" (summary says {info['summary_messages']})"
-    lines.append(f"  library {info['library']!r}, {info['chunks']} chunks, {info['messages']} "
-                 f"messages{summary}, log time {_fmt_s(info['first_s'])} … "
-                 f"{_fmt_s(info['last_s'])} s")
+    lines.append(
+        f"  library {info['library']!r}, {info['chunks']} chunks, {info['messages']} "
+        f"messages{summary}, log time {_fmt_s(info['first_s'])} … "
+        f"{_fmt_s(info['last_s'])} s"
+    )
     if info["topics"]:
         lines += _topic_lines(info["topics"])
     if info["metadata"]:

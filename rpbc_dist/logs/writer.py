@@ -207,8 +207,13 @@ class McapLog:
         """
         flat = flatten_schema(schema)
         self._q.append(
-            (_CTRL, ("schema", str(topic), str(name or schema.get("title") or topic), flat),
-             0, None, 0)
+            (
+                _CTRL,
+                ("schema", str(topic), str(name or schema.get("title") or topic), flat),
+                0,
+                None,
+                0,
+            )
         )
 
     def flush(self, timeout_s: float = 10.0) -> bool:
@@ -301,8 +306,9 @@ class McapLog:
         seq = int(seq) & _U32_MASK
         if not (0 <= t_log <= _U64 and 0 <= t_pub <= _U64):
             self.clamped += 1
-            self._warn("time out of the u64 range clamped (log %d, publish %d)", self.clamped,
-                       t_log, t_pub)
+            self._warn(
+                "time out of the u64 range clamped (log %d, publish %d)", self.clamped, t_log, t_pub
+            )
             t_log = min(max(t_log, 0), _U64)
             t_pub = min(max(t_pub, 0), _U64)
         return t_log, t_pub, seq
@@ -323,8 +329,9 @@ class McapLog:
             self.errors += 1
             self._warn("cannot log a record on %r: %s", self.errors, topic, exc)
             return False
-        self._writer.add_message(channel_id=cid, log_time=t_log, data=data, publish_time=t_pub,
-                                 sequence=seq)
+        self._writer.add_message(
+            channel_id=cid, log_time=t_log, data=data, publish_time=t_pub, sequence=seq
+        )
         self.records_written += 1
         return True
 

@@ -57,8 +57,24 @@ _new = tuple.__new__  # builds a Fate without NamedTuple.__new__'s Python call (
 
 
 # --------------------------------------------------------------------------- counters
+class _DropsByReason:
+    """The per-reason views of ``dropped_by`` (shared by the channel and its snapshot)."""
+
+    dropped_by: dict[str, int]
+
+    @property
+    def dropped_down(self) -> int:
+        """Packets dropped by link-down windows."""
+        return self.dropped_by.get("down", 0)
+
+    @property
+    def dropped_loss(self) -> int:
+        """Packets dropped by loss impairments."""
+        return self.dropped_by.get("loss", 0)
+
+
 @dataclass(frozen=True)
-class ChannelCounters:
+class ChannelCounters(_DropsByReason):
     """Counters of one directed channel since construction (or :meth:`Channel.reset_stats`).
 
     ``delivered`` counts packets, not copies (arrivals = delivered + duplicated, where
@@ -81,16 +97,6 @@ class ChannelCounters:
     dropped_by_name: dict[str, int] = field(default_factory=dict)
 
     @property
-    def dropped_down(self) -> int:
-        """Packets dropped by link-down windows."""
-        return self.dropped_by.get("down", 0)
-
-    @property
-    def dropped_loss(self) -> int:
-        """Packets dropped by loss impairments."""
-        return self.dropped_by.get("loss", 0)
-
-    @property
     def loss_rate(self) -> float:
         """Fraction of sent packets dropped (0 if nothing was sent)."""
         return self.dropped / self.sent if self.sent else 0.0
@@ -108,8 +114,7 @@ def with_added(entries: Sequence[Any], new: Any, index: int | None = None) -> li
     """``entries`` with ``new`` inserted at ``index`` (default: the end; negative counts from
     the end, as list.insert).  Raises ValueError if the name is taken."""
     if any(e.name == new.name for e in entries):
-        raise ValueError(f"an impairment named {new.name!r} exists already (update or remove "
-                         "it)")
+        raise ValueError(f"an impairment named {new.name!r} exists already (update or remove it)")
     out = list(entries)
     out.insert(len(out) if index is None else index, new)
     return out
@@ -144,7 +149,7 @@ def _no_such(entries: Sequence[Any], name: str) -> str:
 
 
 # --------------------------------------------------------------------------- channel
-class Channel:
+class Channel(_DropsByReason):
     """The directed channel ``src → dst`` with the impairments of ``model``.
 
     ``seed`` is the scenario seed; ``base_dir`` is the folder relative trace paths refer to
@@ -177,8 +182,9 @@ class Channel:
         never reseeded, across run-time changes, even through a remove and re-add)."""
         s = self._streams.get(name)
         if s is None:
-            s = self._streams[name] = UniformSource(channel_rng(self.seed, self.src, self.dst,
-                                                                name))
+            s = self._streams[name] = UniformSource(
+                channel_rng(self.seed, self.src, self.dst, name)
+            )
         return s
 
     @property
@@ -208,8 +214,9 @@ class Channel:
                 file that cannot be read).
         """
         check_stack(entries)
-        return tuple(build_impairment(e, self.stream(e.name), self.base_dir, e.name)
-                     for e in entries)
+        return tuple(
+            build_impairment(e, self.stream(e.name), self.base_dir, e.name) for e in entries
+        )
 
     def commit(self, built: Sequence[Impairment], model: ChannelModel | None = None) -> None:
         """Install impairments built by :meth:`prepare`, from the next packet on: each takes
@@ -311,16 +318,6 @@ class Channel:
         """Packets dropped for any reason."""
         return sum(self.dropped_by.values())
 
-    @property
-    def dropped_down(self) -> int:
-        """Packets dropped by link-down windows."""
-        return self.dropped_by.get("down", 0)
-
-    @property
-    def dropped_loss(self) -> int:
-        """Packets dropped by loss impairments."""
-        return self.dropped_by.get("loss", 0)
-
     def stats(self) -> ChannelCounters:
         """Snapshot of the counters and delay statistics."""
         n = self.delivered
@@ -340,8 +337,9 @@ class Channel:
 
     def __repr__(self) -> str:
         stack = ", ".join(f"{imp.name}:{imp.kind}" for imp in self.impairments)
-        return f"Channel({self.src}->{self.dst}, [{stack}], sent={self.sent}, " \
-               f"dropped={self.dropped})"
+        return (
+            f"Channel({self.src}->{self.dst}, [{stack}], sent={self.sent}, dropped={self.dropped})"
+        )
 
 
 # --------------------------------------------------------------------------- all channels
@@ -357,10 +355,12 @@ class ChannelSet(Mapping[tuple[int, int], Channel]):
         ``scenario.channel_model(src, dst)``, the scenario seed, and trace paths relative to
         the scenario file's folder."""
         base = scenario_dir(scenario)
-        return cls({
-            (s, d): Channel(scenario.channel_model(s, d), scenario.seed, s, d, base)
-            for s, d in scenario.directed_channels()
-        })
+        return cls(
+            {
+                (s, d): Channel(scenario.channel_model(s, d), scenario.seed, s, d, base)
+                for s, d in scenario.directed_channels()
+            }
+        )
 
     def __getitem__(self, key: tuple[int, int]) -> Channel:
         return self._channels[key]

@@ -79,7 +79,7 @@ class BernoulliLossProcess(LossProcess):
         return cls(params.p, src)
 
     def drop(self, t_send: float) -> bool:
-        """u < p, u ~ U[0, 1)."""
+        """U < p, u ~ U[0, 1)."""
         return self._next() < self.p
 
 
@@ -106,8 +106,12 @@ class GilbertElliottLossProcess(LossProcess):
         src: UniformSource,
         bad: bool | None = None,
     ):
-        for name, v in (("p_gb", p_gb), ("p_bg", p_bg), ("loss_good", loss_good),
-                        ("loss_bad", loss_bad)):
+        for name, v in (
+            ("p_gb", p_gb),
+            ("p_bg", p_bg),
+            ("loss_good", loss_good),
+            ("loss_bad", loss_bad),
+        ):
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1]")
         if p_gb + p_bg <= 0.0:

@@ -76,10 +76,14 @@ DEFAULT_LIMITS = SetLimits()
 class _Request(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    channel: str = Field(pattern=CHANNEL_PATTERN, max_length=16,
-                         description="'src-dst', a pattern with '*' for a side, or '*'")
-    id: str | None = Field(None, max_length=MAX_ID_CHARS,
-                           description="request id echoed in the result")
+    channel: str = Field(
+        pattern=CHANNEL_PATTERN,
+        max_length=16,
+        description="'src-dst', a pattern with '*' for a side, or '*'",
+    )
+    id: str | None = Field(
+        None, max_length=MAX_ID_CHARS, description="request id echoed in the result"
+    )
 
     def change_json(self) -> str:
         """The change itself as JSON (what ``/netem/config`` logs as ``override_json``)."""
@@ -120,8 +124,9 @@ class RemoveRequest(_Request):
     name: str = Field(pattern=NAME_PATTERN)
 
 
-NetemRequest = Annotated[SetRequest | AddRequest | UpdateRequest | RemoveRequest,
-                         Field(discriminator="op")]
+NetemRequest = Annotated[
+    SetRequest | AddRequest | UpdateRequest | RemoveRequest, Field(discriminator="op")
+]
 OPS = ("set", "add", "update", "remove")
 
 
@@ -158,8 +163,10 @@ def describe(err: ValidationError, prefix: str = "") -> str:
             ctx = e.get("ctx", {})
             what = str(ctx.get("discriminator", "kind")).strip("'")
             loc = what if loc == "(top level)" else f"{loc}.{what}"
-            lines.append(f"{loc}: unknown {what} {clip(ctx.get('tag'), 40)!r} (expected one "
-                         f"of {ctx.get('expected_tags')})")
+            lines.append(
+                f"{loc}: unknown {what} {clip(ctx.get('tag'), 40)!r} (expected one "
+                f"of {ctx.get('expected_tags')})"
+            )
         else:
             lines.append(f"{loc}: {clip(e['msg'], 200)}")
     return "; ".join(lines)
@@ -225,11 +232,13 @@ def admit(raw: bytes, limits: SetLimits = DEFAULT_LIMITS) -> Verdict:
     check (e.g. an HMAC over ``raw``) belongs at its top, before anything is parsed.
     """
     if len(raw) > limits.max_bytes:
-        return Verdict(None, f"message too large: {len(raw)} bytes (limit {limits.max_bytes})",
-                       "too_large")
+        return Verdict(
+            None, f"message too large: {len(raw)} bytes (limit {limits.max_bytes})", "too_large"
+        )
     try:
-        doc = json.loads(raw.decode("utf-8"), parse_float=_finite_float,
-                         parse_constant=_no_constant)
+        doc = json.loads(
+            raw.decode("utf-8"), parse_float=_finite_float, parse_constant=_no_constant
+        )
     except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
         return Verdict(None, f"invalid JSON: {clip(exc, 160)}", "invalid", _lenient_id(raw))
     if not isinstance(doc, dict):
@@ -251,9 +260,12 @@ def match_channels(pattern: str, names: Sequence[str]) -> list[str]:
     if pattern == "*":
         return list(names)
     src, dst = pattern.split("-")
-    return [n for n in names
-            if (src == "*" or n.split("-")[0] == str(int(src)))
-            and (dst == "*" or n.split("-")[1] == str(int(dst)))]
+    return [
+        n
+        for n in names
+        if (src == "*" or n.split("-")[0] == str(int(src)))
+        and (dst == "*" or n.split("-")[1] == str(int(dst)))
+    ]
 
 
 @dataclass
@@ -305,16 +317,20 @@ def _plan_one(req: Any, name: str, ch: Channel, limits: SetLimits) -> Change:
     except ValueError as exc:  # a name taken, a rename, …
         raise RequestError(f"{name}: {clip(exc, 300)}", "invalid") from None
     if len(entries) > limits.max_impairments:
-        raise RequestError(f"{name}: {len(entries)} impairments (limit "
-                           f"{limits.max_impairments})", "too_many")
+        raise RequestError(
+            f"{name}: {len(entries)} impairments (limit {limits.max_impairments})", "too_many"
+        )
     try:
         built = ch.prepare(entries)
     except (ValueError, TypeError, OSError) as exc:  # e.g. a trace file missing on this host
         raise RequestError(f"{name}: {clip(exc, 300)}", "apply_failed") from None
     bound = sum(imp.max_delay_s for imp in built)
     if not bound <= limits.max_delay_s:
-        raise RequestError(f"{name}: delay bound {bound:.6g} s exceeds the netem's maximum "
-                           f"{limits.max_delay_s:g} s", "delay_cap")
+        raise RequestError(
+            f"{name}: delay bound {bound:.6g} s exceeds the netem's maximum "
+            f"{limits.max_delay_s:g} s",
+            "delay_cap",
+        )
     return Change(name, ch, built, model)
 
 
@@ -327,8 +343,11 @@ def plan(req: Any, channels: Mapping[str, Channel], limits: SetLimits = DEFAULT_
     """
     names = match_channels(req.channel, list(channels))
     if not names:
-        raise RequestError(f"no channel matches {req.channel!r} (channels: "
-                           f"{', '.join(channels) or 'none'}, or '*')", "unknown_channel")
+        raise RequestError(
+            f"no channel matches {req.channel!r} (channels: "
+            f"{', '.join(channels) or 'none'}, or '*')",
+            "unknown_channel",
+        )
     return Plan(req, [_plan_one(req, n, channels[n], limits) for n in names])
 
 

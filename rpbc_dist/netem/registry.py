@@ -45,8 +45,10 @@ def register_impairment(cls: type[Impairment]) -> type[Impairment]:
             :data:`rpbc_dist.schemas.network.IMPAIRMENT_PARAMS`.
     """
     if IMPAIRMENT_PARAMS.get(cls.kind) is not cls.params_type:
-        raise ValueError(f"impairment kind {cls.kind!r}: {cls.__name__}.params_type must be "
-                         f"schemas.network.IMPAIRMENT_PARAMS[{cls.kind!r}]")
+        raise ValueError(
+            f"impairment kind {cls.kind!r}: {cls.__name__}.params_type must be "
+            f"schemas.network.IMPAIRMENT_PARAMS[{cls.kind!r}]"
+        )
     _KINDS[cls.kind] = cls
     return cls
 
@@ -82,10 +84,13 @@ def build_impairment(
     if cls is None:
         raise ValueError(f"unknown impairment kind {kind!r} (known: {sorted(_KINDS)})")
     if not isinstance(params, cls.params_type):
-        raise TypeError(f"impairment kind {kind!r} expects {cls.params_type.__name__}, got "
-                        f"{type(params).__name__}")
-    imp = cls.from_params(params, as_uniform_source(rng),
-                          None if base_dir is None else Path(base_dir))
+        raise TypeError(
+            f"impairment kind {kind!r} expects {cls.params_type.__name__}, got "
+            f"{type(params).__name__}"
+        )
+    imp = cls.from_params(
+        params, as_uniform_source(rng), None if base_dir is None else Path(base_dir)
+    )
     imp.name = name if name is not None else getattr(params, "name", cls.family)
     imp.params = params
     return imp

@@ -39,9 +39,7 @@ def load_trace(path: str | Path) -> tuple[list[float], list[float]]:
             continue  # header
         where = f"{path}:{lineno}"
         if len(fields) != 2:
-            raise TraceFileError(
-                f"{where}: expected two values 't_s,delay_s', got {raw.strip()!r}"
-            )
+            raise TraceFileError(f"{where}: expected two values 't_s,delay_s', got {raw.strip()!r}")
         try:
             t, d = float(fields[0]), float(fields[1])
         except ValueError:
@@ -117,9 +115,8 @@ class TraceDelayProcess(DelayProcess):
         return max(self.delays)
 
     def delay(self, t_send: float) -> float:
-        """scale · d_i of the last row i with t_i ≤ t_send (looped if ``loop``) [s]."""
+        """Scale · d_i of the last row i with t_i ≤ t_send (looped if ``loop``) [s]."""
         if t_send > self.t_end and self.loop and self.period_s > 0.0:
             t_send = self.t0 + (t_send - self.t0) % self.period_s
         i = bisect.bisect_right(self.times, t_send) - 1
         return self.delays[i if i > 0 else 0]
-

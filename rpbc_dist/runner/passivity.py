@@ -61,8 +61,9 @@ class PortAudit:
             self.mismatches += 1
 
 
-def passivity_section(credit_j: float, channels: dict[str, ChannelAudit],
-                      ports: dict[str, PortAudit]) -> dict:
+def passivity_section(
+    credit_j: float, channels: dict[str, ChannelAudit], ports: dict[str, PortAudit]
+) -> dict:
     """The ``passivity`` section of summary.json (fixed field order).
 
     The first tick of every channel (nothing sent, nothing used) is left out of the minimum,

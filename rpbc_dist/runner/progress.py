@@ -7,6 +7,8 @@ import time
 
 
 class Progress:
+    """A one-line progress display on stderr (only when it is a terminal, or when forced)."""
+
     def __init__(self, total: float, label: str = "", enabled: bool = True) -> None:
         self.total = max(total, 1e-12)
         self.label = label
@@ -17,6 +19,7 @@ class Progress:
         self.t0 = time.perf_counter()
 
     def update(self, done: float, note: str = "") -> None:
+        """Show ``done`` of the total (and a note); at most a few redraws per second."""
         if not self.enabled:
             return
         frac = min(1.0, done / self.total)

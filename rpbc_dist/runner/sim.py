@@ -72,21 +72,26 @@ class _Arrival:
 class _Sim:
     """One in-process run (state of :func:`simulate`)."""
 
-    def __init__(self, scenario: Scenario, duration: float, mcap_dir: Path | None,
-                 clocks: dict[int, AgentClock] | None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        duration: float,
+        mcap_dir: Path | None,
+        clocks: dict[int, AgentClock] | None,
+    ) -> None:
         self.s = scenario
         self.T_N = 1.0 / scenario.network.rate_hz
         self.n_periods = int(round(duration / self.T_N))
         self.run_id = f"sim-{scenario.name}"
         self.tag = run_tag(self.run_id)
-        self.agents = {a.id: AgentCore(scenario, a.id, run_tag=self.tag)
-                       for a in scenario.agents}
+        self.agents = {a.id: AgentCore(scenario, a.id, run_tag=self.tag) for a in scenario.agents}
         self.order = sorted(self.agents)
         self.clocks = {i: (clocks or {}).get(i, AgentClock()) for i in self.order}
         base = scenario_dir(scenario)
-        self.channels = {(s, d): Channel(scenario.channel_model(s, d), scenario.seed, s, d,
-                                         base_dir=base)
-                         for s, d in scenario.directed_channels()}
+        self.channels = {
+            (s, d): Channel(scenario.channel_model(s, d), scenario.seed, s, d, base_dir=base)
+            for s, d in scenario.directed_channels()
+        }
         self.stats = {f"{s}-{d}": ChannelFigures() for s, d in self.channels}
         self.heap: list[_Arrival] = []
         self.n_pkt = 0
@@ -98,7 +103,8 @@ class _Sim:
         self.margins = {k: np.empty(n1) for k in self.stats}
         #: cumulative (energy, start-up energy) sent per channel by seq (seq n at index n − 1)
         self.cum_sent: dict[tuple[int, int], list[tuple[float, float]]] = {
-            c: [] for c in self.channels}
+            c: [] for c in self.channels
+        }
         self.audit = {f"{s}-{d}": ChannelAudit() for s, d in self.channels}
         self.ports = {f"{s}:{d}": PortAudit() for s, d in self.channels}
         self.n_chan = dict.fromkeys(self.channels, 0)  # packets per channel (netem's n)
@@ -111,17 +117,24 @@ class _Sim:
     def _open_logs(self, d: Path) -> None:
         for i, ag in self.agents.items():
             name = keys.agent_name(i)
-            lg = McapLog(d / keys.agent_file(i), metadata=scenario_metadata(
-                self.s, self.run_id, name, {"agent_id": str(i), "runner": "sim"}))
+            lg = McapLog(
+                d / keys.agent_file(i),
+                metadata=scenario_metadata(
+                    self.s, self.run_id, name, {"agent_id": str(i), "runner": "sim"}
+                ),
+            )
             self.logs.append(lg)
             self.alogs[i] = AgentLogger(lg, ag)
-        nlog = McapLog(d / "netem.mcap", metadata=scenario_metadata(
-            self.s, self.run_id, keys.NETEM, {"runner": "sim"}))
+        nlog = McapLog(
+            d / "netem.mcap",
+            metadata=scenario_metadata(self.s, self.run_id, keys.NETEM, {"runner": "sim"}),
+        )
         self.logs.append(nlog)
         self.nlog = NetemLayout(nlog)
         for (s, dst), ch in self.channels.items():
-            self.nlog.config(0, f"{s}-{dst}", s, dst, "scenario", "", "",
-                             ch.model.model_dump_json())
+            self.nlog.config(
+                0, f"{s}-{dst}", s, dst, "scenario", "", "", ch.model.model_dump_json()
+            )
 
     # ------------------------------------------------------------------ one network tick
     def close_periods(self, k: int, t: float) -> None:
@@ -166,13 +179,21 @@ class _Sim:
             st.delays.append(a.t - a.t_send_ns * 1e-9)  # as the netem logs delay_s
             rcv = self.agents[a.dst]
             t_recv_ns = self.clocks[a.dst].ns(a.t)
-            pkt = decode(a.raw, run_tag=self.tag, src=a.src, dst=a.dst,
-                         dim=rcv.edges[a.src].dim, max_abs=MAX_WAVE, period_s=self.T_N)
+            pkt = decode(
+                a.raw,
+                run_tag=self.tag,
+                src=a.src,
+                dst=a.dst,
+                dim=rcv.edges[a.src].dim,
+                max_abs=MAX_WAVE,
+                period_s=self.T_N,
+            )
             status = rcv.receive(a.src, pkt, t_recv_ns)
             drained[a.dst].append({"src": a.src, "seq": pkt.seq})
             if self.nlog is not None:
-                self.nlog.forwarded(int(round(a.t * 1e9)), a.src, a.dst, a.n_pkt, a.copy,
-                                    a.t_send_ns, a.t, a.t)
+                self.nlog.forwarded(
+                    int(round(a.t * 1e9)), a.src, a.dst, a.n_pkt, a.copy, a.t_send_ns, a.t, a.t
+                )
                 self.alogs[a.dst].rx(t_recv_ns, pkt, a.raw, k, status)
         return drained
 
@@ -253,8 +274,13 @@ class _Sim:
             self.audit[f"{s}-{d}"].startup_j = st.startup_j
         passivity = passivity_section(self.s.cmm.credit_j, self.audit, self.ports)
         return build_summary(
-            self.s, self.t_s, self.z, self.zdot, {i: ag.axes for i, ag in self.agents.items()},
-            passivity, self.stats,
+            self.s,
+            self.t_s,
+            self.z,
+            self.zdot,
+            {i: ag.axes for i, ag in self.agents.items()},
+            passivity,
+            self.stats,
             events={i: ag.events() for i, ag in self.agents.items()},
             extra={"runner": "sim"},
         )
@@ -281,13 +307,17 @@ def simulate(
     return SimResult(sim.summary(), sim.t_s, sim.z, sim.zdot, sim.margins, wall, sim.agents)
 
 
-def run_sim(scenario: Scenario, out_dir: Path, duration_s: float | None = None,
-            progress: bool = True, mcap: bool = True) -> SimResult:
+def run_sim(
+    scenario: Scenario,
+    out_dir: Path,
+    duration_s: float | None = None,
+    progress: bool = True,
+    mcap: bool = True,
+) -> SimResult:
     """:func:`simulate` into ``out_dir``: summary.json, timing.json, trajectory.npz and (with
     ``mcap``) the MCAP logs."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    res = simulate(scenario, duration_s, progress=progress,
-                   mcap_dir=out_dir if mcap else None)
+    res = simulate(scenario, duration_s, progress=progress, mcap_dir=out_dir if mcap else None)
     write_json(out_dir / "summary.json", res.summary)
     sim_s = res.summary["duration_s"]
     write_json(

@@ -67,6 +67,7 @@ def formation_errors(
 def leader_errors(
     scenario: Scenario, z: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
 ) -> dict[int, np.ndarray]:
+    """|z_i − z*_i| on the leader axes of every agent that has some, over time [m]."""
     out = {}
     for a in scenario.agents:
         if a.leader:
@@ -79,6 +80,7 @@ def leader_errors(
 def coop_speeds(
     scenario: Scenario, zdot: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
 ) -> dict[int, np.ndarray]:
+    """|ż_i| on every agent's cooperative axes, over time [m/s]."""
     out = {}
     for a in scenario.agents:
         cols = [axes[a.id].index(ax) for ax in a.cooperative_axes]
@@ -136,4 +138,5 @@ def build_summary(
 
 
 def write_json(path: Path, data: dict) -> None:
+    """Write ``data`` as indented JSON (NaN refused: the files are read by other tools)."""
     path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")

@@ -20,13 +20,17 @@ from __future__ import annotations
 import csv
 import os
 import sys
+from collections.abc import Mapping
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
+from rpbc_dist.runner.sim import simulate
 from rpbc_dist.schemas.network import BernoulliLoss, NoLoss, RandomWalkDelay
-from rpbc_dist.schemas.scenario import Scenario
+from rpbc_dist.schemas.scenario import Scenario, ScenarioError, parse_scenario
 
 
 def parse_grid(text: str) -> list[float]:
@@ -43,7 +47,48 @@ def parse_grid(text: str) -> list[float]:
         raise ValueError(f"bad grid {text!r}: use START:STOP:STEP or a,b,c") from None
 
 
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` overrides (KEY a dotted path into the scenario document, VALUE YAML);
+    raises ValueError naming the malformed item."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE (e.g. cmm.redundancy=0)")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as err:
+            raise ValueError(f"--set {item!r}: value is not YAML: {err}") from None
+    return out
+
+
+def apply_sets(base: Scenario, sets: Mapping[str, Any]) -> Scenario:
+    """The scenario with every override of :func:`parse_sets` applied and re-validated
+    (raises ScenarioError naming the field)."""
+    if not sets:
+        return base
+    doc = base.model_dump(by_alias=True, exclude_none=True)
+    for key, value in sets.items():
+        cur = doc
+        parts = key.split(".")
+        for part in parts[:-1]:
+            nxt = cur.get(part) if isinstance(cur, dict) else None
+            if nxt is None:
+                nxt = cur[part] = {}
+            cur = nxt
+        cur[parts[-1]] = value
+    s = parse_scenario(doc, source=base._source)
+    return s
+
+
 def _variant(base: Scenario, family: str, value: float, dmin: float, dmax: float) -> Scenario:
+    if base.network.default.impairments is not None:
+        raise ScenarioError(
+            [
+                "network.default: the sweep varies the shorthand delay/loss "
+                "fields; write the default channel without impairments:"
+            ]
+        )
     s = base.model_copy(deep=True)
     s._source = base._source
     slope = 0.5
@@ -60,13 +105,11 @@ def _variant(base: Scenario, family: str, value: float, dmin: float, dmax: float
 
 
 def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
-    from rpbc_dist.runner.sim import simulate
-    from rpbc_dist.schemas.scenario import Scenario
-
     family, value, data, duration = args
     s = Scenario.model_validate(data)
     res = simulate(s, duration)
     sm = res.summary
+    pas = sm["passivity"]
     pos = [p[:2] for p in sm["final_positions"].values() if len(p) >= 2]
     cx, cy = (float(np.mean([p[0] for p in pos])), float(np.mean([p[1] for p in pos])))
     delivered = sum(c["delivered"] for c in sm["network"].values())
@@ -78,7 +121,12 @@ def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
         "settling_time_s": sm["settling_time_s"],
         "final_formation_error_m": sm["final_formation_error_m"],
         "final_leader_error_m": sm["final_leader_error_m"],
-        "passivity_violations": sm["passivity"]["violations"],
+        "passivity_violations": pas["violations"],
+        "min_margin_j": pas["min_margin_j"],
+        "credit_used_j_max": pas["credit_used_j_max"],
+        "credit_exceeded": pas["credit_exceeded"],
+        "port_mismatches": pas["port"]["mismatches"],
+        "reconstructed": sum(c["reconstructed"] for c in sm["network"].values()),
         "delivered_fraction": delivered / sent if sent else 0.0,
         "centroid_x_m": cx,
         "centroid_y_m": cy,
@@ -94,7 +142,11 @@ def run_sweep(
     duration_s: float | None = None,
     jobs: int | None = None,
     base_delay: tuple[float, float] = (0.2, 0.4),
+    sets: Mapping[str, Any] | None = None,
 ) -> list[dict]:
+    """Run both families over the grids (``sets``: :func:`parse_sets` overrides applied to
+    every run first); writes ``sweep.csv`` and ``sweep.png`` into ``out_dir``."""
+    base = apply_sets(base, sets or {})
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = []
     for fam, grid in (("delay", delays), ("loss", losses)):
@@ -121,8 +173,12 @@ def run_sweep(
     for fam in ("delay", "loss"):
         rr = [r for r in rows if r["family"] == fam]
         for r in rr:
-            r["drift_m"] = float(np.hypot(r["centroid_x_m"] - rr[0]["centroid_x_m"],
-                                          r["centroid_y_m"] - rr[0]["centroid_y_m"]))
+            r["drift_m"] = float(
+                np.hypot(
+                    r["centroid_x_m"] - rr[0]["centroid_x_m"],
+                    r["centroid_y_m"] - rr[0]["centroid_y_m"],
+                )
+            )
     with open(out_dir / "sweep.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["family"])
         w.writeheader()
@@ -133,6 +189,7 @@ def run_sweep(
 
 
 def plot_sweep(rows: list[dict], path: Path, name: str, duration: float) -> None:
+    """Settling time and drift against delay and loss (one panel per family) into ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -144,21 +201,37 @@ def plot_sweep(rows: list[dict], path: Path, name: str, duration: float) -> None
     for ax, fam in zip(axs, fams):
         rr = [r for r in rows if r["family"] == fam]
         x = np.array([r["value"] for r in rr]) * (100 if fam == "loss" else 1)
-        y = np.array([r["settling_time_s"] if r["settling_time_s"] is not None else np.nan
-                      for r in rr], dtype=float)
+        y = np.array(
+            [r["settling_time_s"] if r["settling_time_s"] is not None else np.nan for r in rr],
+            dtype=float,
+        )
         ok = np.array([r["converged"] for r in rr])
         ax.plot(x, y, "-", color="0.6", zorder=1)
         ax.scatter(x[ok], y[ok], color="tab:blue", label="converged", zorder=2)
-        ax.scatter(x[~ok], np.where(np.isnan(y[~ok]), duration, y[~ok]), marker="x",
-                   color="tab:red", label="not converged (x at run length: never settled)",
-                   zorder=3)
-        ax.set_xlabel("minimum delay [s] (window 0.2 s, no loss)" if fam == "delay"
-                      else "packet loss [%] (delay 0.2–0.4 s)")
+        ax.scatter(
+            x[~ok],
+            np.where(np.isnan(y[~ok]), duration, y[~ok]),
+            marker="x",
+            color="tab:red",
+            label="not converged (x at run length: never settled)",
+            zorder=3,
+        )
+        ax.set_xlabel(
+            "minimum delay [s] (window 0.2 s, no loss)"
+            if fam == "delay"
+            else "packet loss [%] (delay 0.2–0.4 s)"
+        )
         ax.set_ylabel("settling time [s]")
         ax.grid(alpha=0.3)
         ax2 = ax.twinx()
-        ax2.plot(x, [1000 * r["drift_m"] for r in rr], "s--", color="tab:green", ms=3,
-                 label=f"drift of the group's centroid vs {fam}={rr[0]['value']:g}")
+        ax2.plot(
+            x,
+            [1000 * r["drift_m"] for r in rr],
+            "s--",
+            color="tab:green",
+            ms=3,
+            label=f"drift of the group's centroid vs {fam}={rr[0]['value']:g}",
+        )
         ax2.set_ylabel("drift [mm]", color="tab:green")
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = ax2.get_legend_handles_labels()

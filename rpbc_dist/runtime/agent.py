@@ -50,10 +50,13 @@ STATUS_EVERY_S = 0.5
 
 
 def proc_name(agent_id: int) -> str:
+    """Process name of agent ``agent_id`` (:func:`rpbc_dist.schemas.keys.agent_name`)."""
     return f"agent-{agent_id}"
 
 
 class AgentProcess:
+    """One agent in wall-clock time over Zenoh: the :class:`AgentCore` plus its I/O shell."""
+
     def __init__(
         self,
         scenario: Scenario,
@@ -88,9 +91,14 @@ class AgentProcess:
         self.log = McapLog(
             out_dir / f"{self.name}.mcap",
             metadata=scenario_metadata(
-                scenario, run, self.name, {"agent_id": str(agent_id),
-                                           "clock_offset_s": str(clock_offset_s),
-                                           "clock_rate_ppm": str(clock_rate_ppm)}
+                scenario,
+                run,
+                self.name,
+                {
+                    "agent_id": str(agent_id),
+                    "clock_offset_s": str(clock_offset_s),
+                    "clock_rate_ppm": str(clock_rate_ppm),
+                },
             ),
         )
         self.alog = AgentLogger(self.log, self.core, states=log_states)
@@ -137,13 +145,27 @@ class AgentProcess:
             src = parsed[2]
             if src not in self.dims:
                 raise PacketError("src", f"agent {src} is not a neighbour of {self.id}")
-            pkt = decode(raw, run_tag=self.tag, src=src, dst=self.id, dim=self.dims[src],
-                         max_abs=MAX_WAVE, period_s=self.period_s)
+            pkt = decode(
+                raw,
+                run_tag=self.tag,
+                src=src,
+                dst=self.id,
+                dim=self.dims[src],
+                max_abs=MAX_WAVE,
+                period_s=self.period_s,
+            )
         except PacketError as err:
             self.rejects.add(err)
-            self.log.log_bytes("/net/rejected", raw, t_recv,
-                               fields={"key": str(sample.key_expr), "reason": err.reason,
-                                       "detail": err.detail[:200]})
+            self.log.log_bytes(
+                "/net/rejected",
+                raw,
+                t_recv,
+                fields={
+                    "key": str(sample.key_expr),
+                    "reason": err.reason,
+                    "detail": err.detail[:200],
+                },
+            )
             return
         self.rejects.accept()
         self.inbox.append((t_recv, pkt, raw))
@@ -190,14 +212,17 @@ class AgentProcess:
             if int(tid) == me:
                 continue
             try:
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO,
-                                      os.sched_param(max(1, self.rt_priority - 1)))
+                os.sched_setscheduler(
+                    int(tid), os.SCHED_FIFO, os.sched_param(max(1, self.rt_priority - 1))
+                )
                 others += 1
             except (PermissionError, OSError, ValueError):
                 pass
         return f"SCHED_FIFO {self.rt_priority} (+{others} threads at {self.rt_priority - 1})"
 
     def run_loop(self, start_timeout_s: float = 120.0) -> int:
+        """Wait for the start command, then run the control loop to the end of the run; returns 0
+        (finished or stopped) or 1 (no start command)."""
         self.status = {"state": "waiting", "id": self.id}
         # every record of an agent file is on its run clock (0 until the start command)
         self.log.log("/events", {"event": "ready"}, 0)
@@ -216,9 +241,16 @@ class AgentProcess:
         dt_ns = int(round(core.dt * 1e9))
         n_total = int(round(self.duration / core.dt))
         M = core.M
-        self.log.log("/events", {"event": "started", "t0_monotonic_ns": self.t0_ns,
-                                 "t0_unix_ns": time.time_ns(), "scheduling": sched},
-                     self.now_ns())
+        self.log.log(
+            "/events",
+            {
+                "event": "started",
+                "t0_monotonic_ns": self.t0_ns,
+                "t0_unix_ns": time.time_ns(),
+                "scheduling": sched,
+            },
+            self.now_ns(),
+        )
         last_status = 0.0
         n = 0
         while n <= n_total and not self.stop_event.is_set():
@@ -265,8 +297,14 @@ class AgentProcess:
             alog.rx(t_recv, pkt, raw, k, status)
         consumed = core.consume(t_run_ns)
         lat = self.lateness_ns[-1] if self.lateness_ns else 0
-        alog.tick(t_run_ns, k, t_run_ns, consumed, drained,
-                  loop={"lateness_us": lat / 1e3, "misses": self.misses})
+        alog.tick(
+            t_run_ns,
+            k,
+            t_run_ns,
+            consumed,
+            drained,
+            loop={"lateness_us": lat / 1e3, "misses": self.misses},
+        )
 
     def _update_status(self, n: int, t_run_ns: int, state: str = "running") -> None:
         lat = np.asarray(self.lateness_ns[-2000:], dtype=float)
@@ -287,6 +325,7 @@ class AgentProcess:
 
     # ------------------------------------------------------------------ shutdown
     def finish(self) -> bool:
+        """Log the loop summary, close the log and the session; False if closing timed out."""
         lat = np.asarray(self.lateness_ns, dtype=float)
         ticks = len(self.lateness_ns)
         summary = {
@@ -333,10 +372,18 @@ def run_agent_process(
     ``start_timeout_s``); if the session close timed out the process leaves with ``os._exit``.
     """
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    proc = AgentProcess(scenario, agent_id, connect, run, out_dir,
-                        clock_offset_s=clock_offset_s, duration_s=duration_s,
-                        log_states=log_states, rt_priority=rt_priority,
-                        clock_rate_ppm=clock_rate_ppm)
+    proc = AgentProcess(
+        scenario,
+        agent_id,
+        connect,
+        run,
+        out_dir,
+        clock_offset_s=clock_offset_s,
+        duration_s=duration_s,
+        log_states=log_states,
+        rt_priority=rt_priority,
+        clock_rate_ppm=clock_rate_ppm,
+    )
 
     def _stop(signum, frame):  # noqa: ARG001
         proc.stop_event.set()

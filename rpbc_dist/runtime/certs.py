@@ -66,9 +66,11 @@ def _require_cryptography() -> None:
     try:
         from cryptography import x509  # noqa: F401
     except ImportError:  # pragma: no cover - depends on the environment
-        raise RuntimeError("rpbc-dist deploy certs needs the 'cryptography' package "
-                           "(pip install cryptography), or make the certificates with openssl "
-                           "(README, \"Running across hosts\")") from None
+        raise RuntimeError(
+            "rpbc-dist deploy certs needs the 'cryptography' package "
+            "(pip install cryptography), or make the certificates with openssl "
+            '(README, "Running across hosts")'
+        ) from None
 
 
 def _write_private(path: Path, data: bytes) -> None:
@@ -81,8 +83,9 @@ def _write_private(path: Path, data: bytes) -> None:
 def _key_bytes(key: Any) -> bytes:
     from cryptography.hazmat.primitives import serialization
 
-    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                             serialization.NoEncryption())
+    return key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
 
 
 def _san_entries(names: Iterable[str]) -> list[Any]:
@@ -121,19 +124,38 @@ def _new_ca(out: Path, organization: str, valid: _Validity) -> tuple[Any, Any]:
     from cryptography.x509.oid import NameOID
 
     ca_key = ec.generate_private_key(ec.SECP256R1())
-    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "rpbc-dist CA"),
-                      x509.NameAttribute(NameOID.ORGANIZATION_NAME, organization)])
+    name = x509.Name(
+        [
+            x509.NameAttribute(NameOID.COMMON_NAME, "rpbc-dist CA"),
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, organization),
+        ]
+    )
     ca_cert = (
-        x509.CertificateBuilder().subject_name(name).issuer_name(name)
-        .public_key(ca_key.public_key()).serial_number(x509.random_serial_number())
-        .not_valid_before(valid.start).not_valid_after(valid.end + datetime.timedelta(days=1))
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(name)
+        .public_key(ca_key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(valid.start)
+        .not_valid_after(valid.end + datetime.timedelta(days=1))
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
-        .add_extension(x509.KeyUsage(
-            digital_signature=True, key_cert_sign=True, crl_sign=True,
-            content_commitment=False, key_encipherment=False, data_encipherment=False,
-            key_agreement=False, encipher_only=False, decipher_only=False), critical=True)
-        .add_extension(x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key()),
-                       critical=False)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                key_cert_sign=True,
+                crl_sign=True,
+                content_commitment=False,
+                key_encipherment=False,
+                data_encipherment=False,
+                key_agreement=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(
+            x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key()), critical=False
+        )
         .sign(ca_key, hashes.SHA256())
     )
     _write_private(out / "ca.key", _key_bytes(ca_key))
@@ -141,8 +163,9 @@ def _new_ca(out: Path, organization: str, valid: _Validity) -> tuple[Any, Any]:
     return ca_cert, ca_key
 
 
-def _issue(out: Path, name: str, alt_names: list[str], ca: tuple[Any, Any],
-           valid: _Validity) -> None:
+def _issue(
+    out: Path, name: str, alt_names: list[str], ca: tuple[Any, Any], valid: _Validity
+) -> None:
     """Write ``<name>.pem`` / ``<name>.key``: a certificate for ``name`` signed by ``ca``."""
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
@@ -154,16 +177,22 @@ def _issue(out: Path, name: str, alt_names: list[str], ca: tuple[Any, Any],
     cert = (
         x509.CertificateBuilder()
         .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
-        .issuer_name(ca_cert.subject).public_key(k.public_key())
+        .issuer_name(ca_cert.subject)
+        .public_key(k.public_key())
         .serial_number(x509.random_serial_number())
-        .not_valid_before(valid.start).not_valid_after(valid.end)
+        .not_valid_before(valid.start)
+        .not_valid_after(valid.end)
         .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                              ExtendedKeyUsageOID.CLIENT_AUTH]),
-                       critical=False)
+        .add_extension(
+            x509.ExtendedKeyUsage(
+                [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+            ),
+            critical=False,
+        )
         .add_extension(x509.SubjectAlternativeName(_san_entries(alt_names)), critical=False)
-        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(
-            ca_key.public_key()), critical=False)
+        .add_extension(
+            x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False
+        )
         .sign(ca_key, hashes.SHA256())
     )
     _write_private(out / f"{name}.key", _key_bytes(k))
@@ -174,11 +203,14 @@ def _write_configs(scenario: Scenario, out: Path, run: str, acl: bool) -> list[s
     """One Zenoh configuration per process (``<name>.json5``); returns the file names."""
     plan = scenario.hosts
     listen = [plan.router_listen] if plan else None
-    header = (f"Generated by rpbc-dist deploy certs for scenario {scenario.name!r}; "
-              f"certificates in {out}.")
+    header = (
+        f"Generated by rpbc-dist deploy certs for scenario {scenario.name!r}; "
+        f"certificates in {out}."
+    )
     rc = router_zenoh_config(out, listen, acl_config(scenario, run) if acl else None)
-    (out / f"{ROUTER}.json5").write_text(dump_json5(rc, header + "\nRouter: mutual TLS"
-                                                    + (" + access control" if acl else "")))
+    (out / f"{ROUTER}.json5").write_text(
+        dump_json5(rc, header + "\nRouter: mutual TLS" + (" + access control" if acl else ""))
+    )
     written = [f"{ROUTER}.json5"]
     for name in process_names(scenario):
         connect = None
@@ -231,8 +263,9 @@ def make_certs(
         force = True  # certificates of another CA are useless now
 
     plan = scenario.hosts
-    router_names = unique([*(plan.router_names() if plan else []), "localhost", "127.0.0.1",
-                           "::1", *sans])
+    router_names = unique(
+        [*(plan.router_names() if plan else []), "localhost", "127.0.0.1", "::1", *sans]
+    )
     res.router_sans = router_names
     for name in [ROUTER, *process_names(scenario)]:
         if (out / f"{name}.pem").exists() and (out / f"{name}.key").exists() and not force:

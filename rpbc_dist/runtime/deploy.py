@@ -88,15 +88,27 @@ class _Acl:
         ids = []
         for flow, messages, key_exprs in grants:
             rid = f"{name}/{flow}/{'+'.join(messages)}"
-            self.rules.append({"id": rid, "permission": "allow", "flows": [flow],
-                               "messages": list(messages), "key_exprs": unique(key_exprs)})
+            self.rules.append(
+                {
+                    "id": rid,
+                    "permission": "allow",
+                    "flows": [flow],
+                    "messages": list(messages),
+                    "key_exprs": unique(key_exprs),
+                }
+            )
             ids.append(rid)
         self.policies.append({"id": name, "subjects": [name], "rules": ids})
 
     def config(self) -> dict[str, Any]:
         """The ``access_control`` section (deny by default)."""
-        return {"enabled": True, "default_permission": "deny", "rules": self.rules,
-                "subjects": self.subjects, "policies": self.policies}
+        return {
+            "enabled": True,
+            "default_permission": "deny",
+            "rules": self.rules,
+            "subjects": self.subjects,
+            "policies": self.policies,
+        }
 
 
 def unique(items: Iterable[str]) -> list[str]:
@@ -128,8 +140,12 @@ def acl_config(
     if run != "*":
         keys.check_run_id(run)
     r = f"{keys.PREFIX}/{run}"
-    ctl, nset, status_all, alive_all = f"{r}/control", f"{r}/netem/set", f"{r}/status/*", \
-        f"{r}/alive/*"
+    ctl, nset, status_all, alive_all = (
+        f"{r}/control",
+        f"{r}/netem/set",
+        f"{r}/status/*",
+        f"{r}/alive/*",
+    )
     emulate = scenario.network.emulate
     acl = _Acl(subject_key)
     for a in scenario.agents:
@@ -142,37 +158,46 @@ def acl_config(
         else:
             tx = [f"{r}/in/{j}/{i}" for j in nb]
             tx_subs = [f"{r}/in/{j}/*" for j in nb]  # the neighbours' subscriptions
-        acl.subject(me, [
-            ("ingress", ["put"], tx),
-            ("egress", ["declare_subscriber"], tx_subs),
-            ("ingress", ["declare_subscriber"], [f"{r}/in/{i}/*", ctl]),
-            ("egress", ["put"], [*(f"{r}/in/{i}/{j}" for j in nb), ctl]),
-            ("ingress", ["liveliness_token"], [f"{r}/alive/{me}"]),
-            ("ingress", ["declare_queryable", "reply"], [f"{r}/status/{me}"]),
-            ("egress", ["query"], [status_all]),
-        ])
+        acl.subject(
+            me,
+            [
+                ("ingress", ["put"], tx),
+                ("egress", ["declare_subscriber"], tx_subs),
+                ("ingress", ["declare_subscriber"], [f"{r}/in/{i}/*", ctl]),
+                ("egress", ["put"], [*(f"{r}/in/{i}/{j}" for j in nb), ctl]),
+                ("ingress", ["liveliness_token"], [f"{r}/alive/{me}"]),
+                ("ingress", ["declare_queryable", "reply"], [f"{r}/status/{me}"]),
+                ("egress", ["query"], [status_all]),
+            ],
+        )
     if emulate:
         chans = scenario.directed_channels()
-        acl.subject(NETEM, [
-            ("ingress", ["declare_subscriber"], [f"{r}/out/*/*", ctl, nset]),
-            ("egress", ["put"], [*(f"{r}/out/{s}/{d}" for s, d in chans), ctl, nset]),
-            ("ingress", ["put"], [f"{r}/in/{d}/{s}" for s, d in chans]),
-            ("egress", ["declare_subscriber"], [f"{r}/in/*/*"]),
-            ("ingress", ["liveliness_token"], [f"{r}/alive/{NETEM}"]),
-            ("ingress", ["declare_queryable", "reply"], [f"{r}/status/{NETEM}"]),
-            ("egress", ["query"], [status_all]),
-        ])
-    acl.subject(LAUNCHER, [
-        ("ingress", ["put"], [ctl, nset]),
-        ("ingress", ["declare_subscriber"], [ctl]),
-        ("egress", ["put"], [ctl]),
-        ("egress", ["declare_subscriber"], [ctl, nset]),
-        ("ingress", ["liveliness_token"], [f"{r}/alive/{LAUNCHER}-$*"]),
-        ("ingress", ["declare_liveliness_subscriber", "liveliness_query"], [alive_all]),
-        ("egress", ["liveliness_token"], [alive_all]),
-        ("ingress", ["query"], [status_all]),
-        ("egress", ["reply"], [status_all]),
-    ])
+        acl.subject(
+            NETEM,
+            [
+                ("ingress", ["declare_subscriber"], [f"{r}/out/*/*", ctl, nset]),
+                ("egress", ["put"], [*(f"{r}/out/{s}/{d}" for s, d in chans), ctl, nset]),
+                ("ingress", ["put"], [f"{r}/in/{d}/{s}" for s, d in chans]),
+                ("egress", ["declare_subscriber"], [f"{r}/in/*/*"]),
+                ("ingress", ["liveliness_token"], [f"{r}/alive/{NETEM}"]),
+                ("ingress", ["declare_queryable", "reply"], [f"{r}/status/{NETEM}"]),
+                ("egress", ["query"], [status_all]),
+            ],
+        )
+    acl.subject(
+        LAUNCHER,
+        [
+            ("ingress", ["put"], [ctl, nset]),
+            ("ingress", ["declare_subscriber"], [ctl]),
+            ("egress", ["put"], [ctl]),
+            ("egress", ["declare_subscriber"], [ctl, nset]),
+            ("ingress", ["liveliness_token"], [f"{r}/alive/{LAUNCHER}-$*"]),
+            ("ingress", ["declare_liveliness_subscriber", "liveliness_query"], [alive_all]),
+            ("egress", ["liveliness_token"], [alive_all]),
+            ("ingress", ["query"], [status_all]),
+            ("egress", ["reply"], [status_all]),
+        ],
+    )
     return acl.config()
 
 
@@ -184,7 +209,9 @@ def dump_json5(config: dict[str, Any], header: str = "") -> str:
 
 # --------------------------------------------------------------------------- zenoh configs
 def router_zenoh_config(
-    cert_dir: Path, listen: list[str] | None = None, acl: dict[str, Any] | None = None,
+    cert_dir: Path,
+    listen: list[str] | None = None,
+    acl: dict[str, Any] | None = None,
     mtls: bool = True,
 ) -> dict[str, Any]:
     """Router configuration: TLS listener (``router.pem``/``router.key`` in ``cert_dir``)."""
@@ -209,11 +236,15 @@ def client_zenoh_config(
 ) -> dict[str, Any]:
     """Client configuration of process ``name``: trust the CA, present ``<name>.pem``."""
     d = Path(cert_dir).resolve()
-    tls: dict[str, Any] = {"root_ca_certificate": str(d / "ca.pem"),
-                           "verify_name_on_connect": True}
+    tls: dict[str, Any] = {"root_ca_certificate": str(d / "ca.pem"), "verify_name_on_connect": True}
     if mtls:
-        tls.update({"enable_mtls": True, "connect_certificate": str(d / f"{name}.pem"),
-                    "connect_private_key": str(d / f"{name}.key")})
+        tls.update(
+            {
+                "enable_mtls": True,
+                "connect_certificate": str(d / f"{name}.pem"),
+                "connect_private_key": str(d / f"{name}.key"),
+            }
+        )
     cfg: dict[str, Any] = {"mode": "client"}
     if connect:
         cfg["connect"] = {"endpoints": list(connect)}

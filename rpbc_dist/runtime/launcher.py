@@ -40,7 +40,13 @@ from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = [
-    "STOP_GRACE_S", "Child", "Launcher", "cli_command", "is_agent", "new_run_id", "run_experiment",
+    "STOP_GRACE_S",
+    "Child",
+    "Launcher",
+    "cli_command",
+    "is_agent",
+    "new_run_id",
+    "run_experiment",
 ]
 
 STOP_GRACE_S = 5.0
@@ -73,8 +79,10 @@ def is_agent(name: str) -> bool:
 
 def new_run_id(s: Scenario) -> str:
     """A fresh run id: ``<scenario name>-<date>-<time>-<pid>``."""
-    return f"{keys.check_name(s.name.replace(' ', '_'), 'name') if s.name else 'run'}-" \
-           f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid() % 10000}"
+    return (
+        f"{keys.check_name(s.name.replace(' ', '_'), 'name') if s.name else 'run'}-"
+        f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid() % 10000}"
+    )
 
 
 class Launcher:
@@ -121,8 +129,11 @@ class Launcher:
         child.log_path = self.dir / f"{child.name}.log"
         fh = open(child.log_path, "wb")  # noqa: SIM115 - owned by the child's lifetime
         child.proc = subprocess.Popen(
-            child.argv, stdout=fh if child.name != keys.ROUTER else subprocess.PIPE,
-            stderr=fh, stdin=subprocess.DEVNULL, start_new_session=True,
+            child.argv,
+            stdout=fh if child.name != keys.ROUTER else subprocess.PIPE,
+            stderr=fh,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
         )
         fh.close()
         self.children.append(child)
@@ -145,15 +156,22 @@ class Launcher:
     def start(self) -> None:
         """Router (reading back its endpoint), own session, netem and agents; ``run.json``."""
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.log = McapLog(self.dir / "launcher.mcap", metadata={
-            "scenario": {"name": self.s.name, "seed": str(self.s.seed),
-                         "json": self.s.model_dump_json(by_alias=True)},
-            "run": {"run_id": self.run, "process": "launcher"},
-        })
+        self.log = McapLog(
+            self.dir / "launcher.mcap",
+            metadata={
+                "scenario": {
+                    "name": self.s.name,
+                    "seed": str(self.s.seed),
+                    "json": self.s.model_dump_json(by_alias=True),
+                },
+                "run": {"run_id": self.run, "process": "launcher"},
+            },
+        )
         port = free_tcp_port()
         self.endpoint = tcp_endpoint(port)
-        router = Child(keys.ROUTER, cli_command("router", "--listen", self.endpoint,
-                                                "-o", str(self.dir)))
+        router = Child(
+            keys.ROUTER, cli_command("router", "--listen", self.endpoint, "-o", str(self.dir))
+        )
         self._spawn(router)
         line = self._read_line(router, timeout_s=20.0)
         if not line:
@@ -168,10 +186,21 @@ class Launcher:
         if self.s.network.emulate:
             self._spawn(Child(keys.NETEM, cli_command("netem", str(self.path), *common)))
         for a in self.s.agents:
-            self._spawn(Child(keys.agent_name(a.id), cli_command(
-                "agent", str(self.path), "--id", str(a.id), *common,
-                "--duration", repr(self.duration), *self.agent_args.get(a.id, []),
-            )))
+            self._spawn(
+                Child(
+                    keys.agent_name(a.id),
+                    cli_command(
+                        "agent",
+                        str(self.path),
+                        "--id",
+                        str(a.id),
+                        *common,
+                        "--duration",
+                        repr(self.duration),
+                        *self.agent_args.get(a.id, []),
+                    ),
+                )
+            )
         self._write_run_info()
 
     def _write_run_info(self) -> None:
@@ -260,13 +289,14 @@ class Launcher:
                 if c.exit_code is None and c.proc.poll() is not None:
                     c.exit_code = c.proc.returncode
                     c.died_at_s = now
-                    normal = is_agent(c.name) and c.exit_code == 0 \
-                        and now >= self.duration - 0.5
+                    normal = is_agent(c.name) and c.exit_code == 0 and now >= self.duration - 0.5
                     if not normal:
-                        self._event("process_died", process=c.name, exit_code=c.exit_code,
-                                    t=now)
-                        print(f"\n!! {c.name} exited with status {c.exit_code} at t={now:.1f} s;"
-                              f" the others keep running\n{self._tail(c, 4)}", file=sys.stderr)
+                        self._event("process_died", process=c.name, exit_code=c.exit_code, t=now)
+                        print(
+                            f"\n!! {c.name} exited with status {c.exit_code} at t={now:.1f} s;"
+                            f" the others keep running\n{self._tail(c, 4)}",
+                            file=sys.stderr,
+                        )
             if all(c.exit_code is not None for c in agents):
                 break
             if self.stop_requested.is_set():
@@ -286,9 +316,12 @@ class Launcher:
         parts = []
         zs = {}
         try:
-            replies = self.session.get(keys.status_wildcard(self.run), timeout=0.5,
-                                       target=zenoh.QueryTarget.ALL,
-                                       consolidation=zenoh.ConsolidationMode.NONE)
+            replies = self.session.get(
+                keys.status_wildcard(self.run),
+                timeout=0.5,
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
+            )
             for r in replies:
                 try:
                     st = json.loads(r.ok.payload.to_bytes())
@@ -304,9 +337,7 @@ class Launcher:
                 parts.append(f"{a.id}: -")
                 continue
             rate = st.get("rate_hz")
-            parts.append(
-                f"{a.id}: {rate or 0:6.1f} Hz miss {st.get('misses', 0)}"
-            )
+            parts.append(f"{a.id}: {rate or 0:6.1f} Hz miss {st.get('misses', 0)}")
         ferr = self._formation_error(zs)
         msg = f"t={now:5.1f}/{self.duration:g} s | " + " | ".join(parts)
         if ferr is not None:
@@ -359,8 +390,7 @@ class Launcher:
                 return
             if sig is not None:
                 for c in alive:
-                    self._event("sigterm" if sig == signal.SIGTERM else "sigkill",
-                                process=c.name)
+                    self._event("sigterm" if sig == signal.SIGTERM else "sigkill", process=c.name)
                     self._signal(c, sig)
             t_end = time.monotonic() + wait_s
             while time.monotonic() < t_end and any(c.proc.poll() is None for c in alive):
@@ -381,10 +411,7 @@ class Launcher:
 
     def process_report(self) -> dict:
         """``{process: {"exit_code", "died_at_s"}}`` of every child (for ``summary.json``)."""
-        return {
-            c.name: {"exit_code": c.exit_code, "died_at_s": c.died_at_s}
-            for c in self.children
-        }
+        return {c.name: {"exit_code": c.exit_code, "died_at_s": c.died_at_s} for c in self.children}
 
 
 def run_experiment(
@@ -402,8 +429,15 @@ def run_experiment(
     SIGTERM end the run early (``summary["interrupted"]``).  ``agent_args``: extra command-line
     arguments per agent id (benchmarks).
     """
-    la = Launcher(scenario_path, scenario, run_dir, run_id or new_run_id(scenario),
-                  duration_s, live, agent_args)
+    la = Launcher(
+        scenario_path,
+        scenario,
+        run_dir,
+        run_id or new_run_id(scenario),
+        duration_s,
+        live,
+        agent_args,
+    )
     previous = {}
 
     def _stop(signum, frame):  # noqa: ARG001
@@ -414,9 +448,11 @@ def run_experiment(
     interrupted = False
     try:
         la.start()
-        print(f"run {la.run}: router {la.endpoint}, {len(scenario.agents)} agents"
-              f"{', netem' if scenario.network.emulate else ''}; logs in {run_dir}",
-              file=sys.stderr)
+        print(
+            f"run {la.run}: router {la.endpoint}, {len(scenario.agents)} agents"
+            f"{', netem' if scenario.network.emulate else ''}; logs in {run_dir}",
+            file=sys.stderr,
+        )
         la.wait_ready()
         la.go()
         interrupted = la.stop_requested.is_set()
@@ -428,14 +464,15 @@ def run_experiment(
         for sig, h in previous.items():
             signal.signal(sig, h)
     procs = la.process_report()
-    died = {k: v for k, v in procs.items()
-            if is_agent(k) and v["exit_code"] not in (0,)}
+    died = {k: v for k, v in procs.items() if is_agent(k) and v["exit_code"] not in (0,)}
     summary, audit = summary_from_logs(
-        run_dir, scenario,
+        run_dir,
+        scenario,
         extra={"processes": procs, "agents_died": sorted(died), "interrupted": interrupted},
     )
     write_json(run_dir / "summary.json", summary)
     t_total = (time.monotonic() - la.t_start) if la.t_start else 0.0
-    write_json(run_dir / "timing.json", {"wall_s": t_total, "run_id": la.run,
-                                          "endpoint": la.endpoint})
+    write_json(
+        run_dir / "timing.json", {"wall_s": t_total, "run_id": la.run, "endpoint": la.endpoint}
+    )
     return summary, audit

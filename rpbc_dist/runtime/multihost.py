@@ -22,8 +22,9 @@ Protocol (all over the run's Zenoh keys, :mod:`rpbc_dist.schemas.keys`):
 * Every host launcher holds a token ``rpbc/<run>/alive/launcher-<host>`` and subscribes to the
   control key: a stop command from anywhere (``rpbc-dist stop --run RUN --connect ENDPOINT``,
   :func:`rpbc_dist.runtime.runctl.stop_run`) ends the whole run; Ctrl-C / SIGTERM of any
-  host's launcher publishes the stop command too (:func:`launch_host`).  Local processes are
-  stopped with the usual escalation (stop command → SIGTERM → SIGKILL).
+  host's launcher publishes the stop command too
+  (:func:`rpbc_dist.runtime.hostrun.launch_host`).  Local processes are stopped with the
+  usual escalation (stop command → SIGTERM → SIGKILL).
 * Logs: each host writes its own processes' files into its ``-o`` folder (``agent-<id>.mcap``,
   ``netem.mcap``, ``router.mcap``, ``launcher-<host>.mcap``, ``<proc>.log``,
   ``host-<host>.json``; the coordinator also ``run.json``).  The summary needs every file in one
@@ -48,7 +49,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,6 @@ from rpbc_dist.runtime.launcher import Child, Launcher, cli_command, is_agent, n
 from rpbc_dist.runtime.runctl import discover_run, launcher_name
 from rpbc_dist.runtime.session import (
     ZENOH_CONFIG_ENV,
-    SessionOpenError,
     client_config,
     close_session,
     open_session,
@@ -68,7 +67,7 @@ from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.hosts import LAUNCHER, NETEM, ROUTER, HostPlan
 from rpbc_dist.schemas.scenario import Scenario
 
-__all__ = ["OVERRUN_S", "REMOTE_GRACE_S", "HostLauncher", "launch_host"]
+__all__ = ["OVERRUN_S", "REMOTE_GRACE_S", "HostLauncher"]
 
 OVERRUN_S = 30.0
 """A run still going this long after its duration is stopped."""
@@ -115,8 +114,9 @@ class HostLauncher(Launcher):
         if run_id is None and self.coordinator:
             run_id = new_run_id(scenario)
         self.run_pending = run_id is None
-        super().__init__(scenario_path, scenario, Path("."), run_id or "pending",
-                         duration_s, live, agent_args)
+        super().__init__(
+            scenario_path, scenario, Path("."), run_id or "pending", duration_s, live, agent_args
+        )
         #: log folder (default ``runs/<run>``, known once the run id is)
         self.dir_given = run_dir is not None
         self.dir = Path(run_dir) if run_dir is not None else Path("runs") / self.run
@@ -147,8 +147,10 @@ class HostLauncher(Launcher):
             return None
         f = self.zenoh_dir / f"{name}.json5"
         if not f.is_file():
-            raise ValueError(f"--zenoh-dir {self.zenoh_dir}: no Zenoh configuration {f.name} for "
-                             f"process {name} (rpbc-dist deploy certs makes them)")
+            raise ValueError(
+                f"--zenoh-dir {self.zenoh_dir}: no Zenoh configuration {f.name} for "
+                f"process {name} (rpbc-dist deploy certs makes them)"
+            )
         return f
 
     def _env(self, name: str) -> dict[str, str]:
@@ -170,8 +172,11 @@ class HostLauncher(Launcher):
         child.log_path = self.dir / f"{child.name}.log"
         with open(child.log_path, "wb") as fh:
             child.proc = subprocess.Popen(
-                child.argv, stdout=fh if child.name != ROUTER else subprocess.PIPE,
-                stderr=fh, stdin=subprocess.DEVNULL, start_new_session=True,
+                child.argv,
+                stdout=fh if child.name != ROUTER else subprocess.PIPE,
+                stderr=fh,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
                 env=child.extra.get("env"),
             )
         self.children.append(child)
@@ -197,9 +202,11 @@ class HostLauncher(Launcher):
         """Router (coordinator), own session, run id, then this host's processes."""
         if self.coordinator:
             self.dir.mkdir(parents=True, exist_ok=True)
-            router = Child(ROUTER, cli_command("router", "--listen", self.plan.router_listen,
-                                               "-o", str(self.dir)),
-                           extra={"env": self._env(ROUTER)})
+            router = Child(
+                ROUTER,
+                cli_command("router", "--listen", self.plan.router_listen, "-o", str(self.dir)),
+                extra={"env": self._env(ROUTER)},
+            )
             self._spawn(router)
             line = self._read_line(router, timeout_s=20.0)
             if not line:
@@ -211,21 +218,34 @@ class HostLauncher(Launcher):
             deadline_s=20.0 if self.coordinator else self.wait_s,
         )
         if self.run_pending:
-            self.run = keys.check_run_id(discover_run(self.session, self.plan.router_host,
-                                                      self.wait_s))
+            self.run = keys.check_run_id(
+                discover_run(self.session, self.plan.router_host, self.wait_s)
+            )
             self.run_pending = False
             if not self.dir_given:
                 self.dir = Path("runs") / self.run
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.log = McapLog(self.dir / f"{self.me}.mcap", metadata={
-            "scenario": {"name": self.s.name, "seed": str(self.s.seed),
-                         "json": self.s.model_dump_json(by_alias=True)},
-            "run": {"run_id": self.run, "process": self.me, "host": self.host,
-                    "coordinator": str(self.coordinator), "endpoint": self.endpoint},
-        })
+        self.log = McapLog(
+            self.dir / f"{self.me}.mcap",
+            metadata={
+                "scenario": {
+                    "name": self.s.name,
+                    "seed": str(self.s.seed),
+                    "json": self.s.model_dump_json(by_alias=True),
+                },
+                "run": {
+                    "run_id": self.run,
+                    "process": self.me,
+                    "host": self.host,
+                    "coordinator": str(self.coordinator),
+                    "endpoint": self.endpoint,
+                },
+            },
+        )
         z = self.session
         self._live_sub = z.liveliness().declare_subscriber(
-            keys.alive_wildcard(self.run), self._on_alive, history=True)
+            keys.alive_wildcard(self.run), self._on_alive, history=True
+        )
         self.ctrl_pub = z.declare_publisher(keys.control_key(self.run))
         self._entities = [
             self._live_sub,
@@ -242,14 +262,23 @@ class HostLauncher(Launcher):
         ep = self.plan.endpoint_for(name)
         common = ["--run", self.run, "-o", str(self.dir)]
         if name == NETEM:
-            return cli_command("netem", str(self.path), "--connect", ep, *common,
-                               "--open-deadline", "30")
+            return cli_command(
+                "netem", str(self.path), "--connect", ep, *common, "--open-deadline", "30"
+            )
         aid = keys.parse_agent_name(name)
         assert aid is not None  # the plan's process names are checked
         return cli_command(
-            "agent", str(self.path), "--id", str(aid),
-            "--connect", ep, *common, "--duration", repr(self.duration),
-            "--start-timeout", repr(self.wait_s + 60.0),
+            "agent",
+            str(self.path),
+            "--id",
+            str(aid),
+            "--connect",
+            ep,
+            *common,
+            "--duration",
+            repr(self.duration),
+            "--start-timeout",
+            repr(self.wait_s + 60.0),
             *(["--clock-offset", repr(self.clock_offset_s)] if self.clock_offset_s else []),
             *(["--clock-rate-ppm", repr(self.clock_rate_ppm)] if self.clock_rate_ppm else []),
             *self.agent_args.get(aid, []),
@@ -277,14 +306,20 @@ class HostLauncher(Launcher):
             if c.exit_code is None and c.proc.poll() is not None:
                 c.exit_code = c.proc.returncode
                 c.died_at_s = now
-                normal = (c.exit_code == 0 and is_agent(c.name) and now is not None
-                          and now >= self.duration - 0.5)
+                normal = (
+                    c.exit_code == 0
+                    and is_agent(c.name)
+                    and now is not None
+                    and now >= self.duration - 0.5
+                )
                 if not normal and not self.stop_requested.is_set():
                     self.failed.append(c.name)
                     self._event("process_died", process=c.name, exit_code=c.exit_code, t=now)
-                    print(f"\n!! {c.name} exited with status {c.exit_code}"
-                          f"{'' if now is None else f' at t={now:.1f} s'}\n{self._tail(c, 4)}",
-                          file=sys.stderr)
+                    print(
+                        f"\n!! {c.name} exited with status {c.exit_code}"
+                        f"{'' if now is None else f' at t={now:.1f} s'}\n{self._tail(c, 4)}",
+                        file=sys.stderr,
+                    )
 
     def wait_ready(self, timeout_s: float = 90.0) -> None:
         """:meth:`Launcher.wait_ready`, telling every 10 s which processes are still missing."""
@@ -294,9 +329,11 @@ class HostLauncher(Launcher):
             while not stop_talking.wait(10.0):
                 missing = sorted(self._expected() - set(self.present))
                 if missing:
-                    print(f"waiting for {', '.join(missing)} (hosts: "
-                          f"{', '.join(sorted({self.plan.host_of(p) for p in missing}))})",
-                          file=sys.stderr)
+                    print(
+                        f"waiting for {', '.join(missing)} (hosts: "
+                        f"{', '.join(sorted({self.plan.host_of(p) for p in missing}))})",
+                        file=sys.stderr,
+                    )
 
         th = threading.Thread(target=talk, name="wait-report", daemon=True)
         if self.live:
@@ -418,56 +455,12 @@ class HostLauncher(Launcher):
         Raises:
             FileNotFoundError: a log the summary needs is missing.
         """
-        extra = {"processes": self.process_report(), "hosts": self.plan.hosts(),
-                 "interrupted": self.stopped_early,
-                 "failed": self.failed}
+        extra = {
+            "processes": self.process_report(),
+            "hosts": self.plan.hosts(),
+            "interrupted": self.stopped_early,
+            "failed": self.failed,
+        }
         summary, audit = summary_from_logs(self.dir, self.s, extra=extra)
         write_json(self.dir / "summary.json", summary)
         return summary, audit
-
-
-def launch_host(
-    la: HostLauncher,
-    *,
-    on_started: Callable[[HostLauncher], None] | None = None,
-    on_error: Callable[[Exception], None] | None = None,
-) -> bool:
-    """This host's part of the run: start, supervise, and always stop (``rpbc-dist launch``).
-
-    SIGINT / SIGTERM meanwhile end the whole run (the stop command goes to every host).
-
-    Args:
-        la: the host's launcher (not started).
-        on_started: called once this host's processes are started.
-        on_error: called with the error that ended the start or the supervision (a process
-            or the router could not start, the router was not reachable), before the stop.
-
-    Returns:
-        False if an error ended the run, True otherwise (finished or interrupted).
-    """
-    previous = {}
-
-    def _stop(signum: int, frame: Any) -> None:  # noqa: ARG001
-        la.interrupted = True
-        la.stop_requested.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, _stop)
-    ok = True
-    try:
-        la.start()
-        if on_started is not None:
-            on_started(la)
-        la.supervise()
-    except KeyboardInterrupt:
-        pass
-    except (RuntimeError, SessionOpenError, ValueError) as exc:
-        ok = False
-        if on_error is not None:
-            on_error(exc)
-    finally:
-        la.stop()
-        la.close_log()
-        for sig, h in previous.items():
-            signal.signal(sig, h)
-    return ok

@@ -38,7 +38,8 @@ def start_router() -> tuple[subprocess.Popen[bytes], str]:
     """
     proc = subprocess.Popen(
         [sys.executable, "-m", "rpbc_dist.cli", "router", "--listen", "tcp/127.0.0.1:0"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
     )
     assert proc.stdout is not None
     line = proc.stdout.readline().decode().strip()
@@ -91,19 +92,25 @@ class PlayStats:
     def done_line(self) -> str:
         """The last line ``rpbc-dist play`` prints."""
         what = "interrupted" if self.interrupted else "done"
-        return (f"{what}: {self.published} messages published, {self.loops} loop(s), "
-                f"max lateness {self.max_late_s * 1e3:.1f} ms")
+        return (
+            f"{what}: {self.published} messages published, {self.loops} loop(s), "
+            f"max lateness {self.max_late_s * 1e3:.1f} ms"
+        )
 
 
-def _choose(src: Sources, tl: Timeline, match: Callable[[str, str], bool],
-            stats: PlayStats) -> list[set[int] | None]:
+def _choose(
+    src: Sources, tl: Timeline, match: Callable[[str, str], bool], stats: PlayStats
+) -> list[set[int] | None]:
     """The channel ids to play per source: JSON channels that match, minus those on a clock
     that cannot be aligned (listed in ``stats.skipped``)."""
     wanted: list[set[int] | None] = []
     for i, sv in enumerate(src.surveys):
-        chosen = {c for c, ch in sv.channels.items()
-                  if ch.message_encoding == "json"
-                  and match(ch.topic, f"/{src.prefixes[i]}/{ch.topic.lstrip('/')}")}
+        chosen = {
+            c
+            for c, ch in sv.channels.items()
+            if ch.message_encoding == "json"
+            and match(ch.topic, f"/{src.prefixes[i]}/{ch.topic.lstrip('/')}")
+        }
         # a Unix-time log (router) with nothing to relate it to the host clock would start
         # decades after everything else: leave it out
         bad = {c for c in chosen if tl.label(i).get(c) == "unix?"}
@@ -112,8 +119,9 @@ def _choose(src: Sources, tl: Timeline, match: Callable[[str, str], bool],
     return wanted
 
 
-def _time_range(src: Sources, tl: Timeline,
-                wanted: list[set[int] | None]) -> tuple[int, int] | None:
+def _time_range(
+    src: Sources, tl: Timeline, wanted: list[set[int] | None]
+) -> tuple[int, int] | None:
     """(first, last) mapped log time [ns] of the wanted channels; ``None``: no message."""
     firsts, lasts = [], []
     for i, sv in enumerate(src.surveys):
@@ -154,9 +162,11 @@ class _Pass:
         pos = (t - self.t_first) * 1e-9
         total, off = self.total_s, self.start_offset_s
         assert self.progress is not None
-        self.progress(f"play: {pos + off:9.3f} / {total + off:.3f}"
-                      f" s ({100 * pos / total if total else 100:5.1f} %), "
-                      f"{stats.published} msgs, loop {stats.loops + 1}")
+        self.progress(
+            f"play: {pos + off:9.3f} / {total + off:.3f}"
+            f" s ({100 * pos / total if total else 100:5.1f} %), "
+            f"{stats.published} msgs, loop {stats.loops + 1}"
+        )
 
     def run(self, stats: PlayStats) -> bool:
         """Publish every message once; ``False`` if stopped."""
@@ -220,12 +230,25 @@ def play(
     session = open_session(client_config(connect), deadline_s=10.0)
     try:
         enc = zenoh.Encoding.APPLICATION_JSON
-        pubs = {(i, c): session.declare_publisher(
-                    play_key(prefix, src.prefixes[i], src.surveys[i].channels[c].topic),
-                    encoding=enc)
-                for i in range(len(src.surveys)) for c in sorted(wanted[i] or ())}
-        one = _Pass(src, tl, wanted, pubs, rate, t_first, max(0.0, (span[1] - t_first) * 1e-9),
-                    start_offset_s, progress, stop or (lambda: False))
+        pubs = {
+            (i, c): session.declare_publisher(
+                play_key(prefix, src.prefixes[i], src.surveys[i].channels[c].topic), encoding=enc
+            )
+            for i in range(len(src.surveys))
+            for c in sorted(wanted[i] or ())
+        }
+        one = _Pass(
+            src,
+            tl,
+            wanted,
+            pubs,
+            rate,
+            t_first,
+            max(0.0, (span[1] - t_first) * 1e-9),
+            start_offset_s,
+            progress,
+            stop or (lambda: False),
+        )
         time.sleep(settle_s)  # let the router propagate subscriber interest to the new publishers
         while True:
             if not one.run(stats):

@@ -38,27 +38,22 @@ from rpbc_dist.runtime.session import (
     router_locators,
 )
 from rpbc_dist.schemas.keys import parse_alive_key
+from rpbc_dist.schemas.topics import PRESENCE as PRESENCE_TOPIC
+from rpbc_dist.schemas.topics import PRESENCE_SCHEMA
 
-__all__ = ["ALIVE_PATTERN", "DEFAULT_LISTEN", "PRESENCE_SCHEMA", "PRESENCE_TOPIC", "run_router",
-           "serve_router"]
+__all__ = [
+    "ALIVE_PATTERN",
+    "DEFAULT_LISTEN",
+    "PRESENCE_SCHEMA",
+    "PRESENCE_TOPIC",
+    "run_router",
+    "serve_router",
+]
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:0"
-PRESENCE_TOPIC = "/presence"
 ALIVE_PATTERN = "rpbc/**/alive/**"
 
 _log = logging.getLogger("rpbc_dist.runtime.router")
-
-PRESENCE_SCHEMA: dict[str, Any] = {
-    "title": "rpbc.Presence",
-    "type": "object",
-    "properties": {
-        "event": {"type": "string", "description": "joined | left"},
-        "key": {"type": "string"},
-        "run": {"type": "string"},
-        "proc": {"type": "string"},
-        "alive": {"type": "integer", "description": "number of live tokens after the event"},
-    },
-}
 
 
 def _port_of(endpoint: str) -> str:

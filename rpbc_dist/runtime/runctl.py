@@ -47,12 +47,16 @@ def discover_run(session: Any, router_host: str, timeout_s: float) -> str:
         if len(runs) == 1:
             return runs.pop()
         if len(runs) > 1:
-            raise RuntimeError(f"several runs are being coordinated by {router_host}: "
-                               f"{', '.join(sorted(runs))}; give --run")
+            raise RuntimeError(
+                f"several runs are being coordinated by {router_host}: "
+                f"{', '.join(sorted(runs))}; give --run"
+            )
         if time.monotonic() > t_end:
-            raise RuntimeError(f"no run coordinated by host {router_host!r} appeared within "
-                               f"{timeout_s:g} s (is `rpbc-dist launch --host {router_host}` "
-                               f"running?); or give --run")
+            raise RuntimeError(
+                f"no run coordinated by host {router_host!r} appeared within "
+                f"{timeout_s:g} s (is `rpbc-dist launch --host {router_host}` "
+                f"running?); or give --run"
+            )
         time.sleep(0.5)
 
 
@@ -73,8 +77,12 @@ def run_processes(session: Any, run: str) -> list[str]:
 
 
 def stop_run(
-    run: str, connect: str | list[str], *, zenoh_config: Path | None = None,
-    timeout_s: float = 30.0, on_sent: Callable[[], None] | None = None,
+    run: str,
+    connect: str | list[str],
+    *,
+    zenoh_config: Path | None = None,
+    timeout_s: float = 30.0,
+    on_sent: Callable[[], None] | None = None,
 ) -> list[str]:
     """Publish the stop command of ``run`` and wait until its liveliness tokens are gone.
 

@@ -88,6 +88,8 @@ def base_config(config_file: str | os.PathLike[str] | None = None) -> zenoh.Conf
         return zenoh.Config.from_file(os.fspath(path))
     except Exception as exc:  # zenoh.ZError: missing file, unknown key, bad value
         raise ValueError(f"invalid Zenoh configuration file {os.fspath(path)!r}: {exc}") from None
+
+
 # --- end of hook ---------------------------------------------------------------------------
 
 

@@ -53,6 +53,7 @@ class _AgentBase(StrictModel):
 
     @property
     def axes(self) -> tuple[str, ...]:
+        """The agent's task axes, in (x, y, z) order."""
         raise NotImplementedError
 
     @property
@@ -72,6 +73,7 @@ class PointMassAgent(_AgentBase):
 
     @property
     def axes(self) -> tuple[str, ...]:
+        """The agent's task axes, in (x, y, z) order."""
         return AXES[: self.dim]
 
 
@@ -95,6 +97,7 @@ class UrdfArmAgent(_AgentBase):
 
     @property
     def axes(self) -> tuple[str, ...]:
+        """The agent's task axes, in (x, y, z) order."""
         return AXES
 
 
@@ -113,6 +116,7 @@ class DiffDriveAgent(_AgentBase):
 
     @property
     def axes(self) -> tuple[str, ...]:
+        """The agent's task axes, in (x, y, z) order."""
         return ("x", "y")
 
 

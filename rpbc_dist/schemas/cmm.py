@@ -39,8 +39,11 @@ class Playout(StrictModel):
     )
     max_depth_s: float = Field(2.0, gt=0.0, description="cap of an adaptive D_play [s]")
     drift_ppm: int = Field(
-        200, ge=0, le=100_000, description="ageing of old transit samples [µs/s]: the clock "
-        "rate difference between hosts the schedule follows"
+        200,
+        ge=0,
+        le=100_000,
+        description="ageing of old transit samples [µs/s]: the clock "
+        "rate difference between hosts the schedule follows",
     )
 
 

@@ -81,8 +81,10 @@ class ProcessPlacement(BaseModel):
     @classmethod
     def _endpoint(cls, v: str | None) -> str | None:
         if v is not None and not _ENDPOINT_RE.fullmatch(v):
-            raise ValueError(f"invalid Zenoh endpoint {v!r}: expected e.g. tcp/10.0.0.1:7447 "
-                             f"or tls/robot-pc.local:7447")
+            raise ValueError(
+                f"invalid Zenoh endpoint {v!r}: expected e.g. tcp/10.0.0.1:7447 "
+                f"or tls/robot-pc.local:7447"
+            )
         return v
 
 
@@ -199,8 +201,10 @@ class HostPlan(RootModel[dict[str, ProcessPlacement]]):
             if name == ROUTER:
                 continue
             if name == NETEM and not emulate:
-                p.append("hosts.netem: the scenario does not emulate the network "
-                         "(network.emulate is false)")
+                p.append(
+                    "hosts.netem: the scenario does not emulate the network "
+                    "(network.emulate is false)"
+                )
             elif name != NETEM and name not in wanted:
                 p.append(f"hosts.{name}: no such agent in the scenario (ids: {ids})")
         return p

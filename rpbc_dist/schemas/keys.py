@@ -89,7 +89,7 @@ def parse_agent_name(name: str) -> int | None:
     """The agent id of a process name ``agent-<id>`` (canonical decimal), else None."""
     if not isinstance(name, str) or not name.startswith(AGENT_PREFIX):
         return None
-    return _parse_id(name[len(AGENT_PREFIX):])
+    return _parse_id(name[len(AGENT_PREFIX) :])
 
 
 def out_key(run: str, src: int, dst: int) -> str:

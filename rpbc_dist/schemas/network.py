@@ -218,17 +218,17 @@ class LinkDown(_Strict):
 
 # --------------------------------------------------------------------------- the stack
 IMPAIRMENT_PARAMS: dict[str, type[_Strict]] = {
-    m.model_fields["kind"].default: m
-    for m in (*DELAY_MODELS, *LOSS_MODELS, Duplicate, LinkDown)
+    m.model_fields["kind"].default: m for m in (*DELAY_MODELS, *LOSS_MODELS, Duplicate, LinkDown)
 }
 """Every impairment kind → its parameter model (the implementations are registered under the
 same kinds in :mod:`rpbc_dist.netem.registry`)."""
 
 
 class _Named(BaseModel):
-    name: str = Field(pattern=NAME_PATTERN,
-                      description="name of the impairment on its channel (also names its "
-                                  "random stream)")
+    name: str = Field(
+        pattern=NAME_PATTERN,
+        description="name of the impairment on its channel (also names its random stream)",
+    )
 
 
 def _entry_model(params: type[_Strict]) -> type[_Strict]:
@@ -238,7 +238,7 @@ def _entry_model(params: type[_Strict]) -> type[_Strict]:
         __base__=(params, _Named),
         __module__=__name__,
         __doc__=f"A named impairment of kind {params.model_fields['kind'].default!r}: "
-                f"{(params.__doc__ or '').strip()}",
+        f"{(params.__doc__ or '').strip()}",
     )
 
 
@@ -270,8 +270,10 @@ def check_stack(entries: Sequence[Any]) -> None:
     seen: dict[str, int] = {}
     for i, e in enumerate(entries):
         if e.name in seen:
-            raise ValueError(f"impairments[{i}].name: {e.name!r} is already the name of "
-                             f"impairments[{seen[e.name]}] (names must be unique per channel)")
+            raise ValueError(
+                f"impairments[{i}].name: {e.name!r} is already the name of "
+                f"impairments[{seen[e.name]}] (names must be unique per channel)"
+            )
         seen[e.name] = i
 
 
@@ -309,16 +311,20 @@ class ChannelModel(_Strict):
     duplicate: Duplication = Field(default_factory=Duplication)
     down: list[DownWindow] = Field(default_factory=list)
     impairments: list[ImpairmentEntry] | None = Field(
-        None, description="explicit ordered stack of named impairments (pipeline order); "
-                          "replaces delay/loss/duplicate/down")
+        None,
+        description="explicit ordered stack of named impairments (pipeline order); "
+        "replaces delay/loss/duplicate/down",
+    )
 
     @model_validator(mode="after")
     def _one_form(self) -> ChannelModel:
         if self.impairments is not None:
             mixed = sorted(self.model_fields_set & set(SHORTHAND_NAMES))
             if mixed:
-                raise ValueError(f"impairments cannot be combined with {', '.join(mixed)} "
-                                 "(write those as entries of the stack)")
+                raise ValueError(
+                    f"impairments cannot be combined with {', '.join(mixed)} "
+                    "(write those as entries of the stack)"
+                )
             check_stack(self.impairments)
         return self
 
@@ -342,14 +348,20 @@ class ChannelModel(_Strict):
         (names down, loss, dup, delay of the matching kinds, in that order), else explicit."""
         kinds = [e.kind for e in entries]
         names = [e.name for e in entries]
-        if (names == [SHORTHAND_NAMES[f] for f in SHORTHAND_ORDER] and kinds[0] == "down"
-                and kinds[2] == "duplicate"
-                and IMPAIRMENT_PARAMS[kinds[1]] in LOSS_MODELS
-                and IMPAIRMENT_PARAMS[kinds[3]] in DELAY_MODELS):
+        if (
+            names == [SHORTHAND_NAMES[f] for f in SHORTHAND_ORDER]
+            and kinds[0] == "down"
+            and kinds[2] == "duplicate"
+            and IMPAIRMENT_PARAMS[kinds[1]] in LOSS_MODELS
+            and IMPAIRMENT_PARAMS[kinds[3]] in DELAY_MODELS
+        ):
             down, loss, dup, delay = entries
-            return cls(delay=entry_params(delay), loss=entry_params(loss),
-                       duplicate=Duplication(p=dup.p, extra_delay_s=dup.extra_delay_s),
-                       down=list(down.windows))
+            return cls(
+                delay=entry_params(delay),
+                loss=entry_params(loss),
+                duplicate=Duplication(p=dup.p, extra_delay_s=dup.extra_delay_s),
+                down=list(down.windows),
+            )
         return cls(impairments=list(entries))
 
 

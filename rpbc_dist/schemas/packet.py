@@ -192,8 +192,19 @@ def encode_body(p: WavePacket) -> bytes:
     if w.ndim != 2 or not 1 <= w.shape[0] <= 256 or w.shape[1] > 255:
         raise ValueError(f"waves must have shape (1..256, ≤255), got {w.shape}")
     try:
-        head = _HEADER.pack(VERSION, p.run_tag, p.src, p.dst, p.incarnation, p.seq,
-                            p.t_send_ns, p.period, w.shape[1], w.shape[0] - 1, p.e_cum)
+        head = _HEADER.pack(
+            VERSION,
+            p.run_tag,
+            p.src,
+            p.dst,
+            p.incarnation,
+            p.seq,
+            p.t_send_ns,
+            p.period,
+            w.shape[1],
+            w.shape[0] - 1,
+            p.e_cum,
+        )
     except struct.error as exc:
         raise ValueError(f"cannot encode packet seq={p.seq} {p.src}->{p.dst}: {exc}") from None
     return head + w.tobytes()
@@ -212,8 +223,7 @@ def _as_bytes(buf: bytes | bytearray | memoryview) -> bytes | bytearray | memory
     be indexed at all, and struct cannot read a non-contiguous one)."""
     if not isinstance(buf, bytes | bytearray | memoryview):
         raise PacketError("size", f"expected a bytes-like object, got {type(buf).__name__}")
-    if isinstance(buf, memoryview) and (buf.ndim != 1 or buf.format != "B"
-                                        or not buf.c_contiguous):
+    if isinstance(buf, memoryview) and (buf.ndim != 1 or buf.format != "B" or not buf.c_contiguous):
         try:
             return buf.cast("B")
         except (TypeError, ValueError) as exc:  # e.g. a non-contiguous view
@@ -228,8 +238,7 @@ def _header(buf: bytes | bytearray | memoryview) -> tuple:
     if buf[0] != VERSION:
         raise PacketError("version", f"wire version {buf[0]}, expected {VERSION}")
     if n < HEADER_SIZE + TAG_SIZE:
-        raise PacketError("size", f"{n} bytes, shorter than the minimum "
-                                  f"{HEADER_SIZE + TAG_SIZE}")
+        raise PacketError("size", f"{n} bytes, shorter than the minimum {HEADER_SIZE + TAG_SIZE}")
     try:
         return (n, *_HEADER.unpack_from(buf, 0))
     except (struct.error, TypeError, ValueError) as exc:  # e.g. a non-contiguous memoryview
@@ -276,10 +285,12 @@ def decode(
         raise PacketError("dim", f"{p_dim} wave components, expected {dim}")
     expected = packet_size(p_dim, n_prev)
     if n != expected:
-        raise PacketError("size", f"{n} bytes, expected {expected} for dim={p_dim}, "
-                                  f"n_prev={n_prev}")
-    waves = np.frombuffer(bytes(buf[HEADER_SIZE:n - TAG_SIZE]), dtype="<f8").reshape(
-        1 + n_prev, p_dim)
+        raise PacketError(
+            "size", f"{n} bytes, expected {expected} for dim={p_dim}, n_prev={n_prev}"
+        )
+    waves = np.frombuffer(bytes(buf[HEADER_SIZE : n - TAG_SIZE]), dtype="<f8").reshape(
+        1 + n_prev, p_dim
+    )
     if not (math.isfinite(e_cum) and np.isfinite(waves).all()):
         raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
     peak = float(np.abs(waves).max()) if waves.size else 0.0
@@ -288,8 +299,9 @@ def decode(
     carried = float(wave_energies(waves, period_s).sum())
     if e_cum < 0.0 or e_cum < carried * (1.0 - ENERGY_REL_TOL):
         raise PacketError("energy", f"e_cum {e_cum!r} below the carried waves' {carried!r} J")
-    return WavePacket(tag, p_src, p_dst, inc, seq, t_send, period, e_cum, waves,
-                      bytes(buf[n - TAG_SIZE:n]))
+    return WavePacket(
+        tag, p_src, p_dst, inc, seq, t_send, period, e_cum, waves, bytes(buf[n - TAG_SIZE : n])
+    )
 
 
 def body_and_tag(buf: bytes) -> tuple[bytes, bytes]:

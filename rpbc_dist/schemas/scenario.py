@@ -68,12 +68,16 @@ class ScenarioError(Exception):
 
 # --------------------------------------------------------------------------- graph, formation
 class EdgeParams(StrictModel):
+    """Per-edge gain K_ij and impedance b_ij overriding the graph defaults."""
+
     between: tuple[int, int] = Field(description="the two agent ids of the edge")
     K: float | None = Field(None, ge=0.0, description="edge gain K_ij")
     b: float | None = Field(None, gt=0.0, description="wave impedance b_ij")
 
 
 class Graph(StrictModel):
+    """Communication graph: topology (explicit edges, ring, complete) and default K, b."""
+
     topology: Literal["explicit", "ring", "complete"] = "explicit"
     edges: list[tuple[int, int]] = Field(default_factory=list, description="explicit edges")
     K: float = Field(1.5, ge=0.0, description="default edge gain K_ij")
@@ -108,6 +112,8 @@ class Coupling(StrictModel):
 
 
 class Network(StrictModel):
+    """Network rate, whether the netem emulates the channels, and their models."""
+
     rate_hz: float = Field(100.0, gt=0.0, description="network rate f_N [Hz]")
     emulate: bool = Field(True, description="route packets through the netem router")
     default: ChannelModel = Field(default_factory=ChannelModel)
@@ -117,6 +123,8 @@ class Network(StrictModel):
 
 
 class Scenario(StrictModel):
+    """A whole experiment: agents, graph, formation, network, CMM, coupling, seed, duration."""
+
     name: str = "scenario"
     seed: int = 0
     duration_s: float = Field(20.0, gt=0.0)
@@ -139,6 +147,7 @@ class Scenario(StrictModel):
 
     # ------------------------------------------------------------------ derived quantities
     def agent(self, agent_id: int) -> AgentModel:
+        """The agent with id ``agent_id`` (KeyError if none)."""
         for a in self.agents:
             if a.id == agent_id:
                 return a
@@ -146,6 +155,7 @@ class Scenario(StrictModel):
 
     @property
     def ids(self) -> list[int]:
+        """Agent ids in file order."""
         return [a.id for a in self.agents]
 
     def edges(self) -> list[tuple[int, int]]:
@@ -180,15 +190,18 @@ class Scenario(StrictModel):
         return tuple(a for a in AXES if a in ai and a in aj)
 
     def neighbours(self, i: int) -> list[int]:
+        """Ids of agent ``i``'s neighbours, sorted."""
         return sorted({b if a == i else a for a, b in self.edges() if i in (a, b)})
 
     def directed_channels(self) -> list[tuple[int, int]]:
+        """Every directed channel (src, dst): both directions of every edge."""
         out = []
         for a, b in self.edges():
             out += [(a, b), (b, a)]
         return out
 
     def channel_model(self, src: int, dst: int) -> ChannelModel:
+        """The model of channel src → dst: the default with its per-channel override applied."""
         model = self.network.default
         override = self.network.channels.get(f"{src}-{dst}")
         return override.apply(model) if override is not None else model
@@ -225,6 +238,7 @@ class Scenario(StrictModel):
         return np.array([cj[a] - ci[a] for a in axes])
 
     def control_ticks_per_network_tick(self, agent_id: int) -> int:
+        """M = control rate / network rate of agent ``agent_id`` (an integer, validated)."""
         return int(round(self.agent(agent_id).control_rate_hz / self.network.rate_hz))
 
 
@@ -411,7 +425,13 @@ def _fmt_loc(loc: Iterable[Any]) -> str:
         if isinstance(part, int):
             out += f"[{part}]"
         elif part in AGENT_KINDS or part in {
-            "constant", "uniform", "random_walk", "trace", "none", "bernoulli", "gilbert_elliott",
+            "constant",
+            "uniform",
+            "random_walk",
+            "trace",
+            "none",
+            "bernoulli",
+            "gilbert_elliott",
         }:
             continue  # discriminator tag inserted by pydantic; the user never wrote it
         else:
@@ -466,8 +486,7 @@ def load_scenario(path: str | Path) -> Scenario:
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
-        raise ScenarioError([f"not valid YAML{where}: {getattr(err, 'problem', err)}"]) \
-            from None
+        raise ScenarioError([f"not valid YAML{where}: {getattr(err, 'problem', err)}"]) from None
     return parse_scenario(data, source=path)
 
 

@@ -70,7 +70,6 @@ NETEM_CONFIG = "/netem/config"
 NETEM_REJECTED = "/netem/rejected"
 
 
-
 def _obj(title: str, **props: dict[str, Any]) -> dict[str, Any]:
     return {"title": title, "type": "object", "properties": props}
 
@@ -84,18 +83,38 @@ _B64: dict[str, Any] = {"type": "string", "contentEncoding": "base64"}
 NETEM_SCHEMAS: dict[str, dict[str, Any]] = {
     NETEM_IN: _obj("rpbc.netem.In", data=_B64, len=_I, src=_I, dst=_I, n=_I, t_in=_N),
     NETEM_OUT: _obj(
-        "rpbc.netem.Out", src=_I, dst=_I, n=_I, copy=_I, t_in=_N, scheduled_s=_N,
-        actual_s=_N, delay_s=_N, error_s=_N,
+        "rpbc.netem.Out",
+        src=_I,
+        dst=_I,
+        n=_I,
+        copy=_I,
+        t_in=_N,
+        scheduled_s=_N,
+        actual_s=_N,
+        delay_s=_N,
+        error_s=_N,
     ),
-    NETEM_DROP: _obj("rpbc.netem.Drop", src=_I, dst=_I, n=_I, t_in=_N, reason=_S,
-                     impairment=_S),
+    NETEM_DROP: _obj("rpbc.netem.Drop", src=_I, dst=_I, n=_I, t_in=_N, reason=_S, impairment=_S),
     NETEM_DUP: _obj("rpbc.netem.Dup", src=_I, dst=_I, n=_I, t_in=_N, scheduled_s=_N),
     NETEM_CONFIG: _obj(
-        "rpbc.netem.Config", channel=_S, src=_I, dst=_I, source=_S, id=_S, t_s=_N,
-        override_json=_S, model_json=_S,
+        "rpbc.netem.Config",
+        channel=_S,
+        src=_I,
+        dst=_I,
+        source=_S,
+        id=_S,
+        t_s=_N,
+        override_json=_S,
+        model_json=_S,
     ),
     NETEM_REJECTED: _obj(
-        "rpbc.netem.Rejected", kind=_S, key=_S, reason=_S, t_s=_N, data=_B64, len=_I,
+        "rpbc.netem.Rejected",
+        kind=_S,
+        key=_S,
+        reason=_S,
+        t_s=_N,
+        data=_B64,
+        len=_I,
     ),
     EVENTS: _obj("rpbc.Event", event=_S, detail=_S, t_s=_N),
 }
@@ -159,11 +178,14 @@ FOXGLOVE_POSE_SCHEMA: dict[str, Any] = {
             "description": "Pose in 3D space",
             "type": "object",
             "properties": {
-                "position": _vec("foxglove.Vector3", "Point denoting position in 3D space",
-                                 ("x", "y", "z")),
-                "orientation": _vec("foxglove.Quaternion",
-                                    "Quaternion denoting orientation in 3D space",
-                                    ("x", "y", "z", "w")),
+                "position": _vec(
+                    "foxglove.Vector3", "Point denoting position in 3D space", ("x", "y", "z")
+                ),
+                "orientation": _vec(
+                    "foxglove.Quaternion",
+                    "Quaternion denoting orientation in 3D space",
+                    ("x", "y", "z", "w"),
+                ),
             },
             "required": ["position", "orientation"],
         },

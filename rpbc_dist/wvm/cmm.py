@@ -44,8 +44,9 @@ class Cmm:
         self._h_lead[self.leader_idx] = np.asarray(leader_gain) * lam * np.asarray(leader_ref)
         self.fast = isinstance(coupling, QuadraticCoupling)
         # edges that couple all of the agent's axes (the common case) use whole-array ops
-        self._full = {j: e.dim == dim and bool(np.all(e.idx == np.arange(dim)))
-                      for j, e in edges.items()}
+        self._full = {
+            j: e.dim == dim and bool(np.all(e.idx == np.arange(dim))) for j, e in edges.items()
+        }
         self._g = self._g_lead.copy()
         self._h = self._h_lead.copy()
         self._sums: dict[int, tuple] = {}
@@ -105,8 +106,7 @@ class Cmm:
             Hr = G * e.r_hat + H
             Cr = A * e.r_hat + C
             # τ·r^s per component = G A r² + (G C' + H' A) r + H' C'
-            self._sums[j] = (P, B, P * P, 2.0 * P * B, G * A, G * Cr + Hr * A,
-                             float(Hr @ Cr))
+            self._sums[j] = (P, B, P * P, 2.0 * P * B, G * A, G * Cr + Hr * A, float(Hr @ Cr))
             if self._full[j]:
                 g += G
                 h += Hr

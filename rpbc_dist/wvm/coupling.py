@@ -44,13 +44,16 @@ class QuadraticCoupling(Coupling):
     r^s = (K x − σ √(2b) s_in) / (b + K)."""
 
     def solve(self, x, s_in, sigma, b, K):
+        """Closed form: r^s = (K x − σ√(2b) s_in)/(b + K), τ = K (r^s − x)."""
         r_s = (K * x - sigma * math.sqrt(2.0 * b) * s_in) / (b + K)
         return r_s, K * (r_s - x)
 
     def potential(self, e):
+        """V = ½|e|²."""
         return 0.5 * float(e @ e)
 
     def gradient(self, e):
+        """∇V = e."""
         return np.asarray(e, dtype=float)
 
     @staticmethod
@@ -113,9 +116,7 @@ class NavigationCoupling(Coupling):
         self._b1 = (3 * r**2 - 12 * eps * rw**2) / (4 * rw * r**2 * (r - 2 * rw))
         den = 4 * rw * r * (r - 2 * rw) ** 3
         self._a2 = (4 * eps * rw * r - 3 * r**2 + 8 * rw * r - 12 * eps * rw**2) / den
-        self._b2 = (
-            -12 * eps * rw**2 * r - 24 * rw**2 * r + 3 * r**3 + 48 * eps * rw**3
-        ) / den
+        self._b2 = (-12 * eps * rw**2 * r - 24 * rw**2 * r + 3 * r**3 + 48 * eps * rw**3) / den
         self._c2 = (9 * rw * r**2 - 12 * eps * rw**3 - 3 * r**3) / (r * (r - 2 * rw) ** 3)
         self._d2 = 1.0 - (
             rw * (-4 * eps * rw**2 * r - 8 * rw**2 * r + 12 * rw * r**2 - 3 * r**3)
@@ -149,10 +150,12 @@ class NavigationCoupling(Coupling):
         return v1 * g1, v2 * g1 * g1 + v1 * g2
 
     def potential(self, e):
+        """V(e) = γ(|e|)/(γ^α + β)^{1/α}."""
         g = self.goal(float(np.linalg.norm(e)))[0]
         return g / (g**self.alpha + self.beta) ** (1.0 / self.alpha)
 
     def gradient(self, e):
+        """∇V = ψ(|e|) e/|e| (radial; 0 at e = 0)."""
         e = np.asarray(e, dtype=float)
         d = float(np.linalg.norm(e))
         if d == 0.0:
@@ -160,6 +163,8 @@ class NavigationCoupling(Coupling):
         return self.psi(d)[0] * e / d
 
     def solve(self, x, s_in, sigma, b, K):
+        """Radial Newton iteration with bisection safeguard on b ρ + K ψ(ρ) = |c| (tolerance
+        ``tol``)."""
         c = b * x + sigma * math.sqrt(2.0 * b) * s_in
         cn = float(math.sqrt(float(c @ c)))
         if cn == 0.0:

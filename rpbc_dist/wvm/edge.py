@@ -120,7 +120,7 @@ class EdgeSide:
         self.delay_gain = delay_gain
         self.run_tag, self.incarnation = run_tag, incarnation
         self.ledger = EdgeLedger(credit_j=channel.credit_j)
-        self._e_max = 0.5 * self.dim * channel.max_abs ** 2 * self.period_s
+        self._e_max = 0.5 * self.dim * channel.max_abs**2 * self.period_s
         # incoming
         cfg = channel.playout or PlayoutConfig(self.period_ns, self.period_ns, self.period_ns)
         self.playout = Playout(cfg)
@@ -200,8 +200,11 @@ class EdgeSide:
         if pkt.seq < 1 or pkt.seq * self.period_ns > t_recv_ns + self.channel.max_lead_ns:
             return "seq"
         pl = self.playout
-        if not fresh and pl.o_ns is not None and \
-                pl.transit(pkt.seq, t_recv_ns) < pl.o_ns - self.channel.max_lead_ns:
+        if (
+            not fresh
+            and pl.o_ns is not None
+            and pl.transit(pkt.seq, t_recv_ns) < pl.o_ns - self.channel.max_lead_ns
+        ):
             return "seq"  # far ahead of the schedule the channel has followed so far
         if pkt.seq == highest:
             return "duplicate"
@@ -319,8 +322,17 @@ class EdgeSide:
         self.s_send_last = s_send
         self._ring.appendleft(s_send)
         self.seq += 1
-        return WavePacket(self.run_tag, self.i, self.j, self.incarnation, self.seq, t_send_ns,
-                          max(period, 0), lg.sent_j, np.array(self._ring))
+        return WavePacket(
+            self.run_tag,
+            self.i,
+            self.j,
+            self.incarnation,
+            self.seq,
+            t_send_ns,
+            max(period, 0),
+            lg.sent_j,
+            np.array(self._ring),
+        )
 
     # ------------------------------------------------------------------ control rate
     def control_tick(self, r_edge: np.ndarray) -> np.ndarray:

@@ -68,9 +68,26 @@ class PlayoutConfig:
 class Playout:
     """The schedule and the slot buffer of one directed channel (pure, integer time)."""
 
-    __slots__ = ("cfg", "o_ns", "o_play_ns", "depth_ns", "next_slot", "_t_last_ns", "_slots",
-                 "_late_run", "_late_min", "_taken", "first_slot", "played", "lost",
-                 "skipped", "gaps", "late", "buffered", "resyncs")
+    __slots__ = (
+        "cfg",
+        "o_ns",
+        "o_play_ns",
+        "depth_ns",
+        "next_slot",
+        "_t_last_ns",
+        "_slots",
+        "_late_run",
+        "_late_min",
+        "_taken",
+        "first_slot",
+        "played",
+        "lost",
+        "skipped",
+        "gaps",
+        "late",
+        "buffered",
+        "resyncs",
+    )
 
     def __init__(self, cfg: PlayoutConfig) -> None:
         self.cfg = cfg

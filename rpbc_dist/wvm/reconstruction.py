@@ -14,12 +14,12 @@ Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def zero(s_last: np.ndarray, s_out: np.ndarray) -> np.ndarray:
-    """s = 0."""
+    """S = 0."""
     return np.zeros_like(s_last)
 
 
 def hold(s_last: np.ndarray, s_out: np.ndarray) -> np.ndarray:
-    """s = s_last (zero-order hold of the last received wave)."""
+    """S = s_last (zero-order hold of the last received wave)."""
     return s_last.copy()
 
 

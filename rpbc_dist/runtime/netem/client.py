@@ -59,8 +59,7 @@ def build_override(
         doc.update(loaded)
     walk = (delay_min, delay_max, slope)
     if delay_constant is not None and any(v is not None for v in walk):
-        raise ValueError("--delay-constant cannot be combined with --delay-min/--delay-max/"
-                         "--slope")
+        raise ValueError("--delay-constant cannot be combined with --delay-min/--delay-max/--slope")
     if delay_constant is not None:
         doc["delay"] = {"kind": "constant", "value_s": delay_constant}
     elif any(v is not None for v in walk):
@@ -77,8 +76,10 @@ def build_override(
     try:
         return ChannelOverride.model_validate(doc)
     except ValidationError as exc:
-        lines = [f"{'.'.join(str(x) for x in e['loc']) or '(top level)'}: {e['msg']}"
-                 for e in exc.errors()]
+        lines = [
+            f"{'.'.join(str(x) for x in e['loc']) or '(top level)'}: {e['msg']}"
+            for e in exc.errors()
+        ]
         raise ValueError("invalid channel model: " + "; ".join(lines)) from None
 
 
@@ -114,8 +115,9 @@ def _poll(session: zenoh.Session, run: str, t_end: float) -> dict[str, Any] | No
     return status
 
 
-def _await_result(session: zenoh.Session, run: str, req_id: str,
-                  t_end: float) -> dict[str, Any] | None:
+def _await_result(
+    session: zenoh.Session, run: str, req_id: str, t_end: float
+) -> dict[str, Any] | None:
     while time.monotonic() < t_end:
         status = query_status(session, run, max(0.1, min(1.0, t_end - time.monotonic())))
         for res in (status or {}).get("sets", []):
@@ -125,8 +127,15 @@ def _await_result(session: zenoh.Session, run: str, req_id: str,
     return None
 
 
-def send_request(run: str, connect: str | list[str], request: dict[str, Any], *,
-                 timeout_s: float = 5.0, out: Printer = print, err: Printer = _stderr) -> int:
+def send_request(
+    run: str,
+    connect: str | list[str],
+    request: dict[str, Any],
+    *,
+    timeout_s: float = 5.0,
+    out: Printer = print,
+    err: Printer = _stderr,
+) -> int:
     """Publish one netem/set ``request`` (an id is added) and wait for its result.
 
     Returns an exit code: 0 applied, 1 no netem / rejected by the netem / timeout, 2 invalid
@@ -138,26 +147,34 @@ def send_request(run: str, connect: str | list[str], request: dict[str, Any], *,
     try:
         status = _poll(session, run, t_end)
         if status is None:
-            err(f"rpbc-dist netem-set: no netem answers on {keys.status_key(run, 'netem')} "
-                f"within {timeout_s:g} s")
+            err(
+                f"rpbc-dist netem-set: no netem answers on {keys.status_key(run, 'netem')} "
+                f"within {timeout_s:g} s"
+            )
             return EXIT_FAIL
         known = list(status.get("channels", {}))
         if not match_channels(request["channel"], known):
-            err(f"rpbc-dist netem-set: unknown channel {request['channel']!r}; the netem of "
-                f"run {run!r} has: {', '.join(known) or 'none'} (or '*')")
+            err(
+                f"rpbc-dist netem-set: unknown channel {request['channel']!r}; the netem of "
+                f"run {run!r} has: {', '.join(known) or 'none'} (or '*')"
+            )
             return EXIT_INVALID
         session.put(keys.netem_set_key(run), json.dumps(request))
         res = _await_result(session, run, request["id"], t_end)
         if res is None:
-            err(f"rpbc-dist netem-set: the netem status did not reflect the change within "
-                f"{timeout_s:g} s")
+            err(
+                f"rpbc-dist netem-set: the netem status did not reflect the change within "
+                f"{timeout_s:g} s"
+            )
             return EXIT_FAIL
         if not res.get("ok"):
             err(f"rpbc-dist netem-set: the netem rejected the change: {res.get('error')}")
             return EXIT_FAIL
         change = {k: v for k, v in request.items() if k not in ("channel", "id", "op")}
-        out(f"netem-set: {request.get('op', 'set')} on {', '.join(res.get('applied', []))}: "
-            f"{json.dumps(change.get('model', change))}")
+        out(
+            f"netem-set: {request.get('op', 'set')} on {', '.join(res.get('applied', []))}: "
+            f"{json.dumps(change.get('model', change))}"
+        )
         return EXIT_OK
     finally:
         if not close_session(session):
@@ -172,22 +189,33 @@ def format_stacks(status: dict[str, Any], pattern: str = "*") -> list[str]:
     for name in match_channels(pattern, list(chans)):
         for e in chans[name].get("impairments", []):
             params = {k: v for k, v in e.items() if k not in ("name", "kind")}
-            lines.append(f"{name}\t{e.get('name')}\t{e.get('kind')}\t"
-                         f"{json.dumps(params, separators=(',', ':'))}")
+            lines.append(
+                f"{name}\t{e.get('name')}\t{e.get('kind')}\t"
+                f"{json.dumps(params, separators=(',', ':'))}"
+            )
         if not chans[name].get("impairments"):
             lines.append(f"{name}\t-\t-\t(no impairments)")
     return lines
 
 
-def list_stacks(run: str, connect: str | list[str], pattern: str = "*", *,
-                timeout_s: float = 5.0, out: Printer = print, err: Printer = _stderr) -> int:
+def list_stacks(
+    run: str,
+    connect: str | list[str],
+    pattern: str = "*",
+    *,
+    timeout_s: float = 5.0,
+    out: Printer = print,
+    err: Printer = _stderr,
+) -> int:
     """Print the impairment stacks of the running netem (exit 0; 1 if no netem answers)."""
     session = open_session(client_config(connect), deadline_s=timeout_s)
     try:
         status = _poll(session, run, time.monotonic() + timeout_s)
         if status is None:
-            err(f"rpbc-dist netem-set: no netem answers on {keys.status_key(run, 'netem')} "
-                f"within {timeout_s:g} s")
+            err(
+                f"rpbc-dist netem-set: no netem answers on {keys.status_key(run, 'netem')} "
+                f"within {timeout_s:g} s"
+            )
             return EXIT_FAIL
         for line in format_stacks(status, pattern):
             out(line)

@@ -82,16 +82,16 @@ class NetemControl:
         t_ns = r.now_ns() if t_ns is None else t_ns
         verdict = admit(raw, self.limits)
         if not verdict.ok:
-            return self._result(verdict.request_id, "?", "?", verdict.error, raw, t_ns,
-                                verdict.category)
+            return self._result(
+                verdict.request_id, "?", "?", verdict.error, raw, t_ns, verdict.category
+            )
         req = verdict.request
         names = {c.name: c.channel for c in r.chans.values()}
         with self._serial:
             try:
                 p = plan(req, names, self.limits)
             except RequestError as exc:
-                return self._result(req.id, req.op, req.channel, str(exc), raw, t_ns,
-                                    exc.category)
+                return self._result(req.id, req.op, req.channel, str(exc), raw, t_ns, exc.category)
             with r.lock:
                 p.commit()
                 self.sets_applied += 1
@@ -100,22 +100,48 @@ class NetemControl:
         change = req.change_json()
         for c in p.changes:
             if r.layout is not None:
-                r.layout.config(t_applied, c.name, c.channel.src, c.channel.dst, req.op,
-                                req.id or "", change, c.channel.model.model_dump_json())
+                r.layout.config(
+                    t_applied,
+                    c.name,
+                    c.channel.src,
+                    c.channel.dst,
+                    req.op,
+                    req.id or "",
+                    change,
+                    c.channel.model.model_dump_json(),
+                )
             _log.info("channel %s reconfigured (%s): %s", c.name, req.op, clip(change, 300))
-        return self._result(req.id, req.op, req.channel, "", b"", t_ns, "",
-                            [c.name for c in p.changes])
+        return self._result(
+            req.id, req.op, req.channel, "", b"", t_ns, "", [c.name for c in p.changes]
+        )
 
-    def _result(self, req_id: str | None, op: str, channel: str, error: str, raw: bytes,
-                t_ns: int, category: str, applied: list[str] | None = None) -> dict[str, Any]:
+    def _result(
+        self,
+        req_id: str | None,
+        op: str,
+        channel: str,
+        error: str,
+        raw: bytes,
+        t_ns: int,
+        category: str,
+        applied: list[str] | None = None,
+    ) -> dict[str, Any]:
         ok = not error
-        res = {"id": req_id, "op": op, "channel": channel, "ok": ok, "error": error,
-               "t_s": t_ns * 1e-9, "applied": applied or []}
+        res = {
+            "id": req_id,
+            "op": op,
+            "channel": channel,
+            "ok": ok,
+            "error": error,
+            "t_s": t_ns * 1e-9,
+            "applied": applied or [],
+        }
         with self.router.lock:
             self.recent.append(res)
         if not ok:
-            self.router.reject("set", error, keys.netem_set_key(self.router.run_id), raw, t_ns,
-                               category)
+            self.router.reject(
+                "set", error, keys.netem_set_key(self.router.run_id), raw, t_ns, category
+            )
         return res
 
     def on_set(self, sample: zenoh.Sample) -> None:
@@ -135,15 +161,24 @@ class NetemControl:
             ch = c.channel
             st = ch.stats()
             out[c.name] = {
-                "src": c.src, "dst": c.dst, "in": c.n_in,
-                "dropped": st.dropped, "dropped_loss": st.dropped_loss,
-                "dropped_down": st.dropped_down, "dropped_by": st.dropped_by,
-                "dropped_by_name": st.dropped_by_name, "duplicated": st.duplicated,
-                "queued": c.queued, "discarded": c.discarded,
+                "src": c.src,
+                "dst": c.dst,
+                "in": c.n_in,
+                "dropped": st.dropped,
+                "dropped_loss": st.dropped_loss,
+                "dropped_down": st.dropped_down,
+                "dropped_by": st.dropped_by,
+                "dropped_by_name": st.dropped_by_name,
+                "duplicated": st.duplicated,
+                "queued": c.queued,
+                "discarded": c.discarded,
                 "impairments": stack_json(ch),
                 "model": ch.model.model_dump(mode="json"),
-                "delay": {"min_s": st.delay_min_s, "mean_s": st.delay_mean_s,
-                          "max_s": st.delay_max_s},
+                "delay": {
+                    "min_s": st.delay_min_s,
+                    "mean_s": st.delay_mean_s,
+                    "max_s": st.delay_max_s,
+                },
             }
         return out
 
@@ -162,22 +197,26 @@ class NetemControl:
             chans[c.name]["out"] = n_out
             chans[c.name]["delay_error"] = hist.summary()
             total.merge(hist)
-        return json_safe({
-            "proc": "netem",
-            "run": r.run_id,
-            "pid": os.getpid(),
-            "t_s": r.now(),
-            "channels": chans,
-            "queued": queued_total,
-            "delay_error": total.summary(),
-            "rejected": rejected,
-            "sets": sets,
-            "sets_applied": self.sets_applied,
-            "limits": {"max_bytes": self.limits.max_bytes,
-                       "max_delay_s": self.limits.max_delay_s,
-                       "max_impairments": self.limits.max_impairments},
-            "log": r.mlog.stats() if r.mlog is not None else None,
-        })
+        return json_safe(
+            {
+                "proc": "netem",
+                "run": r.run_id,
+                "pid": os.getpid(),
+                "t_s": r.now(),
+                "channels": chans,
+                "queued": queued_total,
+                "delay_error": total.summary(),
+                "rejected": rejected,
+                "sets": sets,
+                "sets_applied": self.sets_applied,
+                "limits": {
+                    "max_bytes": self.limits.max_bytes,
+                    "max_delay_s": self.limits.max_delay_s,
+                    "max_impairments": self.limits.max_impairments,
+                },
+                "log": r.mlog.stats() if r.mlog is not None else None,
+            }
+        )
 
     def on_query(self, query: zenoh.Query) -> None:
         """Zenoh callback of the status queryable (never raises)."""

@@ -107,9 +107,14 @@ class NetemRouter:
         self.rejected: dict[str, int] = {}
         self.stop_reason = ""
         self.chans: dict[tuple[int, int], ChanState] = {
-            (s, d): ChanState(src=s, dst=d, name=f"{s}-{d}", channel=ch,
-                              out_key=keys.out_key(self.run_id, s, d),
-                              in_key=keys.in_key(self.run_id, d, s))
+            (s, d): ChanState(
+                src=s,
+                dst=d,
+                name=f"{s}-{d}",
+                channel=ch,
+                out_key=keys.out_key(self.run_id, s, d),
+                in_key=keys.in_key(self.run_id, d, s),
+            )
             for (s, d), ch in ChannelSet.from_scenario(scenario).items()
         }
         self.by_out_key = {c.out_key: c for c in self.chans.values()}
@@ -134,8 +139,9 @@ class NetemRouter:
         if self.layout is not None:
             self.layout.event(self.now_ns(), event, detail)
 
-    def reject(self, kind: str, reason: str, key: str, data: bytes, t_ns: int,
-               category: str | None = None) -> None:
+    def reject(
+        self, kind: str, reason: str, key: str, data: bytes, t_ns: int, category: str | None = None
+    ) -> None:
         """Count (under ``kind:category``; default category = reason) and log a rejection
         (``reason`` and ``key`` are clipped: they may quote attacker-controlled text)."""
         reason, key = clip(reason, 500), clip(key, 200)
@@ -154,23 +160,32 @@ class NetemRouter:
         if self.out_dir is None or self.mlog is not None:
             return
         sc = self.scenario
-        self.mlog = McapLog(Path(self.out_dir) / "netem.mcap", metadata={
-            "scenario": {"name": sc.name, "seed": str(sc.seed),
-                         "json": sc.model_dump_json(by_alias=True)},
-            "run": {"run_id": self.run_id, "process": PROC_NAME, "pid": str(os.getpid())},
-            "netem": {
-                "t0_unix_ns": str(self.t0_unix_ns), "t0_monotonic_ns": str(self.t0_ns),
-                "clock": "log_time and t_* are netem-local monotonic time since t0",
-                "channels": ",".join(c.name for c in self.chans.values()),
-                "express": str(self.express), "congestion": self.congestion,
+        self.mlog = McapLog(
+            Path(self.out_dir) / "netem.mcap",
+            metadata={
+                "scenario": {
+                    "name": sc.name,
+                    "seed": str(sc.seed),
+                    "json": sc.model_dump_json(by_alias=True),
+                },
+                "run": {"run_id": self.run_id, "process": PROC_NAME, "pid": str(os.getpid())},
+                "netem": {
+                    "t0_unix_ns": str(self.t0_unix_ns),
+                    "t0_monotonic_ns": str(self.t0_ns),
+                    "clock": "log_time and t_* are netem-local monotonic time since t0",
+                    "channels": ",".join(c.name for c in self.chans.values()),
+                    "express": str(self.express),
+                    "congestion": self.congestion,
+                },
             },
-        })
+        )
         self.layout = self.scheduler.layout = NetemLayout(self.mlog)
         self.event("starting", f"channels={len(self.chans)}")
         t = self.now_ns() if t_ns is None else t_ns
         for c in self.chans.values():
-            self.layout.config(t, c.name, c.src, c.dst, "scenario", "", "",
-                               c.channel.model.model_dump_json())
+            self.layout.config(
+                t, c.name, c.src, c.dst, "scenario", "", "", c.channel.model.model_dump_json()
+            )
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -180,14 +195,19 @@ class NetemRouter:
             SessionOpenError: the router could not be reached before the deadline.
         """
         self.open_log()
-        config = client_config(self.connect) if self.lease_ms is None else client_config(
-            self.connect, lease_ms=self.lease_ms)
+        config = (
+            client_config(self.connect)
+            if self.lease_ms is None
+            else client_config(self.connect, lease_ms=self.lease_ms)
+        )
         self.session = z = open_session(config, deadline_s=self.open_deadline_s)
-        cc = (zenoh.CongestionControl.BLOCK if self.congestion == "block"
-              else zenoh.CongestionControl.DROP)
+        cc = (
+            zenoh.CongestionControl.BLOCK
+            if self.congestion == "block"
+            else zenoh.CongestionControl.DROP
+        )
         for c in self.chans.values():
-            c.publisher = z.declare_publisher(c.in_key, express=self.express,
-                                              congestion_control=cc)
+            c.publisher = z.declare_publisher(c.in_key, express=self.express, congestion_control=cc)
             self._entities.append(c.publisher)
         self.scheduler.start()
         run = self.run_id
@@ -278,8 +298,7 @@ class NetemRouter:
             arrivals = tuple(ta + t0m for ta in fate.arrivals) if t0m else fate.arrivals
             self.scheduler.push(c, arrivals, data, n, t_ns)
         if self.layout is not None:
-            self.layout.packet(t_ns, c.src, c.dst, n, data, arrivals, fate.dropped_by,
-                               fate.reason)
+            self.layout.packet(t_ns, c.src, c.dst, n, data, arrivals, fate.dropped_by, fate.reason)
         return fate
 
     def _on_packet(self, sample: zenoh.Sample) -> None:
@@ -316,8 +335,14 @@ class NetemRouter:
             if not isinstance(cmd, str):
                 raise ValueError("expected an object with a string 'cmd'")
         except Exception as exc:
-            self.reject("control", f"invalid control message: {exc}",
-                        keys.control_key(self.run_id), raw, t_ns, "invalid")
+            self.reject(
+                "control",
+                f"invalid control message: {exc}",
+                keys.control_key(self.run_id),
+                raw,
+                t_ns,
+                "invalid",
+            )
             return
         self.event(f"control:{clip(cmd, 40)}", raw.decode("utf-8", "replace")[:500])
         if cmd == "start":

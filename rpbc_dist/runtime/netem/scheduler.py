@@ -66,8 +66,13 @@ class ErrorHistogram:
     def copy(self) -> ErrorHistogram:
         """An independent snapshot."""
         h = ErrorHistogram()
-        h.n, h.total, h.vmin, h.vmax, h.hist = self.n, self.total, self.vmin, self.vmax, \
-            list(self.hist)
+        h.n, h.total, h.vmin, h.vmax, h.hist = (
+            self.n,
+            self.total,
+            self.vmin,
+            self.vmax,
+            list(self.hist),
+        )
         return h
 
     def merge(self, other: ErrorHistogram) -> None:
@@ -149,8 +154,9 @@ class Scheduler:
         """Whether :meth:`stop` was called (pushes are refused then)."""
         return self._stop
 
-    def push(self, c: ChanState, arrivals: tuple[float, ...], data: bytes, n: int,
-             t_in_ns: int) -> None:
+    def push(
+        self, c: ChanState, arrivals: tuple[float, ...], data: bytes, n: int, t_in_ns: int
+    ) -> None:
         """Queue every copy of packet ``n`` of ``c`` (due times ``arrivals`` [s] on the netem
         clock).  The caller holds ``cv``."""
         if not arrivals or self._stop:

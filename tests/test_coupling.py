@@ -1,4 +1,4 @@
-"""Edge couplings and the leader term (rpbc_dist.wvm.coupling, DESIGN §1.2–1.3)."""
+"""Edge couplings and the leader term (rpbc_dist.wvm.coupling, docs/design.md §1.2–1.3)."""
 
 from __future__ import annotations
 

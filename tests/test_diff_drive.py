@@ -1,4 +1,4 @@
-"""Differential-drive plant and hand-point r-passive controller (DESIGN §1.5)."""
+"""Differential-drive plant and hand-point r-passive controller (docs/design.md §1.5)."""
 
 from __future__ import annotations
 

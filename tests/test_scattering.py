@@ -1,4 +1,4 @@
-"""Scattering transformation and packet compression (rpbc_dist.wvm.scattering, DESIGN §1.3–1.4);
+"""Scattering transformation and packet compression (rpbc_dist.wvm.scattering, docs/design.md §1.3–1.4);
 packet_energy lives in rpbc_dist.schemas.packet (the wire format needs it) and is re-exported."""
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def test_steady_state_transports_r_s(r_s, b) -> None:
     zero = np.zeros_like(r_s)
     for sigma in (1.0, -1.0):
         s_out = wave_out(r_s, zero, b, sigma)
-        # the side transmits √(b/2)·σ·r^s (DESIGN §1.3)
+        # the side transmits √(b/2)·σ·r^s (docs/design.md §1.3)
         assert np.allclose(s_out, sigma * math.sqrt(b / 2.0) * r_s, rtol=1e-12, atol=1e-300)
         far = wave_reference(s_out, zero, b, -sigma)
         assert np.allclose(far, r_s, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(r_s))) + 1e-300)

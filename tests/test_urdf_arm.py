@@ -1,4 +1,4 @@
-"""URDF arm plant and r-passive controller (DESIGN §1.5, paper Theorems 2–4)."""
+"""URDF arm plant and r-passive controller (docs/design.md §1.5, paper Theorems 2–4)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@
 # Linux network namespaces joined by a bridge, where the hub is 10.77.0.1).  With mutual TLS
 # (rpbc-dist deploy certs) use a tls/ endpoint, e.g. tls/10.77.0.1:7447.
 #
-# The paper's experiment (IFAC 2020, §5; DESIGN §1.6): a Franka Panda and two Elisa-3-class
+# The paper's experiment (IFAC 2020, §5; docs/design.md §1.6): a Franka Panda and two Elisa-3-class
 # differential-drive robots form a circle of radius 0.1 m in the ground plane (an equilateral
 # triangle of side 0.1*sqrt(3) m); the Panda's end-effector height is a leader axis held at
 # 0.3 m.  Table 1: lambda 1.0, gamma 0.05, kappa 0.05, f_N 100 Hz, K_ij 1.5 I, navigation

@@ -16,7 +16,7 @@ needed: the controller integrates the virtual acceleration u to a desired hand v
 ḣ_des ← ḣ_des + u Δt, and commands (v, ω) = A(θ)⁻¹ ḣ_des.  The plant is kinematic (ideal speed
 loops, no motor lag); ``cfg.mass`` and ``cfg.yaw_inertia`` are deliberately unused.
 
-r-passive law on the hand point (DESIGN §1.5, Theorem 4 with M_z⁻¹ = η⁻¹ I, eq. 36)::
+r-passive law on the hand point (docs/design.md §1.5, Theorem 4 with M_z⁻¹ = η⁻¹ I, eq. 36)::
 
     u = (τ_c − γ ḣ)/η − λ ḣ      ⇒  η ṙ = τ_c − γ ḣ,  r = ḣ + λ h.
 

@@ -14,7 +14,7 @@ One control tick of an agent (period Δt = 1/control_rate_hz)::
     plant.apply(cmd); plant.step()          # simulated plant integrates Δt
 
 The controller renders the agent r-passive: η ṙ = τ_c − γ ż on its task axes
-(DESIGN §1.5, paper Theorems 2–4), r = ż + λ z.
+(docs/design.md §1.5, paper Theorems 2–4), r = ż + λ z.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ class LocalController(ABC):
         """Actuator command realising η ṙ = τ_c − γ ż on :attr:`axes`."""
 
     def storage(self, ts: TaskState) -> float:
-        """V = ½ η |r|² + ½ λ γ |z|² (DESIGN §1.5)."""
+        """V = ½ η |r|² + ½ λ γ |z|² (docs/design.md §1.5)."""
         r = ts.zdot + self.lam * ts.z
         return 0.5 * self.eta * float(r @ r) + 0.5 * self.lam * self.gamma * float(ts.z @ ts.z)
 

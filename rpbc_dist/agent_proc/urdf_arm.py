@@ -1,6 +1,6 @@
 """Fixed-base manipulator from a URDF (pinocchio): plant and r-passive local controller.
 
-Cooperative coordinates (DESIGN §1.1): z = world position [m] of the end-effector frame,
+Cooperative coordinates (docs/design.md §1.1): z = world position [m] of the end-effector frame,
 ż = J(q) q̇ [m/s] with J the translational rows of the frame Jacobian expressed in the world
 frame.  The base of the robot sits at the world pose ``cfg.base`` = (R_b, p_b), so
 
@@ -9,7 +9,7 @@ frame.  The base of the robot sits at the world pose ``cfg.base`` = (R_b, p_b), 
 where p_ee, J_b, J̇_b are pinocchio's, in the robot's base frame, LOCAL_WORLD_ALIGNED.  Gravity
 g_w = (0, 0, −9.81) m/s² acts along the world z axis; the model's gravity is set to R_bᵀ g_w.
 
-Local law (DESIGN §1.5, acceleration form of paper Theorems 2–4)::
+Local law (docs/design.md §1.5, acceleration form of paper Theorems 2–4)::
 
     z̈_des = (τ_c − γ ż)/η − λ ż                           # eq. (36) with M_z⁻¹ = η⁻¹ I
     q̈_des = J⁺ (z̈_des − J̇ q̇) + (I − J⁺J) a_null           # eqs. (26a), (32)
@@ -31,7 +31,7 @@ Notes
   and ``events["singularity_damping"]`` counts the ticks.  Only in that regime the identity
   η ṙ = τ_c − γ ż is approximate.
 * Null-space law: a_null = −k_jl (q − q_mid) − κ q̇, the gradient of the quadratic potential
-  ½ k_jl |q − q_mid|² around the joints' mid-range plus joint damping, as in DESIGN §1.5 and the
+  ½ k_jl |q − q_mid|² around the joints' mid-range plus joint damping, as in docs/design.md §1.5 and the
   paper's experiment ("quadratic local potential around the central angle of the joints"); the
   projected damping −(I − J⁺J) κ q̇ equals the anchor implementation's κ joint damping with its
   task-space compensation.  In the acceleration form both gains are per unit inertia:
@@ -321,7 +321,7 @@ class UrdfArmPlant(Plant):
 
 # --------------------------------------------------------------------------- controller
 class UrdfArmController(LocalController):
-    """r-passive end-effector law η ṙ = τ_c − γ ż (DESIGN §1.5) with a null-space subtask.
+    """r-passive end-effector law η ṙ = τ_c − γ ż (docs/design.md §1.5) with a null-space subtask.
 
     Kinematics (z, ż, J, J̇q̇) are computed once per distinct (q, q̇) and reused by
     :meth:`task_state` and :meth:`command` in the same tick.

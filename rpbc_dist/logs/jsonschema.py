@@ -2,7 +2,7 @@
 one checker of what Foxglove can represent.
 
 Rules (Foxglove's open-source JSON-schema parser, ``parseJsonSchema`` of
-``@foxglove/mcap-support``, and DESIGN §3), checked by :func:`schema_problems`:
+``@foxglove/mcap-support``, and docs/design.md §3), checked by :func:`schema_problems`:
 
 * the root is ``{"type": "object", "properties": {...}}``;
 * every property has exactly one ``type``, a string among ``boolean``, ``string``, ``number``,

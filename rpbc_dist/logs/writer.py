@@ -5,7 +5,7 @@ appends a tuple to a :class:`collections.deque` (atomic under the GIL, no lock, 
 so any number of threads may log into one file (e.g. an agent's control thread and its Zenoh
 callback thread).  One daemon writer thread drains the queue into :class:`mcap.writer.Writer` —
 JSON encoding (:mod:`rpbc_dist.logs.encoding`), channel registration, chunk compression and file
-I/O all happen there (DESIGN §3: the MCAP writer stalls 2–20 ms when it closes a chunk).
+I/O all happen there (docs/design.md §3: the MCAP writer stalls 2–20 ms when it closes a chunk).
 
 Crash safety: chunks are small (64 KiB by default) *and* the writer flushes (closes the open
 chunk and flushes the file) at least every ``flush_interval_s`` (0.5 s), so a SIGKILLed process

@@ -1,4 +1,4 @@
-"""Network emulation: seeded, pure models of impaired directed channels (DESIGN §2).
+"""Network emulation: seeded, pure models of impaired directed channels (docs/design.md §2).
 
 A channel is an ordered stack of named impairments (:mod:`~rpbc_dist.netem.channel`), each an
 :class:`~rpbc_dist.netem.base.Impairment` of a registered kind (:mod:`~rpbc_dist.netem.registry`)

@@ -1,6 +1,6 @@
 """Small helpers around eclipse-zenoh 1.x (Python) sessions.
 
-Facts this module is built on (DESIGN §3, re-checked with eclipse-zenoh 1.10.2):
+Facts this module is built on (docs/design.md §3, re-checked with eclipse-zenoh 1.10.2):
 
 * :class:`zenoh.Config` rejects unknown keys (``ZError: unknown key``), so every key set here is
   known to exist in 1.10: ``mode``, ``connect/endpoints``, ``listen/endpoints``,

@@ -26,7 +26,7 @@ __all__ = [
 
 
 class LeaderAxis(StrictModel):
-    """Leader term on one task axis: τ* = K*(λ z* − r) (DESIGN §1.3, paper eq. 24)."""
+    """Leader term on one task axis: τ* = K*(λ z* − r) (docs/design.md §1.2, paper eq. 24)."""
 
     ref: float = Field(description="reference z*_i on this axis [m]")
     gain: float = Field(1.0, ge=0.0, description="leader gain K*_i [N s/m]")
@@ -63,7 +63,7 @@ class _AgentBase(StrictModel):
 
 
 class PointMassAgent(_AgentBase):
-    """An l-dimensional point mass m z̈ = u under the r-passive law (DESIGN §1.5)."""
+    """An l-dimensional point mass m z̈ = u under the r-passive law (docs/design.md §1.5)."""
 
     kind: Literal["point_mass"] = "point_mass"
     dim: int = Field(2, ge=1, le=3, description="number of task axes (x, y, z in order)")

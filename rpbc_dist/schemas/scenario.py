@@ -101,7 +101,7 @@ class Formation(StrictModel):
 
 
 class Coupling(StrictModel):
-    """Edge coupling φ (DESIGN §1.2): quadratic, or the navigation function of Table 1."""
+    """Edge coupling φ (docs/design.md §1.2): quadratic, or the navigation function of Table 1."""
 
     kind: Literal["quadratic", "navigation"] = "quadratic"
     R_w: float = Field(30.0, gt=0.0, description="navigation function workspace radius R_w")

@@ -1,4 +1,4 @@
-"""Edge couplings φ and the leader term (DESIGN §1.2–1.3, paper eqs. 15, 21, 24).
+"""Edge couplings φ and the leader term (docs/design.md §1.2–1.3, paper eqs. 15, 21, 24).
 
 At agent i's side of edge i–j let x = r_i + r̂*_ij with r̂*_ij = (λ/2) z*_ij (eq. 21).  A
 coupling maps the error e = x − r^s to τ = −K ∇V(e) (pulling r_i + r̂* towards the wave
@@ -40,7 +40,7 @@ class Coupling(ABC):
 
 
 class QuadraticCoupling(Coupling):
-    """V = ½|e|², τ = K (r^s − x) (DESIGN §1.2); closed-form loop:
+    """V = ½|e|², τ = K (r^s − x) (docs/design.md §1.2); closed-form loop:
     r^s = (K x − σ √(2b) s_in) / (b + K)."""
 
     def solve(self, x, s_in, sigma, b, K):
@@ -200,5 +200,5 @@ class NavigationCoupling(Coupling):
 
 
 def leader_term(r: np.ndarray, z_ref: np.ndarray, gain: np.ndarray, lam: float) -> np.ndarray:
-    """τ* = K* (λ z* − r) (DESIGN §1.3, paper eq. 24): a damped spring to z*."""
+    """τ* = K* (λ z* − r) (docs/design.md §1.2, paper eq. 24): a damped spring to z*."""
     return gain * (lam * z_ref - r)

@@ -36,12 +36,12 @@ def side_sign(i: int, j: int) -> float:
 
 
 def wave_reference(s_in: np.ndarray, tau: np.ndarray, b: float, sigma: float) -> np.ndarray:
-    """r^s = (−σ √(2b) s_in − τ) / b   (eq. 6, DESIGN §1.3)."""
+    """r^s = (−σ √(2b) s_in − τ) / b   (eq. 6, docs/design.md §1.3)."""
     return (-sigma * math.sqrt(2.0 * b) * s_in - tau) / b
 
 
 def wave_out(r_s: np.ndarray, tau: np.ndarray, b: float, sigma: float) -> np.ndarray:
-    """s_out = σ (b r^s − τ) / √(2b)   (eq. 5, DESIGN §1.3)."""
+    """s_out = σ (b r^s − τ) / √(2b)   (eq. 5, docs/design.md §1.3)."""
     return sigma * (b * r_s - tau) / math.sqrt(2.0 * b)
 
 
@@ -51,12 +51,12 @@ def wave_in_from(r_s: np.ndarray, tau: np.ndarray, b: float, sigma: float) -> np
 
 
 def startup_wave(x: np.ndarray, b: float, sigma: float) -> np.ndarray:
-    """Wave sent before the first packet arrived: r^s = x (= r_i + r̂*), τ = 0 (DESIGN §1.4)."""
+    """Wave sent before the first packet arrived: r^s = x (= r_i + r̂*), τ = 0 (docs/design.md §1.4)."""
     return sigma * math.sqrt(0.5 * b) * x
 
 
 def compress(s_out: np.ndarray) -> np.ndarray:
-    """Energy-preserving compression of one network period's outgoing waves (DESIGN §1.4).
+    """Energy-preserving compression of one network period's outgoing waves (docs/design.md §1.4).
 
     ``s_out`` has shape (M, dim): the waves of the M control ticks.  Returns
     s_send = sign(Σ_k s_out[k]) ∘ √(mean_k s_out[k]²) (per component), so that

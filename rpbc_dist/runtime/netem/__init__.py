@@ -1,4 +1,4 @@
-"""The netem router process: impairs every agent → agent packet of a run (DESIGN §2).
+"""The netem router process: impairs every agent → agent packet of a run (docs/design.md §2).
 
 ``rpbc-dist netem SCENARIO --connect ENDPOINT --run RUN_ID [-o DIR]`` runs it (the command
 line is :mod:`rpbc_dist.cli.netem`); ``rpbc-dist netem-set add|update|remove|list …`` changes

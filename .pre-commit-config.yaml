@@ -1,7 +1,7 @@
 # pre-commit hooks (https://pre-commit.com): `pip install pre-commit && pre-commit install`
 repos:
   - repo: https://github.com/astral-sh/ruff-pre-commit
-    rev: v0.15.0
+    rev: v0.17.7
     hooks:
       - id: ruff
       - id: ruff-format

@@ -1,4 +1,5 @@
-"""Scattering transformation and packet compression (rpbc_dist.wvm.scattering, docs/design.md §1.3–1.4);
+"""Scattering transformation and packet compression (rpbc_dist.wvm.scattering,
+docs/design.md §1.3–1.4);
 packet_energy lives in rpbc_dist.schemas.packet (the wire format needs it) and is re-exported."""
 
 from __future__ import annotations

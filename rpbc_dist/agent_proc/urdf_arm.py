@@ -31,7 +31,8 @@ Notes
   and ``events["singularity_damping"]`` counts the ticks.  Only in that regime the identity
   η ṙ = τ_c − γ ż is approximate.
 * Null-space law: a_null = −k_jl (q − q_mid) − κ q̇, the gradient of the quadratic potential
-  ½ k_jl |q − q_mid|² around the joints' mid-range plus joint damping, as in docs/design.md §1.5 and the
+  ½ k_jl |q − q_mid|² around the joints' mid-range plus joint damping, as in docs/design.md
+  §1.5 and the
   paper's experiment ("quadratic local potential around the central angle of the joints"); the
   projected damping −(I − J⁺J) κ q̇ equals the anchor implementation's κ joint damping with its
   task-space compensation.  In the acceleration form both gains are per unit inertia:

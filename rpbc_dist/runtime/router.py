@@ -12,8 +12,8 @@ The process is ``rpbc-dist router [--listen ENDPOINT] [-o DIR] [--lease-ms MS] [
 * Diagnostics go to stderr (warnings only, verbose adds presence lines): a launcher should send
   stderr to a file or ``DEVNULL`` rather than a pipe it never reads.
 
-Clients must connect in client mode (docs/design.md §3: a router does not relay between peers that do
-not listen), e.g. with :func:`rpbc_dist.runtime.session.client_config`.
+Clients must connect in client mode (docs/design.md §3: a router does not relay between peers
+that do not listen), e.g. with :func:`rpbc_dist.runtime.session.client_config`.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Reconstruction of a missing wave when no packet arrived in a network period (docs/design.md §1.4).
+"""Reconstruction of a wave that did not arrive in time (docs/design.md §1.4).
 
 Each policy maps (last received wave, local outgoing wave) to a candidate wave; the CMM then
 applies the receiver's energy-reservoir bound, so no policy can create energy.

@@ -51,7 +51,7 @@ def wave_in_from(r_s: np.ndarray, tau: np.ndarray, b: float, sigma: float) -> np
 
 
 def startup_wave(x: np.ndarray, b: float, sigma: float) -> np.ndarray:
-    """Wave sent before the first packet arrived: r^s = x (= r_i + r̂*), τ = 0 (docs/design.md §1.4)."""
+    """Wave sent before the side started: r^s = x (= r_i + r̂*), τ = 0 (docs/design.md §1.4)."""
     return sigma * math.sqrt(0.5 * b) * x
 
 

@@ -34,9 +34,10 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
-from rpbc_dist.logs.agent_layout import AgentLogger, scenario_metadata
+from rpbc_dist.logs.agent_layout import AgentLogger, edge_record, scenario_metadata
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
@@ -47,6 +48,8 @@ from rpbc_dist.schemas.scenario import Scenario
 #: while the MCAP writer and Zenoh callback threads run (Python's default is 5 ms).
 SWITCH_INTERVAL_S = 2e-4
 STATUS_EVERY_S = 0.5
+TELEMETRY_EVERY = 2
+"""Network ticks per telemetry message (50 Hz at the paper's 100 Hz network rate)."""
 
 
 def proc_name(agent_id: int) -> str:
@@ -131,6 +134,12 @@ class AgentProcess:
         self.ctrl = z.declare_subscriber(keys.control_key(self.run), self._on_control)
         self.queryable = z.declare_queryable(keys.status_key(self.run, self.name), self._on_query)
         self.token = z.liveliness().declare_token(keys.alive_key(self.run, self.name))
+        # live telemetry: best effort, never blocks the loop (dropped under congestion)
+        self.telemetry = z.declare_publisher(
+            keys.telemetry_key(self.run, self.name),
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.BACKGROUND,
+        )
 
     def _on_packet(self, sample) -> None:
         t_recv = self.now_ns()
@@ -305,6 +314,29 @@ class AgentProcess:
             drained,
             loop={"lateness_us": lat / 1e3, "misses": self.misses},
         )
+
+    def _publish_telemetry(self, t_run_ns: int, k: int, lateness_ns: int) -> None:
+        """One live-telemetry message (JSON, :data:`rpbc_dist.schemas.topics.TELEMETRY_SCHEMA`):
+        run time [s], period, z [m], ż [m/s], the plant's q (joint angles of an arm, pose of
+        a diff drive), each edge's energies [J] and playout counters, loop timing."""
+        core = self.core
+        ts = core.task_state()
+        msg = {
+            "proc": self.name,
+            "t": t_run_ns * 1e-9,
+            "period": k,
+            "axes": list(core.axes),
+            "z": ts.z.tolist(),
+            "zdot": ts.zdot.tolist(),
+            "q": core.plant.true_state().q.tolist(),
+            "edges": {str(j): edge_record(e) for j, e in core.edges.items()},
+            "lateness_us": lateness_ns / 1e3,
+            "misses": self.misses,
+        }
+        try:
+            self.telemetry.put(json.dumps(msg))
+        except Exception:  # pragma: no cover - a closing session
+            pass
 
     def _update_status(self, n: int, t_run_ns: int, state: str = "running") -> None:
         lat = np.asarray(self.lateness_ns[-2000:], dtype=float)

@@ -40,6 +40,8 @@ __all__ = [
     "run_wildcard",
     "status_key",
     "status_wildcard",
+    "telemetry_key",
+    "telemetry_wildcard",
 ]
 
 PREFIX = "rpbc"
@@ -115,6 +117,16 @@ def alive_key(run: str, proc: str) -> str:
 def status_key(run: str, proc: str) -> str:
     """Status-queryable key of process ``proc``."""
     return f"{PREFIX}/{check_run_id(run)}/status/{check_name(proc)}"
+
+
+def telemetry_key(run: str, proc: str) -> str:
+    """Key on which process ``proc`` publishes its live telemetry (decimated, best effort)."""
+    return f"{PREFIX}/{check_run_id(run)}/telemetry/{check_name(proc)}"
+
+
+def telemetry_wildcard(run: str) -> str:
+    """Telemetry of every process of the run: ``rpbc/<run>/telemetry/*``."""
+    return f"{PREFIX}/{check_run_id(run)}/telemetry/*"
 
 
 def control_key(run: str) -> str:

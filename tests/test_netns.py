@@ -31,6 +31,7 @@ from mcap.reader import make_reader
 
 from rpbc_dist.logs.encoding import b64_field
 from rpbc_dist.logs.scan import read_records
+from rpbc_dist.runtime.credentials import write_plan_secrets
 
 ROOT = Path(__file__).resolve().parents[1]
 IP = shutil.which("ip")
@@ -485,13 +486,20 @@ def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(
     sc.write_text(_ring3(120.0))
     out = tmp_path / "run"
     run = f"netns-{secrets.token_hex(3)}"
+    plan_secrets = tmp_path / "run-secrets.json"  # the same file on every "host"
+    write_plan_secrets(plan_secrets)
+    sec = ["--secrets", str(plan_secrets)]
     procs = {
-        "hub": hosts.popen("hub", _launch_argv(sc, "hub", out, "--run", run), tmp_path / "hub.out"),
+        "hub": hosts.popen(
+            "hub", _launch_argv(sc, "hub", out, "--run", run, *sec), tmp_path / "hub.out"
+        ),
         "panda-pc": hosts.popen(
-            "panda-pc", _launch_argv(sc, "panda-pc", out, "--run", run), tmp_path / "panda-pc.out"
+            "panda-pc",
+            _launch_argv(sc, "panda-pc", out, "--run", run, *sec),
+            tmp_path / "panda-pc.out",
         ),
         "robots-pc": hosts.popen(
-            "robots-pc", _launch_argv(sc, "robots-pc", out), tmp_path / "robots-pc.out"
+            "robots-pc", _launch_argv(sc, "robots-pc", out, *sec), tmp_path / "robots-pc.out"
         ),
     }
     try:
@@ -509,6 +517,7 @@ def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(
                 run,
                 "--connect",
                 f"tcp/{HUB_IP}:7447",
+                *sec,
                 "--timeout",
                 "30",
             ],

@@ -140,9 +140,11 @@ def test_two_agent_run_converges_through_netem(tmp_path: Path) -> None:
 
 
 def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: Path) -> None:
+    """With an open router an outsider's packets reach the agent: every one is rejected by
+    reason (forged, well-formed ones by their authentication tag) and the run converges."""
     sc = _write(tmp_path, TWO, duration=14, emulate="false")
     out = tmp_path / "run"
-    p = _launch(sc, out)
+    p = _launch(sc, out, "--open-router")
     try:
         info = _wait_file(out / "run.json", 60)
         _wait_started(out, 1)
@@ -158,7 +160,7 @@ def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: 
                 "nan": encode(packet(tag, 0, 1, 10**6, [(math.nan, 0.0)])),
                 "wrong_id": encode(packet(tag, 5, 1, 10**6, [(0.0, 0.0)])),
                 "other_run": encode(packet(run_tag("other"), 0, 1, 10**6, [(0.0, 0.0)])),
-                "replayed": encode(good),  # seq 1: long played out
+                "forged": encode(good),  # well formed, but without the channel's key
             }
             for _ in range(5):
                 for payload in bad.values():
@@ -177,14 +179,11 @@ def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: 
     assert s["passivity"]["violations"] == 0
     rej = s["loop"]["1"]["packets_rejected"]
     assert rej["size"] >= 10  # garbage + truncated
-    assert rej["nonfinite"] >= 5
     assert rej["src"] >= 10  # wrong header id + non-neighbour key
     assert rej["run"] >= 5
-    # the replayed packet passed validation but the CMM found its slot long played out
-    ledger = [
-        obj for topic, *_r, obj in read_records(out / "agent-1.mcap", topics={"/loop/summary"})
-    ][-1]["ledger"]
-    assert ledger["0"]["late"] + ledger["0"]["duplicate"] + ledger["0"]["rejected"] >= 5
+    # well formed but forged (and the NaN ones: authentication comes before any value is
+    # believed): the tag does not match the channel's key
+    assert rej["auth"] >= 10
     rejected = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
     assert len(rejected) >= 30 and all("reason" in r[-1] for r in rejected)
 

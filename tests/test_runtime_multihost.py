@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -14,9 +15,15 @@ import yaml
 from test_hosts import PLAN, _doc  # tests/ is on sys.path (rootdir import mode)
 
 from rpbc_dist.logs.scan import read_records
+from rpbc_dist.runtime.credentials import (
+    ProcessCredentials,
+    load_plan_secrets,
+    write_plan_secrets,
+)
 from rpbc_dist.runtime.multihost import HostLauncher
 from rpbc_dist.runtime.runctl import launcher_name, stop_run
 from rpbc_dist.runtime.session import free_tcp_port
+from rpbc_dist.schemas.hosts import LAUNCHER
 from rpbc_dist.schemas.scenario import parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,6 +44,16 @@ def test_host_launcher_rejects_bad_input(tmp_path: Path) -> None:
     assert launcher_name("robots-pc") == "launcher-robots-pc"
     hub = HostLauncher(sc, s, "hub", None, None)
     assert hub.coordinator and hub.run.startswith("ring3-") and hub.dir == Path("runs") / hub.run
+
+
+SECRETS = Path(tempfile.mkdtemp(prefix="rpbc-plan-")) / "run-secrets.json"
+write_plan_secrets(SECRETS)
+
+
+def _tool(run: str) -> ProcessCredentials:
+    """The credentials a tool (stop) derives from the plan secrets for ``run``."""
+    doc = load_plan_secrets(SECRETS).for_process(run, LAUNCHER, signer=True)
+    return ProcessCredentials.from_json(doc, LAUNCHER, run)
 
 
 def test_three_launchers_on_one_machine_share_a_run(tmp_path: Path) -> None:
@@ -70,6 +87,8 @@ def test_three_launchers_on_one_machine_share_a_run(tmp_path: Path) -> None:
                 "-q",
                 "--wait",
                 "60",
+                "--secrets",
+                str(SECRETS),
                 *extra,
             ],
             cwd=ROOT,
@@ -139,6 +158,8 @@ def test_a_process_failing_before_the_start_stops_the_whole_run(tmp_path: Path) 
                 "-q",
                 "--wait",
                 "60",
+                "--secrets",
+                str(SECRETS),
                 "--run",
                 "r-fail",
                 "--zenoh-dir",
@@ -198,6 +219,8 @@ def test_stop_command_ends_every_host(tmp_path: Path) -> None:
                 "-q",
                 "--wait",
                 "60",
+                "--secrets",
+                str(SECRETS),
                 "--run",
                 "r-stop",
             ],
@@ -217,7 +240,7 @@ def test_stop_command_ends_every_host(tmp_path: Path) -> None:
                 break
             time.sleep(0.2)
         t0 = time.monotonic()
-        assert stop_run("r-stop", ep, timeout_s=30) == []
+        assert stop_run("r-stop", ep, timeout_s=30, credentials=_tool("r-stop")) == []
         for p in procs.values():
             p.wait(timeout=30)
         assert time.monotonic() - t0 < 20

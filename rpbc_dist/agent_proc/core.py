@@ -89,6 +89,7 @@ def channel_params(scenario: Scenario, src: int, dst: int, max_abs: float) -> Ch
         credit_j=scenario.cmm.credit_j,
         playout=cfg,
         max_abs=max_abs,
+        peer_timeout_periods=max(1, int(round(scenario.cmm.peer_timeout_s / T_N))),
     )
 
 
@@ -187,6 +188,33 @@ class AgentCore:
         used = self.cmm.consume(t_ns)
         self.period += 1
         return used
+
+    def skip(self, n_ticks: int) -> int:
+        """The control loop stalled: let ``n_ticks`` control ticks pass without computing a
+        command (the plant holds its last one, :meth:`Plant.advance`).  The caller resumes at
+        a network tick, so ``n_ticks`` ends on a period boundary; every network tick skipped
+        sends nothing (sequence numbers stay aligned, :meth:`EdgeSide.skip_periods`) and
+        consumes nothing (the playout skips the slots that fell due).  Returns the network
+        ticks skipped."""
+        if n_ticks <= 0:
+            return 0
+        first = self.tick  # the control tick the loop was about to run
+        last = first + n_ticks  # the next tick it runs: a network tick
+        M = self.M
+        p = -(-last // M) - -(-first // M)  # network ticks n ≡ 0 (mod M) in [first, last)
+        self.plant.advance(n_ticks)
+        self.tick = last
+        self.period += p
+        for e in self.edges.values():
+            e.skip_periods(p)
+        return p
+
+    def resume(self, tick: int, period: int, plant_state: dict[str, list[float]]) -> None:
+        """Start a restarted agent at control tick ``tick`` / network tick ``period`` from a
+        checkpointed plant state (:meth:`Plant.snapshot`); its edges start as at start-up."""
+        self.plant.restore(plant_state)
+        self.tick = tick
+        self.period = period
 
     # ------------------------------------------------------------------ control tick
     def control_tick(self) -> TickRecord:

@@ -90,6 +90,17 @@ class DiffDrivePlant(Plant):
         """Noise-free state (x [m], y [m], θ [rad]) and its rates, for logging."""
         return PlantState(np.array([self.x, self.y, self.theta]), self._velocity())
 
+    def snapshot(self) -> dict[str, list[float]]:
+        """Pose (x, y, θ) and the held wheel speeds (v_l, v_r) [m/s]."""
+        return {"q": [self.x, self.y, self.theta], "wheels": self.wheels.tolist()}
+
+    def restore(self, snap: dict[str, list[float]]) -> None:
+        """Resume at a :meth:`snapshot`'s pose, wheel speeds held."""
+        self.x, self.y, self.theta = (float(c) for c in snap["q"])
+        self.wheels = np.array(snap.get("wheels", [0.0, 0.0]), dtype=float)
+        self.v = 0.5 * float(self.wheels[1] + self.wheels[0])
+        self.omega = float(self.wheels[1] - self.wheels[0]) / self.d
+
     def read(self) -> PlantState:
         """Measured state: the true pose plus camera noise on x, y [m]."""
         q = np.array([self.x + self._noise[0], self.y + self._noise[1], self.theta])

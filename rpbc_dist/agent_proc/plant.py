@@ -64,6 +64,22 @@ class Plant(ABC):
         """Noise-free state for logging/replay; defaults to :meth:`read`."""
         return self.read()
 
+    def advance(self, n: int) -> None:
+        """Let ``n`` ticks pass without a new command (a stalled controller: the actuators
+        hold the last command).  A simulated plant integrates them; a hardware driver, whose
+        time passes anyway, overrides this with nothing."""
+        for _ in range(n):
+            self.step()
+
+    def snapshot(self) -> dict[str, list[float]]:
+        """The plant's state as plain lists (a checkpoint a restarted agent resumes from)."""
+        ps = self.true_state()
+        return {"q": ps.q.tolist(), "dq": ps.dq.tolist()}
+
+    def restore(self, snap: dict[str, list[float]]) -> None:
+        """Resume from :meth:`snapshot` (simulated plants; hardware reads its real state)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot resume from a checkpoint")
+
 
 class LocalController(ABC):
     """An r-passive local law for one agent."""
@@ -120,6 +136,11 @@ class PointMassPlant(Plant):
     def apply(self, command: np.ndarray) -> None:
         """Hold the force command u [N] for the next step."""
         self.u = command
+
+    def restore(self, snap: dict[str, list[float]]) -> None:
+        """Resume at position ``q`` and velocity ``dq`` of a :meth:`snapshot`."""
+        self.z = np.array(snap["q"], dtype=float)
+        self.v = np.array(snap["dq"], dtype=float)
 
     def step(self) -> None:
         """Integrate m z̈ = u over Δt (semi-implicit Euler)."""

@@ -283,6 +283,11 @@ class UrdfArmPlant(Plant):
             "velocity_limit": 0,
         }
 
+    def restore(self, snap: dict[str, list[float]]) -> None:
+        """Resume at the joint state of a :meth:`snapshot` (q [rad], q̇ [rad/s])."""
+        self.q = np.array(snap["q"], dtype=float)
+        self.dq = np.array(snap["dq"], dtype=float)
+
     def read(self) -> PlantState:
         """Measured joint state q [rad], q̇ [rad/s] (copies)."""
         return PlantState(self.q.copy(), self.dq.copy())

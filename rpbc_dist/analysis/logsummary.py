@@ -51,7 +51,7 @@ class AgentLog:
     tx_e: dict[int, list[float]] = field(default_factory=dict)
     tx_startup: dict[int, list[float]] = field(default_factory=dict)
     #: per neighbour: the closed periods' energy flows (e_send, e_in, port, startup)
-    ports: dict[int, list[tuple[float, float, float, bool]]] = field(default_factory=dict)
+    ports: dict[int, list[tuple[float, float, float, bool, bool]]] = field(default_factory=dict)
     rx_count: dict[int, int] = field(default_factory=dict)
     loop: dict | None = None
     events: dict[str, int] = field(default_factory=dict)
@@ -90,7 +90,13 @@ def read_agent_log(path: Path, agent_id: int) -> AgentLog:
                 pr = led.get("period")
                 if pr is not None:
                     a.ports.setdefault(j, []).append(
-                        (pr["e_send"], pr["e_in"], pr["port"], bool(pr["startup"]))
+                        (
+                            pr["e_send"],
+                            pr["e_in"],
+                            pr["port"],
+                            bool(pr["startup"]),
+                            bool(pr.get("partial", False)),
+                        )
                     )
             a.events = obj.get("events", a.events)
         elif topic == "/net/tx":

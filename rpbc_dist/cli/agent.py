@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist.cli.common import EXIT_INVALID, load_scenario_or_exit
-from rpbc_dist.runtime.agent import run_agent_process
+from rpbc_dist.cli.common import EXIT_INVALID, load_scenario_or_exit, print_error
+from rpbc_dist.runtime.agent_main import prepare_options, run_agent_process
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -20,18 +20,26 @@ def cmd_agent(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INVALID
+    out = Path(args.output or ".")
+    try:
+        opts = prepare_options(
+            args.id,
+            args.run,
+            out,
+            credentials=args.credentials,
+            insecure=args.insecure,
+            rejoin=args.rejoin,
+            clock_offset_s=args.clock_offset,
+            clock_rate_ppm=args.clock_rate_ppm,
+            duration_s=args.duration,
+            log_states=not args.no_state_log,
+            rt_priority=args.rt_priority,
+        )
+    except ValueError as err:
+        print_error("agent", err)
+        return EXIT_INVALID
     return run_agent_process(
-        scenario,
-        args.id,
-        args.connect,
-        args.run,
-        Path(args.output or "."),
-        clock_offset_s=args.clock_offset,
-        duration_s=args.duration,
-        log_states=not args.no_state_log,
-        rt_priority=args.rt_priority,
-        start_timeout_s=args.start_timeout,
-        clock_rate_ppm=args.clock_rate_ppm,
+        scenario, args.id, args.connect, args.run, out, opts, start_timeout_s=args.start_timeout
     )
 
 
@@ -68,6 +76,22 @@ def add_commands(subparsers: Any) -> None:
         default=10,
         help="SCHED_FIFO priority of the control thread (0: normal scheduling; "
         "needs root or CAP_SYS_NICE, else falls back to normal)",
+    )
+    a.add_argument(
+        "--credentials",
+        metavar="FILE",
+        help="this process's keys and router login: '-' reads one JSON line from standard "
+        "input (what the launchers do), else a file of mode 0600",
+    )
+    a.add_argument(
+        "--insecure",
+        action="store_true",
+        help="run without credentials: unsigned packets and commands (tests, trusted labs)",
+    )
+    a.add_argument(
+        "--rejoin",
+        action="store_true",
+        help="a restarted agent: resume the run from the checkpoint in -o (new incarnation)",
     )
     a.add_argument(
         "--no-state-log",

@@ -15,6 +15,7 @@ from rpbc_dist.cli.common import (
     print_error,
 )
 from rpbc_dist.runtime.certs import make_certs
+from rpbc_dist.runtime.credentials import write_plan_secrets
 from rpbc_dist.runtime.deploy import ACL_SUBJECT_KEYS, acl_config, dump_json5
 
 
@@ -70,8 +71,20 @@ def cmd_certs(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_secrets(args: argparse.Namespace) -> int:
+    """``rpbc-dist deploy secrets FILE``: new plan secrets (packet-key secret and command
+    signing key) for ``launch --secrets FILE`` on every host; refuses to overwrite."""
+    path = Path(args.file)
+    if path.exists() and not args.force:
+        print_error("deploy secrets", f"{path} exists (--force replaces it)")
+        return EXIT_FAIL
+    write_plan_secrets(path)
+    print(f"{path}: plan secrets (mode 0600); copy it to every host of the plan, same path")
+    return EXIT_OK
+
+
 def add_commands(subparsers: Any) -> None:
-    """Register ``deploy acl`` and ``deploy certs``."""
+    """Register ``deploy acl``, ``deploy certs`` and ``deploy secrets``."""
     dp = subparsers.add_parser(
         "deploy", help="deployment helpers: Zenoh access control, certificates"
     )
@@ -118,3 +131,11 @@ def add_commands(subparsers: Any) -> None:
         help="router.json5 without access control (mutual TLS only)",
     )
     c.set_defaults(func=cmd_certs)
+    s = sub.add_parser(
+        "secrets",
+        help="make a host plan's secrets (packet keys, command signing key) for launch --secrets",
+        description=cmd_secrets.__doc__,
+    )
+    s.add_argument("file", help="file to write (mode 0600)")
+    s.add_argument("--force", action="store_true", help="replace an existing file")
+    s.set_defaults(func=cmd_secrets)

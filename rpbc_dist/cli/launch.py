@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rpbc_dist.cli.access import add_access_options, resolve_access
 from rpbc_dist.cli.common import (
     EXIT_FAIL,
     EXIT_INVALID,
@@ -19,6 +20,12 @@ from rpbc_dist.cli.common import (
     print_error,
     print_loop_lines,
     print_summary,
+)
+from rpbc_dist.runtime.credentials import (
+    PLAN_SECRETS,
+    CredentialError,
+    RunCredentials,
+    load_plan_secrets,
 )
 from rpbc_dist.runtime.hostrun import launch_host
 from rpbc_dist.runtime.multihost import HostLauncher
@@ -84,6 +91,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             live=not args.quiet,
             zenoh_dir=Path(args.zenoh_dir) if args.zenoh_dir else None,
+            secrets=_plan_secrets(args),
             clock_offset_s=args.clock_offset,
             clock_rate_ppm=args.clock_rate_ppm,
             wait_s=args.wait,
@@ -106,16 +114,37 @@ def cmd_launch(args: argparse.Namespace) -> int:
     return EXIT_OK if ok and not bad and not la.failed else EXIT_FAIL
 
 
+def _plan_secrets(args: argparse.Namespace) -> RunCredentials | None:
+    """The plan secrets: --secrets FILE, else <zenoh-dir>/run-secrets.json; None only with
+    --insecure (raises ValueError otherwise)."""
+    path = args.secrets
+    if path is None and args.zenoh_dir and (Path(args.zenoh_dir) / PLAN_SECRETS).exists():
+        path = str(Path(args.zenoh_dir) / PLAN_SECRETS)
+    if path is None:
+        if args.insecure:
+            return None
+        raise ValueError(
+            "no run secrets: make them with `rpbc-dist deploy certs` (in --zenoh-dir) or "
+            "`rpbc-dist deploy secrets FILE` and pass --secrets FILE on every host, or run "
+            "--insecure (unauthenticated packets and commands)"
+        )
+    try:
+        return load_plan_secrets(Path(path))
+    except CredentialError as exc:
+        raise ValueError(str(exc)) from None
+
+
 def cmd_stop(args: argparse.Namespace) -> int:
     """Stop a run; exit 0 when every process left, 1 if some remain or no router, 2 bad input."""
-    run = args.run
     try:
+        run, connect, creds = resolve_access(args)
         left = stop_run(
             run,
-            args.connect,
+            connect,
             zenoh_config=Path(args.zenoh_config) if args.zenoh_config else None,
             timeout_s=args.timeout,
             on_sent=lambda: print(f"stop sent to run {run}", file=sys.stderr),
+            credentials=creds,
         )
     except ValueError as exc:
         print_error("stop", exc)
@@ -177,6 +206,17 @@ def add_commands(subparsers: Any) -> None:
         help="how long to wait for the router / every process of the plan [s]",
     )
     la.add_argument("-q", "--quiet", action="store_true", help="no live status")
+    la.add_argument(
+        "--secrets",
+        metavar="FILE",
+        help="the plan's secrets (mode 0600; default <zenoh-dir>/run-secrets.json): packet "
+        "keys and the command signing key, the same file on every host",
+    )
+    la.add_argument(
+        "--insecure",
+        action="store_true",
+        help="without secrets: unauthenticated packets and commands (trusted labs only)",
+    )
     la.set_defaults(func=cmd_launch)
 
     st = subparsers.add_parser(
@@ -185,13 +225,7 @@ def add_commands(subparsers: Any) -> None:
         description="Publish the stop command of a run and wait until "
         "every process of it has left.",
     )
-    st.add_argument("--run", required=True, help="run id")
-    st.add_argument(
-        "--connect",
-        required=True,
-        action="append",
-        help="Zenoh endpoint of the run's router (repeatable)",
-    )
+    add_access_options(st)
     st.add_argument(
         "--zenoh-config",
         help="Zenoh configuration file of this client, e.g. the launcher's launcher.json5 (TLS)",

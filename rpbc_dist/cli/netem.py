@@ -24,8 +24,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rpbc_dist.cli.access import add_access_options, resolve_access
 from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, report_scenario_error
 from rpbc_dist.netem.reconfig import CHANNEL_PATTERN, SetLimits
+from rpbc_dist.runtime.credentials import read_credentials
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
 from rpbc_dist.runtime.session import SessionOpenError
@@ -62,6 +64,9 @@ def cmd_netem(args: argparse.Namespace) -> int:
         sys.setswitchinterval(args.switch_interval_ms * 1e-3)
     out = args.out if args.out is not None else Path("runs") / run
     try:
+        creds = None
+        if args.credentials is not None or not args.insecure:
+            creds = read_credentials(args.credentials, keys.NETEM, run)
         router = NetemRouter(
             scenario,
             run,
@@ -71,6 +76,7 @@ def cmd_netem(args: argparse.Namespace) -> int:
             express=args.express,
             congestion=args.congestion,
             limits=SetLimits(max_delay_s=args.max_delay),
+            credentials=creds,
         )
     except ValueError as exc:  # e.g. a delay trace file that cannot be read
         print(f"rpbc-dist netem: {args.scenario}: {exc}", file=sys.stderr)
@@ -97,6 +103,17 @@ def _add_netem(sub: Any) -> None:
         help="Zenoh endpoint of the router (repeatable)",
     )
     p.add_argument("--run", required=True, help="run id")
+    p.add_argument(
+        "--credentials",
+        metavar="FILE",
+        help="the netem's router login and the run's control public key: '-' reads one JSON "
+        "line from standard input (what the launchers do), else a file of mode 0600",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="without credentials: accept unsigned control and netem/set messages",
+    )
     p.add_argument(
         "-o",
         "--out",
@@ -247,7 +264,7 @@ def build_request(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_netem_set(args: argparse.Namespace) -> int:
     """Reconfigure a running netem (the ``netem-set`` command)."""
     try:
-        keys.check_run_id(args.run)
+        run, connect, creds = resolve_access(args)
         if args.verb != "list" and args.channel is None:
             raise ValueError(f"{args.verb} needs --channel")
         request = None if args.verb == "list" else build_request(args)
@@ -256,8 +273,10 @@ def cmd_netem_set(args: argparse.Namespace) -> int:
         return EXIT_INVALID
     try:
         if request is None:
-            return list_stacks(args.run, args.connect, args.channel or "*", timeout_s=args.timeout)
-        return send_request(args.run, args.connect, request, timeout_s=args.timeout)
+            return list_stacks(
+                run, connect, args.channel or "*", timeout_s=args.timeout, credentials=creds
+            )
+        return send_request(run, connect, request, timeout_s=args.timeout, credentials=creds)
     except SessionOpenError as exc:
         print(f"rpbc-dist netem-set: {exc}", file=sys.stderr)
         return EXIT_FAIL
@@ -281,13 +300,7 @@ def _add_netem_set(sub: Any) -> None:
         default="set",
         help="what to do (default: set, the shorthand flags)",
     )
-    p.add_argument("--run", required=True, help="run id")
-    p.add_argument(
-        "--connect",
-        required=True,
-        action="append",
-        help="Zenoh endpoint of the router (repeatable)",
-    )
+    add_access_options(p)
     p.add_argument(
         "--channel",
         type=_channel_arg,

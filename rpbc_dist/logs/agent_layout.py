@@ -245,5 +245,14 @@ def edge_record(e: Any) -> dict[str, Any]:
         "skipped": pl.skipped,
         "delay_ns": pl.delay_ns,
         "depth_ns": pl.depth_ns,
-        "period": {"e_send": pr.e_send, "e_in": pr.e_in, "port": pr.port, "startup": pr.startup},
+        "period": {
+            "e_send": pr.e_send,
+            "e_in": pr.e_in,
+            "port": pr.port,
+            "startup": pr.startup,
+            "partial": pr.partial,
+        },
+        "peer_inc": e._peer_inc,
+        "first_slot": e.first_slot,
+        "decoupled": lg.decoupled,
     }

@@ -50,9 +50,12 @@ class PortAudit:
     mismatches: int = 0
     max_error_j: float = 0.0
 
-    def period(self, e_send: float, e_in: float, port: float, startup: bool) -> None:
-        """One closed network period's energy flows [J]."""
-        if startup:
+    def period(
+        self, e_send: float, e_in: float, port: float, startup: bool, partial: bool = False
+    ) -> None:
+        """One closed network period's energy flows [J] (start-up and partial periods, cut
+        short by a stall of the control loop, are not checked)."""
+        if startup or partial:
             return
         err = abs(e_send - e_in - port)
         self.periods += 1

@@ -148,7 +148,9 @@ class _Sim:
                 edge = self.agents[i].edges[j]
                 self.cum_sent[(i, j)].append((pkt.e_cum, edge.ledger.startup_j))
                 rec = edge.last_period
-                self.ports[f"{i}:{j}"].period(rec.e_send, rec.e_in, rec.port, rec.startup)
+                self.ports[f"{i}:{j}"].period(
+                    rec.e_send, rec.e_in, rec.port, rec.startup, rec.partial
+                )
                 if i in self.alogs:
                     self.alogs[i].tx(t_ns, j, pkt, raw, k)
                 self._transmit(i, j, raw, t)

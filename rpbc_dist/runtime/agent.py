@@ -1,23 +1,27 @@
 """The agent process: one agent's plant, controller and CMM in wall-clock time over Zenoh.
 
 ``rpbc-dist agent SCENARIO --id N --connect ENDPOINT --run RUN_ID [-o DIR]``
-(:func:`run_agent_process`).
+(:func:`rpbc_dist.runtime.agent_main.run_agent_process`).
 
 A thin shell around :class:`rpbc_dist.agent_proc.core.AgentCore` (the same object the
 in-process runner uses):
 
-* Zenoh callback thread: validate every received packet (:func:`rpbc_dist.schemas.packet.decode`);
-  an invalid one is counted by reason, logged and dropped; a valid one is queued.
+* Zenoh callback thread: validate every received packet (:func:`rpbc_dist.schemas.packet.decode`
+  with the channel's key: a forged or altered packet fails ``auth``); an invalid one is counted
+  by reason and a sample of them logged (``/net/rejected``, rate-limited); a valid one is
+  queued.  Commands (``control``) are accepted only with a valid signature of the run's control
+  key and a fresh counter (:class:`rpbc_dist.runtime.commands.CommandVerifier`).
 * Control loop (main thread, absolute deadlines t_n = t_0 + n Δt): at every network tick it
-  publishes one packet per edge, drains the queue into the CMM and takes the newest wave; every
-  tick it runs the control law.  Lateness (start − deadline) is recorded per tick; a *miss* is a
-  tick whose work ended after the next deadline.
-* MCAP (``DIR/agent-N.mcap``) written by a background thread: every packet sent and received
-  (raw bytes), what each network tick consumed, the state of every control tick, the energy
-  ledger, loop timing and events.
+  publishes one packet per edge, drains the queue into the CMM and takes the due slot; every
+  tick it runs the control law.  Lateness goes into a bounded histogram; a *miss* is a tick
+  whose work ended after the next deadline.  After a stall (more than :data:`STALL_NS` behind)
+  the loop does not run the missed ticks in a burst: it skips to the next network tick, counts
+  the skipped ticks and logs a ``stall`` event (the plant holds its last command meanwhile).
+* MCAP (``DIR/agent-N.mcap``, ``agent-N.K.mcap`` for incarnation K ≥ 2) written by a background
+  thread; a checkpoint (``DIR/agent-N.ckpt.json``) lets a restarted process rejoin.
 
 Clocks: the run clock is this process's monotonic clock since the start command (plus an
-optional fixed offset, for tests); packets carry it as the send time.  Nothing assumes that
+optional offset and rate, for tests); packets carry it as the send time.  Nothing assumes that
 clocks of different processes agree.
 """
 
@@ -26,35 +30,55 @@ from __future__ import annotations
 import gc
 import json
 import os
-import signal
-import sys
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import numpy as np
 import zenoh
 
 from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
 from rpbc_dist.logs.agent_layout import AgentLogger, edge_record, scenario_metadata
 from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.checkpoint import Checkpoint, CheckpointWriter, checkpoint_path
+from rpbc_dist.runtime.commands import CommandError, CommandVerifier
+from rpbc_dist.runtime.credentials import ProcessCredentials
+from rpbc_dist.runtime.loopstats import LoopStats
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import REASONS, PacketError, RejectCounter, decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario
+from rpbc_dist.schemas.topics import EVENTS, LOOP_SUMMARY, NET_REJECTED
 
-#: GIL switch interval [s]: the control thread must get the GIL back promptly after sleeping
-#: while the MCAP writer and Zenoh callback threads run (Python's default is 5 ms).
-SWITCH_INTERVAL_S = 2e-4
+__all__ = ["STALL_NS", "AgentOptions", "AgentProcess"]
+
 STATUS_EVERY_S = 0.5
 TELEMETRY_EVERY = 2
 """Network ticks per telemetry message (50 Hz at the paper's 100 Hz network rate)."""
+STALL_NS = 100_000_000
+"""A loop further behind than this (or than five network periods) skips instead of catching up:
+a scheduling hiccup of a few tens of ms is caught up (a few quick ticks), a stall (the process
+was stopped, the host froze) is not run as a burst of stale commands."""
+CHECKPOINT_EVERY = 10
+"""Network ticks per checkpoint offer (the writer thread writes at most every 0.2 s)."""
+REJECTED_PER_S = 50
+"""Rejected packets and commands logged per second (all are counted)."""
+CONTROL_REJECTED = "/control/rejected"
 
 
-def proc_name(agent_id: int) -> str:
-    """Process name of agent ``agent_id`` (:func:`rpbc_dist.schemas.keys.agent_name`)."""
-    return f"agent-{agent_id}"
+@dataclass
+class AgentOptions:
+    """How one agent process runs (command-line options of ``rpbc-dist agent``)."""
+
+    clock_offset_s: float = 0.0
+    clock_rate_ppm: float = 0.0
+    duration_s: float | None = None
+    log_states: bool = True
+    rt_priority: int = 0
+    credentials: ProcessCredentials | None = None
+    rejoin: Checkpoint | None = None
 
 
 class AgentProcess:
@@ -67,48 +91,58 @@ class AgentProcess:
         connect: str,
         run: str,
         out_dir: Path,
-        clock_offset_s: float = 0.0,
-        duration_s: float | None = None,
-        log_states: bool = True,
-        rt_priority: int = 0,
-        clock_rate_ppm: float = 0.0,
+        opts: AgentOptions | None = None,
     ) -> None:
+        opts = opts or AgentOptions()
         self.s = scenario
-        self.rt_priority = rt_priority
+        self.opts = opts
         self.id = agent_id
         self.run = keys.check_run_id(run)
-        self.name = proc_name(agent_id)
+        self.name = keys.agent_name(agent_id)
+        self.dir = Path(out_dir)
+        self.creds = opts.credentials
+        self.incarnation = opts.rejoin.incarnation + 1 if opts.rejoin else 1
         self.tag = run_tag(run)
-        self.core = AgentCore(scenario, agent_id, run_tag=self.tag)
-        self.duration = scenario.duration_s if duration_s is None else duration_s
-        self.offset_ns = int(round(clock_offset_s * 1e9))
-        self.rate = float(clock_rate_ppm) * 1e-6
+        self.core = AgentCore(scenario, agent_id, run_tag=self.tag, incarnation=self.incarnation)
+        self.duration = scenario.duration_s if opts.duration_s is None else opts.duration_s
+        self.offset_ns = int(round(opts.clock_offset_s * 1e9))
+        self.rate = float(opts.clock_rate_ppm) * 1e-6
         self.period_s = self.core.period_s
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
+        self.tx_keys = self.creds.tx if self.creds else {}
+        self.rx_keys = self.creds.rx if self.creds else {}
+        self.verifier = CommandVerifier(self.creds.control_public, self.run) if self.creds else None
         self.inbox: deque = deque()
         self.rejects = RejectCounter()
+        self.control_rejects: dict[str, int] = {}
+        self.stopped_by: str | None = None
         self.stop_event = threading.Event()
         self.start_event = threading.Event()
-        self.t0_ns = 0
-        self.log_states = log_states
+        self.t0_ns = opts.rejoin.t0_monotonic_ns if opts.rejoin else 0
+        self.running = False  #: the loop has started: the run clock exists
+        self.early = 0  #: packets that arrived before this agent's start
+        self.stats = LoopStats()
         self.log = McapLog(
-            out_dir / f"{self.name}.mcap",
+            self.dir / keys.agent_file(agent_id, self.incarnation),
             metadata=scenario_metadata(
                 scenario,
                 run,
                 self.name,
                 {
                     "agent_id": str(agent_id),
-                    "clock_offset_s": str(clock_offset_s),
-                    "clock_rate_ppm": str(clock_rate_ppm),
+                    "incarnation": str(self.incarnation),
+                    "clock_offset_s": str(opts.clock_offset_s),
+                    "clock_rate_ppm": str(opts.clock_rate_ppm),
                 },
             ),
         )
-        self.alog = AgentLogger(self.log, self.core, states=log_states)
-        self.lateness_ns: list[int] = []
-        self.misses = 0
+        self.rejected_log = self.log.sampled(NET_REJECTED, REJECTED_PER_S)
+        self.control_log = self.log.sampled(CONTROL_REJECTED, REJECTED_PER_S)
+        self.alog = AgentLogger(self.log, self.core, states=opts.log_states)
+        self.ckpt = CheckpointWriter(checkpoint_path(self.dir, agent_id))
         self.status: dict = {"state": "starting"}
-        self.session = open_session(client_config(connect), deadline_s=30.0)
+        extra = self.creds.zenoh_settings() if self.creds else {}
+        self.session = open_session(client_config(connect, extra), deadline_s=30.0)
         self._declare()
 
     # ------------------------------------------------------------------ clock
@@ -142,15 +176,21 @@ class AgentProcess:
         )
 
     def _on_packet(self, sample) -> None:
+        if not self.running:
+            # before this agent's own start its run clock does not exist yet: a packet of a
+            # peer that started a little earlier is not booked (the next ones carry its waves)
+            self.early += 1
+            return
         t_recv = self.now_ns()
         try:
             raw = sample.payload.to_bytes()
         except Exception:  # pragma: no cover - zenoh always gives bytes
             raw = b""
-        parsed = keys.parse_in_key(str(sample.key_expr))
+        key = str(sample.key_expr)
         try:
+            parsed = keys.parse_in_key(key)
             if parsed is None or parsed[0] != self.run or parsed[1] != self.id:
-                raise PacketError("key", f"unexpected key {sample.key_expr}")
+                raise PacketError("key", f"unexpected key {key[:120]}")
             src = parsed[2]
             if src not in self.dims:
                 raise PacketError("src", f"agent {src} is not a neighbour of {self.id}")
@@ -162,17 +202,31 @@ class AgentProcess:
                 dim=self.dims[src],
                 max_abs=MAX_WAVE,
                 period_s=self.period_s,
+                key=self.rx_keys.get(src),
             )
         except PacketError as err:
-            self.rejects.add(err)
-            self.log.log_bytes(
-                "/net/rejected",
-                raw,
+            reason = self.rejects.add(err)
+            self.rejected_log.log_bytes(
+                raw[:1024],
                 t_recv,
                 fields={
-                    "key": str(sample.key_expr),
-                    "reason": err.reason,
+                    "key": key[:200],
+                    "reason": reason,
                     "detail": err.detail[:200],
+                    "len": len(raw),
+                },
+            )
+            return
+        except Exception as exc:  # pragma: no cover - decode raises PacketError only
+            self.rejects.add("other")
+            self.rejected_log.log_bytes(
+                raw[:1024],
+                t_recv,
+                fields={
+                    "key": key[:200],
+                    "reason": "other",
+                    "detail": repr(exc)[:200],
+                    "len": len(raw),
                 },
             )
             return
@@ -180,16 +234,37 @@ class AgentProcess:
         self.inbox.append((t_recv, pkt, raw))
 
     def _on_control(self, sample) -> None:
+        raw = sample.payload.to_bytes()
         try:
-            msg = json.loads(sample.payload.to_bytes())
-            cmd = msg.get("cmd")
-        except Exception:
+            payload = self._command(raw)
+        except CommandError as err:
+            self.control_rejects[err.reason] = self.control_rejects.get(err.reason, 0) + 1
+            self.control_log.log_bytes(
+                raw[:1024],
+                self.now_ns() if self.t0_ns else 0,
+                fields={"reason": err.reason, "detail": err.detail[:200], "len": len(raw)},
+            )
             return
+        cmd = payload.get("cmd")
         if cmd == "start":
             self.start_event.set()
         elif cmd == "stop":
+            self.stopped_by = str(payload.get("_signer", "?"))[:64]
             self.stop_event.set()
             self.start_event.set()
+
+    def _command(self, raw: bytes) -> dict[str, Any]:
+        """The payload of a valid command (unsigned JSON only without credentials)."""
+        if self.verifier is not None:
+            signer, payload = self.verifier.verify(raw)
+            return {**payload, "_signer": signer}
+        try:
+            payload = json.loads(raw)
+        except ValueError:
+            raise CommandError("format", "not JSON") from None
+        if not isinstance(payload, dict) or payload.get("run") not in (None, self.run):
+            raise CommandError("run", "not a command of this run")
+        return payload
 
     def _on_query(self, query) -> None:
         try:
@@ -204,96 +279,151 @@ class AgentProcess:
 
         The loop sleeps most of each period, so a real-time class costs the rest of the machine
         little but lets the 1 kHz loop run as soon as its deadline comes, even when the cores
-        are busy.  Threads created earlier (MCAP writer, Zenoh) keep the normal class.
+        are busy.  The process's other threads (MCAP writer, Zenoh) go one level lower: a
+        thread holding the GIL must not be preempted by ordinary processes while the loop waits
+        for it (priority inversion).  They all block between bursts of work.
         """
-        if self.rt_priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        prio = self.opts.rt_priority
+        if prio <= 0 or not hasattr(os, "sched_setscheduler"):
             return "off"
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
         except (PermissionError, OSError) as err:
             return f"normal (SCHED_FIFO refused: {err.strerror})"
-        # The process's other threads (MCAP writer, Zenoh) one level lower: a thread holding
-        # the GIL must not be preempted by ordinary processes while the loop waits for it
-        # (priority inversion).  They all block between bursts of work.
         me = threading.get_native_id()
         others = 0
         for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else []:
             if int(tid) == me:
                 continue
             try:
-                os.sched_setscheduler(
-                    int(tid), os.SCHED_FIFO, os.sched_param(max(1, self.rt_priority - 1))
-                )
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(max(1, prio - 1)))
                 others += 1
             except (PermissionError, OSError, ValueError):
                 pass
-        return f"SCHED_FIFO {self.rt_priority} (+{others} threads at {self.rt_priority - 1})"
+        return f"SCHED_FIFO {prio} (+{others} threads at {prio - 1})"
 
-    def run_loop(self, start_timeout_s: float = 120.0) -> int:
-        """Wait for the start command, then run the control loop to the end of the run; returns 0
-        (finished or stopped) or 1 (no start command)."""
-        self.status = {"state": "waiting", "id": self.id}
-        # every record of an agent file is on its run clock (0 until the start command)
-        self.log.log("/events", {"event": "ready"}, 0)
-        if not self.start_event.wait(start_timeout_s):
-            self.log.log("/events", {"event": "no_start"}, 0)
-            return 1
-        if self.stop_event.is_set():
-            return 0
+    def _begin(self, start_timeout_s: float) -> int | None:
+        """Wait for the start command (or rejoin the running run); returns the first tick to
+        run, or None to end (no start, or stopped before it)."""
+        rejoin = self.opts.rejoin
+        if rejoin is None:
+            self.log.log(EVENTS, {"event": "ready"}, 0)
+            if not self.start_event.wait(start_timeout_s):
+                self.log.log(EVENTS, {"event": "no_start"}, 0)
+                return None
+            if self.stop_event.is_set():
+                return None
         sched = self._realtime()
         # move everything allocated at start-up out of the collector's view: collections
         # during the run then only walk the few objects the loop creates
         gc.collect()
         gc.freeze()
-        self.t0_ns = time.monotonic_ns()
+        if rejoin is None:
+            self.t0_ns = time.monotonic_ns()
+            self.running = True
+            self.log.log(
+                EVENTS,
+                {
+                    "event": "started",
+                    "t0_monotonic_ns": self.t0_ns,
+                    "t0_unix_ns": time.time_ns(),
+                    "scheduling": sched,
+                },
+                self.now_ns(),
+            )
+            return 0
         core = self.core
-        dt_ns = int(round(core.dt * 1e9))
-        n_total = int(round(self.duration / core.dt))
-        M = core.M
+        self.running = True
+        n = self._next_network_tick(self.now_ns() - self.offset_ns)
+        core.resume(n, n // core.M, rejoin.plant)
         self.log.log(
-            "/events",
+            EVENTS,
             {
-                "event": "started",
+                "event": "rejoined",
+                "incarnation": self.incarnation,
                 "t0_monotonic_ns": self.t0_ns,
-                "t0_unix_ns": time.time_ns(),
+                "tick": n,
+                "period": n // core.M,
+                "plant": rejoin.plant,
+                "from_tick": rejoin.tick,
                 "scheduling": sched,
             },
             self.now_ns(),
         )
+        return n
+
+    def _next_network_tick(self, t_ns: int) -> int:
+        """The first network tick at or after run time ``t_ns`` (a control tick index)."""
+        dt_ns, M = int(round(self.core.dt * 1e9)), self.core.M
+        return -(-max(0, t_ns) // (dt_ns * M)) * M
+
+    def run_loop(self, start_timeout_s: float = 120.0) -> int:
+        """Wait for the start command (or rejoin), then run the control loop to the end of the
+        run; returns 0 (finished or stopped) or 1 (no start command)."""
+        self.status = {"state": "waiting", "id": self.id}
+        n = self._begin(start_timeout_s)
+        if n is None:
+            return 0 if self.stop_event.is_set() else 1
+        core, st = self.core, self.stats
+        dt_ns = int(round(core.dt * 1e9))
+        n_total = int(round(self.duration / core.dt))
+        stall_ns = max(STALL_NS, 5 * core.M * dt_ns)
         last_status = 0.0
-        n = 0
         while n <= n_total and not self.stop_event.is_set():
             deadline = n * dt_ns
             now = self.now_ns() - self.offset_ns
             if deadline > now:
                 time.sleep((deadline - now) * 1e-9)
                 now = self.now_ns() - self.offset_ns
-            late = now - deadline
-            self.lateness_ns.append(late)
+            elif now - deadline > stall_ns:
+                n = self._stall(n, now)
+                continue
+            st.tick(now - deadline)
             t_run = self.now_ns()
-            if n % M == 0:
-                self._network_tick(t_run)
+            if n % core.M == 0:
+                self._network_tick(t_run, now - deadline)
             if n == n_total:
                 break
             rec = core.control_tick()
             self.alog.state(t_run, n, rec)
             n += 1
-            end = self.now_ns() - self.offset_ns
-            if end > deadline + dt_ns:
-                self.misses += 1
+            if self.now_ns() - self.offset_ns > deadline + dt_ns:
+                st.misses += 1
             if t_run * 1e-9 - last_status > STATUS_EVERY_S:
                 last_status = t_run * 1e-9
                 self._update_status(n, t_run)
         self._update_status(n, self.now_ns(), state="finished")
         return 0
 
-    def _network_tick(self, t_run_ns: int) -> None:
+    def _stall(self, n: int, now: int) -> int:
+        """Skip from tick ``n`` to the next network tick after run time ``now``; returns it."""
+        n_resume = self._next_network_tick(now + 1)
+        skipped = n_resume - n
+        self.alog.flush_states()
+        p = self.core.skip(skipped)
+        self.stats.stalls += 1
+        self.stats.skipped += skipped
+        self.log.log(
+            EVENTS,
+            {
+                "event": "stall",
+                "from_tick": n,
+                "to_tick": n_resume,
+                "skipped_ticks": skipped,
+                "skipped_periods": p,
+                "behind_ms": (now - n * int(round(self.core.dt * 1e9))) / 1e6,
+            },
+            self.now_ns(),
+        )
+        return n_resume
+
+    def _network_tick(self, t_run_ns: int, late_ns: int) -> None:
         """Send the closed period's packets, hand the received ones to the CMM, take the due
         slot (the same sequence as the in-process runner and replay)."""
         core, alog = self.core, self.alog
         k = core.period
         for j, pkt in core.finish_period(t_run_ns).items():
-            raw = encode(pkt)
+            raw = encode(pkt, self.tx_keys.get(j))
             self.pubs[j].put(raw)
             alog.tx(t_run_ns, j, pkt, raw, k)
         drained = []
@@ -305,24 +435,39 @@ class AgentProcess:
             drained.append({"src": pkt.src, "seq": pkt.seq})
             alog.rx(t_recv, pkt, raw, k, status)
         consumed = core.consume(t_run_ns)
-        lat = self.lateness_ns[-1] if self.lateness_ns else 0
         alog.tick(
             t_run_ns,
             k,
             t_run_ns,
             consumed,
             drained,
-            loop={"lateness_us": lat / 1e3, "misses": self.misses},
+            loop={"lateness_us": late_ns / 1e3, "misses": self.stats.misses},
         )
+        if k % TELEMETRY_EVERY == 0:
+            self._publish_telemetry(t_run_ns, k, late_ns)
+        if k % CHECKPOINT_EVERY == 0:
+            self.ckpt.offer(
+                Checkpoint(
+                    self.id,
+                    self.incarnation,
+                    self.t0_ns,
+                    self.offset_ns,
+                    self.rate,
+                    core.tick,
+                    core.period,
+                    core.plant.snapshot(),
+                )
+            )
 
     def _publish_telemetry(self, t_run_ns: int, k: int, lateness_ns: int) -> None:
-        """One live-telemetry message (JSON, :data:`rpbc_dist.schemas.topics.TELEMETRY_SCHEMA`):
-        run time [s], period, z [m], ż [m/s], the plant's q (joint angles of an arm, pose of
-        a diff drive), each edge's energies [J] and playout counters, loop timing."""
+        """One live-telemetry message (JSON): run time [s], period, z [m], ż [m/s], the
+        plant's q (joint angles of an arm, pose of a diff drive), each edge's energies [J] and
+        playout counters, loop timing."""
         core = self.core
         ts = core.task_state()
         msg = {
             "proc": self.name,
+            "incarnation": self.incarnation,
             "t": t_run_ns * 1e-9,
             "period": k,
             "axes": list(core.axes),
@@ -331,7 +476,7 @@ class AgentProcess:
             "q": core.plant.true_state().q.tolist(),
             "edges": {str(j): edge_record(e) for j, e in core.edges.items()},
             "lateness_us": lateness_ns / 1e3,
-            "misses": self.misses,
+            "misses": self.stats.misses,
         }
         try:
             self.telemetry.put(json.dumps(msg))
@@ -339,96 +484,45 @@ class AgentProcess:
             pass
 
     def _update_status(self, n: int, t_run_ns: int, state: str = "running") -> None:
-        lat = np.asarray(self.lateness_ns[-2000:], dtype=float)
         ts = self.core.task_state()
         self.status = {
             "state": state,
             "id": self.id,
+            "incarnation": self.incarnation,
             "t": t_run_ns * 1e-9,
             "ticks": n,
-            "rate_hz": n / max(t_run_ns * 1e-9, 1e-9) if state == "running" else None,
-            "misses": self.misses,
-            "lateness_p99_us": float(np.percentile(lat, 99)) / 1e3 if lat.size else None,
+            "rate_hz": self.stats.n / max(t_run_ns * 1e-9, 1e-9) if state == "running" else None,
+            "misses": self.stats.misses,
+            "lateness_p99_us": self.stats.recent_p99_us(),
             "z": ts.z.tolist(),
             "edges_active": sum(1 for e in self.core.edges.values() if e.started),
             "packets_rejected": self.rejects.snapshot(),
+            "commands_rejected": dict(self.control_rejects),
             "events": self.core.events(),
         }
 
     # ------------------------------------------------------------------ shutdown
     def finish(self) -> bool:
         """Log the loop summary, close the log and the session; False if closing timed out."""
-        lat = np.asarray(self.lateness_ns, dtype=float)
-        ticks = len(self.lateness_ns)
         summary = {
             "event": "finished",
-            "ticks": ticks,
-            "misses": self.misses,
-            "miss_fraction": self.misses / ticks if ticks else 0.0,
-            "lateness_p50_us": float(np.percentile(lat, 50)) / 1e3 if ticks else None,
-            "lateness_p99_us": float(np.percentile(lat, 99)) / 1e3 if ticks else None,
-            "lateness_max_us": float(lat.max()) / 1e3 if ticks else None,
+            "incarnation": self.incarnation,
+            **self.stats.summary(),
             "packets_rejected": self.rejects.snapshot(),
+            "packets_accepted": self.rejects.accepted,
+            "packets_before_start": self.early,
+            "commands_rejected": dict(self.control_rejects),
+            "stopped_by": self.stopped_by,
+            "logged_samples": self.log.sampling(),
             "ledger": {str(j): e.ledger.as_dict() for j, e in self.core.edges.items()},
             "events": self.core.events(),
         }
         self.alog.flush_states()
-        self.log.log("/loop/summary", summary, self.now_ns() if self.t0_ns else 0)
-        for obj in (self.token,):
-            try:
-                obj.undeclare()
-            except Exception:
-                pass
+        self.log.log(LOOP_SUMMARY, summary, self.now_ns() if self.t0_ns else 0)
+        self.ckpt.close()
+        try:
+            self.token.undeclare()
+        except Exception:
+            pass
         self.log.close()
         return close_session(self.session, timeout_s=2.0)
-
-
-def run_agent_process(
-    scenario: Scenario,
-    agent_id: int,
-    connect: str,
-    run: str,
-    out_dir: Path,
-    *,
-    clock_offset_s: float = 0.0,
-    duration_s: float | None = None,
-    log_states: bool = True,
-    rt_priority: int = 0,
-    start_timeout_s: float = 120.0,
-    clock_rate_ppm: float = 0.0,
-) -> int:
-    """The agent process (``rpbc-dist agent``): wait for the start command, run, finish the log.
-
-    SIGTERM / SIGINT stop the loop; prints ``agent-N ready run=RUN`` once the Zenoh entities are
-    declared.  Returns 0 (finished or stopped) or 1 (no start command within
-    ``start_timeout_s``); if the session close timed out the process leaves with ``os._exit``.
-    """
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    proc = AgentProcess(
-        scenario,
-        agent_id,
-        connect,
-        run,
-        out_dir,
-        clock_offset_s=clock_offset_s,
-        duration_s=duration_s,
-        log_states=log_states,
-        rt_priority=rt_priority,
-        clock_rate_ppm=clock_rate_ppm,
-    )
-
-    def _stop(signum, frame):  # noqa: ARG001
-        proc.stop_event.set()
-        proc.start_event.set()
-
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
-    print(f"{proc.name} ready run={run}", flush=True)
-    rc = 1
-    try:
-        rc = proc.run_loop(start_timeout_s=start_timeout_s)
-    finally:
-        clean = proc.finish()
-    if not clean:
-        os._exit(rc)
-    return rc

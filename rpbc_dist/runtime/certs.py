@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rpbc_dist.runtime.credentials import PLAN_SECRETS, write_plan_secrets
 from rpbc_dist.runtime.deploy import (
     acl_config,
     client_zenoh_config,
@@ -274,4 +275,7 @@ def make_certs(
         _issue(out, name, router_names if name == ROUTER else [name], ca, valid)
         res.issued.append(name)
     res.configs = _write_configs(scenario, out, run, acl)
+    if not (out / PLAN_SECRETS).exists() or force:
+        write_plan_secrets(out / PLAN_SECRETS)
+        res.issued.append(PLAN_SECRETS)
     return res

@@ -161,7 +161,7 @@ def acl_config(
         acl.subject(
             me,
             [
-                ("ingress", ["put"], tx),
+                ("ingress", ["put"], [*tx, f"{r}/telemetry/{me}"]),
                 ("egress", ["declare_subscriber"], tx_subs),
                 ("ingress", ["declare_subscriber"], [f"{r}/in/{i}/*", ctl]),
                 ("egress", ["put"], [*(f"{r}/in/{i}/{j}" for j in nb), ctl]),

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,7 +30,11 @@ import zenoh
 from rpbc_dist.analysis.logsummary import summary_from_logs
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runner.summary import write_json
+from rpbc_dist.runtime.commands import CommandError, CommandSigner, CommandVerifier
+from rpbc_dist.runtime.credentials import ProcessCredentials, RunCredentials, write_private
+from rpbc_dist.runtime.deploy import acl_config, dump_json5
 from rpbc_dist.runtime.session import (
+    ZENOH_CONFIG_ENV,
     client_config,
     close_session,
     free_tcp_port,
@@ -37,6 +42,7 @@ from rpbc_dist.runtime.session import (
     tcp_endpoint,
 )
 from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.hosts import LAUNCHER
 from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = [
@@ -51,6 +57,9 @@ __all__ = [
 
 STOP_GRACE_S = 5.0
 """How long the workers get to obey the stop command before SIGTERM."""
+SECRETS_DIR = ".secrets"
+"""Run-folder subdirectory (mode 0700) with the router's users and the launcher's credentials;
+removed when the run ends."""
 
 
 @dataclass
@@ -65,6 +74,9 @@ class Child:
     died_at_s: float | None = None
     expected_exit: bool = False
     extra: dict = field(default_factory=dict)
+    credentials: dict | None = None  #: sent as one JSON line on the child's stdin
+    env: dict | None = None
+    restarts: int = 0
 
 
 def cli_command(*args: str) -> list[str]:
@@ -101,8 +113,17 @@ class Launcher:
         duration_s: float | None = None,
         live: bool = True,
         agent_args: dict[int, list[str]] | None = None,
+        restart: int = 0,
+        router_login: bool = True,
+        rt_priority: int | None = None,
     ) -> None:
         self.path = Path(scenario_path).resolve()
+        self.restart = int(restart)
+        self.router_login = router_login
+        self.rt_priority = rt_priority
+        self.deaths: list[dict] = []
+        self.restarted: list[dict] = []
+        self.stop_source: str | None = None
         self.s = scenario
         self.dir = run_dir
         self.run = keys.check_run_id(run_id)
@@ -125,18 +146,28 @@ class Launcher:
         if self.log is not None:
             self.log.log("/launcher/events", rec, time.monotonic_ns())
 
-    def _spawn(self, child: Child) -> None:
+    def _spawn(self, child: Child, append_log: bool = False) -> None:
+        """Start ``child``; its credentials (if any) go on its stdin as one JSON line."""
         child.log_path = self.dir / f"{child.name}.log"
-        fh = open(child.log_path, "wb")  # noqa: SIM115 - owned by the child's lifetime
+        fh = open(child.log_path, "ab" if append_log else "wb")  # noqa: SIM115 - child-owned
+        env = {**os.environ, **child.env} if child.env else None
         child.proc = subprocess.Popen(
             child.argv,
             stdout=fh if child.name != keys.ROUTER else subprocess.PIPE,
             stderr=fh,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE if child.credentials is not None else subprocess.DEVNULL,
             start_new_session=True,
+            env=env,
         )
         fh.close()
-        self.children.append(child)
+        if child.credentials is not None:
+            try:
+                child.proc.stdin.write(json.dumps(child.credentials).encode() + b"\n")
+                child.proc.stdin.close()
+            except (BrokenPipeError, OSError):
+                pass  # it died at once: reported like any exit
+        if child not in self.children:
+            self.children.append(child)
         self._event("spawned", process=child.name, pid=child.proc.pid)
 
     def _tail(self, child: Child, n: int = 8) -> str:
@@ -154,7 +185,8 @@ class Launcher:
 
     # ------------------------------------------------------------------ start
     def start(self) -> None:
-        """Router (reading back its endpoint), own session, netem and agents; ``run.json``."""
+        """Credentials, router (reading back its endpoint), own session, netem and agents;
+        ``run.json``."""
         self.dir.mkdir(parents=True, exist_ok=True)
         self.log = McapLog(
             self.dir / "launcher.mcap",
@@ -164,44 +196,109 @@ class Launcher:
                     "seed": str(self.s.seed),
                     "json": self.s.model_dump_json(by_alias=True),
                 },
-                "run": {"run_id": self.run, "process": "launcher"},
+                "run": {"run_id": self.run, "process": LAUNCHER},
             },
         )
-        port = free_tcp_port()
-        self.endpoint = tcp_endpoint(port)
+        self.creds = RunCredentials.new(self._processes())
+        router_env = self._write_secrets()
+        self.endpoint = tcp_endpoint(free_tcp_port())
         router = Child(
-            keys.ROUTER, cli_command("router", "--listen", self.endpoint, "-o", str(self.dir))
+            keys.ROUTER,
+            cli_command("router", "--listen", self.endpoint, "-o", str(self.dir)),
+            env=router_env,
         )
         self._spawn(router)
         line = self._read_line(router, timeout_s=20.0)
         if not line:
             raise RuntimeError(f"router did not start:\n{self._tail(router)}")
-        self._event("router_ready", endpoint=self.endpoint)
-        self.session = open_session(client_config(self.endpoint), deadline_s=20.0)
+        self._event("router_ready", endpoint=self.endpoint, login=self.router_login)
+        mine = ProcessCredentials.from_json(
+            self.creds.for_process(self.run, LAUNCHER, signer=True), LAUNCHER, self.run
+        )
+        self.signer = CommandSigner(mine.control_private or b"", LAUNCHER)
+        login = mine.zenoh_settings() if self.router_login else {}
+        self.session = open_session(client_config(self.endpoint, login), deadline_s=20.0)
         self._live_sub = self.session.liveliness().declare_subscriber(
             keys.alive_wildcard(self.run), self._on_alive, history=True
         )
         self.ctrl_pub = self.session.declare_publisher(keys.control_key(self.run))
-        common = ["--connect", self.endpoint, "--run", self.run, "-o", str(self.dir)]
+        self._verifier = CommandVerifier(mine.control_public, self.run)
+        self._ctrl_sub = self.session.declare_subscriber(
+            keys.control_key(self.run), self._on_control
+        )
         if self.s.network.emulate:
-            self._spawn(Child(keys.NETEM, cli_command("netem", str(self.path), *common)))
+            self._spawn(self._netem_child())
         for a in self.s.agents:
-            self._spawn(
-                Child(
-                    keys.agent_name(a.id),
-                    cli_command(
-                        "agent",
-                        str(self.path),
-                        "--id",
-                        str(a.id),
-                        *common,
-                        "--duration",
-                        repr(self.duration),
-                        *self.agent_args.get(a.id, []),
-                    ),
-                )
-            )
+            self._spawn(self._agent_child(a.id))
         self._write_run_info()
+
+    def _on_control(self, sample) -> None:
+        """A valid stop command from another signer (``rpbc-dist stop``) ends the run."""
+        try:
+            signer, payload = self._verifier.verify(sample.payload.to_bytes())
+        except CommandError:
+            return  # forged or replayed: the agents and the netem refuse it too
+        if payload.get("cmd") == "stop" and signer != LAUNCHER:
+            self.stop_source = f"stop command from {signer}"
+            self._event("stop_command", signer=signer)
+            self.stop_requested.set()
+
+    def _processes(self) -> list[str]:
+        """Every client process of the run (router users)."""
+        names = [LAUNCHER, *(keys.agent_name(a.id) for a in self.s.agents)]
+        return [keys.NETEM, *names] if self.s.network.emulate else names
+
+    def _write_secrets(self) -> dict[str, str] | None:
+        """``.secrets/``: the router's users, its configuration (login + access control for
+        this run) and the launcher's credentials (for ``netem-set`` / ``stop --run-dir``).
+        Returns the router's environment."""
+        d = self.dir / SECRETS_DIR
+        users = self.creds.write_router_files(d)
+        write_private(
+            d / "launcher.json", json.dumps(self.creds.for_process(self.run, LAUNCHER, signer=True))
+        )
+        if not self.router_login:
+            return None
+        cfg = {
+            "transport": {"auth": {"usrpwd": {"dictionary_file": str(users)}}},
+            "access_control": acl_config(self.s, run=self.run, subject_key="usernames"),
+        }
+        write_private(d / "router.json5", dump_json5(cfg, "rpbc-dist run: local router"))
+        return {ZENOH_CONFIG_ENV: str(d / "router.json5")}
+
+    def _netem_child(self) -> Child:
+        argv = cli_command("netem", str(self.path), *self._common(), "--credentials", "-")
+        return Child(
+            keys.NETEM,
+            argv,
+            credentials=self.creds.for_process(self.run, keys.NETEM) | self._login(keys.NETEM),
+        )
+
+    def _agent_child(self, agent_id: int, rejoin: bool = False) -> Child:
+        args = ["--duration", repr(self.duration), "--credentials", "-"]
+        if self.rt_priority is not None:
+            args += ["--rt-priority", str(self.rt_priority)]
+        if rejoin:
+            args.append("--rejoin")
+        argv = cli_command(
+            "agent",
+            str(self.path),
+            "--id",
+            str(agent_id),
+            *self._common(),
+            *args,
+            *self.agent_args.get(agent_id, []),
+        )
+        name = keys.agent_name(agent_id)
+        creds = self.creds.for_agent(self.run, agent_id, self.s.neighbours(agent_id))
+        return Child(name, argv, credentials=creds | self._login(name))
+
+    def _login(self, name: str) -> dict:
+        """Drop the router login from credentials when the router does not ask for one."""
+        return {} if self.router_login else {"zenoh": None}
+
+    def _common(self) -> list[str]:
+        return ["--connect", self.endpoint, "--run", self.run, "-o", str(self.dir)]
 
     def _write_run_info(self) -> None:
         """``run.json``: what other tools need to reach this run while it is going."""
@@ -277,29 +374,22 @@ class Launcher:
 
     # ------------------------------------------------------------------ run
     def go(self) -> None:
-        """Publish the start command and watch until the agents finish (or stop / overrun)."""
-        self.ctrl_pub.put(json.dumps({"cmd": "start", "run": self.run}))
+        """Publish the start command and watch until the agents finish (or stop / overrun);
+        a failed agent is restarted (``restart`` times at most) to rejoin the run."""
+        self.ctrl_pub.put(self.signer.sign({"cmd": "start", "run": self.run}))
         self.t_start = time.monotonic()
         self._event("start_sent")
         last_print = 0.0
-        agents = [c for c in self.children if is_agent(c.name)]
         while True:
             now = time.monotonic() - self.t_start
-            for c in self.children:
+            for c in list(self.children):
                 if c.exit_code is None and c.proc.poll() is not None:
-                    c.exit_code = c.proc.returncode
-                    c.died_at_s = now
-                    normal = is_agent(c.name) and c.exit_code == 0 and now >= self.duration - 0.5
-                    if not normal:
-                        self._event("process_died", process=c.name, exit_code=c.exit_code, t=now)
-                        print(
-                            f"\n!! {c.name} exited with status {c.exit_code} at t={now:.1f} s;"
-                            f" the others keep running\n{self._tail(c, 4)}",
-                            file=sys.stderr,
-                        )
+                    self._exited(c, now)
+            agents = [c for c in self.children if is_agent(c.name)]
             if all(c.exit_code is not None for c in agents):
                 break
             if self.stop_requested.is_set():
+                self.stop_source = self.stop_source or "signal to the launcher"
                 self._event("stop_requested", t=now)
                 break
             if now > self.duration + 30.0:
@@ -311,6 +401,33 @@ class Launcher:
             time.sleep(0.05)
         if self.live:
             sys.stderr.write("\n")
+
+    def _exited(self, c: Child, now: float) -> None:
+        """Child ``c`` has exited at run time ``now``: record it; restart a failed agent."""
+        c.exit_code = c.proc.returncode
+        if c.exit_code == 0:  # finished, or obeyed a stop command: not a failure
+            return
+        c.died_at_s = now
+        self.deaths.append({"process": c.name, "exit_code": c.exit_code, "t_s": round(now, 3)})
+        self._event("process_died", process=c.name, exit_code=c.exit_code, t=now)
+        again = is_agent(c.name) and c.restarts < self.restart and now < self.duration - 1.0
+        print(
+            f"\n!! {c.name} exited with status {c.exit_code} at t={now:.1f} s; "
+            + ("restarting it" if again else "the others keep running")
+            + f"\n{self._tail(c, 4)}",
+            file=sys.stderr,
+        )
+        if again:
+            aid = keys.parse_agent_name(c.name)
+            new = self._agent_child(aid, rejoin=True)
+            c.argv, c.credentials = new.argv, new.credentials
+            c.restarts += 1
+            c.exit_code = None
+            self._spawn(c, append_log=True)
+            self.restarted.append(
+                {"process": c.name, "t_s": round(now, 3), "incarnation": c.restarts + 1}
+            )
+            self._event("restarted", process=c.name, t=now, restarts=c.restarts)
 
     def _print_status(self, now: float) -> None:
         parts = []
@@ -365,7 +482,7 @@ class Launcher:
         """Stop command, then SIGTERM, then SIGKILL: nothing is left behind."""
         try:
             if self.session is not None:
-                self.ctrl_pub.put(json.dumps({"cmd": "stop", "run": self.run}))
+                self.ctrl_pub.put(self.signer.sign({"cmd": "stop", "run": self.run}))
         except Exception:
             pass
         workers = [c for c in self.children if c.name != keys.ROUTER]
@@ -410,8 +527,21 @@ class Launcher:
             self.log = None
 
     def process_report(self) -> dict:
-        """``{process: {"exit_code", "died_at_s"}}`` of every child (for ``summary.json``)."""
-        return {c.name: {"exit_code": c.exit_code, "died_at_s": c.died_at_s} for c in self.children}
+        """``{process: {"exit_code", "died_at_s" (only if it failed), "restarts"}}`` of every
+        child (for ``summary.json``)."""
+        out = {}
+        for c in self.children:
+            rec: dict = {"exit_code": c.exit_code}
+            if c.died_at_s is not None:
+                rec["died_at_s"] = round(c.died_at_s, 3)
+            if c.restarts:
+                rec["restarts"] = c.restarts
+            out[c.name] = rec
+        return out
+
+    def run_report(self) -> dict:
+        """What happened to the run's processes: deaths, restarts, who stopped it."""
+        return {"deaths": self.deaths, "restarts": self.restarted, "stopped_by": self.stop_source}
 
 
 def run_experiment(
@@ -422,12 +552,18 @@ def run_experiment(
     run_id: str | None = None,
     live: bool = True,
     agent_args: dict[int, list[str]] | None = None,
+    restart: int = 0,
+    router_login: bool = True,
+    rt_priority: int | None = None,
 ) -> tuple[dict, dict]:
     """Run the distributed experiment; returns (summary, audit).
 
     Writes ``summary.json`` (from the MCAP files) and ``timing.json`` into ``run_dir``; SIGINT /
     SIGTERM end the run early (``summary["interrupted"]``).  ``agent_args``: extra command-line
-    arguments per agent id (benchmarks).
+    arguments per agent id (benchmarks); ``restart``: how often a failed agent is restarted
+    (``--restart on-failure:N``); ``router_login``: the router admits only the run's processes
+    (user/password + access control; False: an open router, every process still authenticates
+    packets and commands); ``rt_priority``: the agents' SCHED_FIFO priority (None: theirs).
     """
     la = Launcher(
         scenario_path,
@@ -437,6 +573,9 @@ def run_experiment(
         duration_s,
         live,
         agent_args,
+        restart=restart,
+        router_login=router_login,
+        rt_priority=rt_priority,
     )
     previous = {}
 
@@ -449,26 +588,35 @@ def run_experiment(
     try:
         la.start()
         print(
-            f"run {la.run}: router {la.endpoint}, {len(scenario.agents)} agents"
+            f"run {la.run}: router {la.endpoint}"
+            f"{' (login + access control)' if router_login else ' (open)'}, "
+            f"{len(scenario.agents)} agents"
             f"{', netem' if scenario.network.emulate else ''}; logs in {run_dir}",
             file=sys.stderr,
         )
         la.wait_ready()
         la.go()
-        interrupted = la.stop_requested.is_set()
+        interrupted = la.stop_requested.is_set() and la.stop_source == "signal to the launcher"
     except KeyboardInterrupt:
         interrupted = True
+        la.stop_source = la.stop_source or "signal to the launcher"
     finally:
         la.stop()
         la.close_log()
+        shutil.rmtree(run_dir / SECRETS_DIR, ignore_errors=True)
         for sig, h in previous.items():
             signal.signal(sig, h)
     procs = la.process_report()
-    died = {k: v for k, v in procs.items() if is_agent(k) and v["exit_code"] not in (0,)}
+    died = sorted({d["process"] for d in la.deaths if is_agent(d["process"])})
     summary, audit = summary_from_logs(
         run_dir,
         scenario,
-        extra={"processes": procs, "agents_died": sorted(died), "interrupted": interrupted},
+        extra={
+            "processes": procs,
+            "agents_died": died,
+            "interrupted": interrupted,
+            "run_events": la.run_report(),
+        },
     )
     write_json(run_dir / "summary.json", summary)
     t_total = (time.monotonic() - la.t_start) if la.t_start else 0.0

@@ -42,10 +42,10 @@ monotonic clock.  ``--clock-offset`` shifts the run clock of this host's agents 
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -55,6 +55,8 @@ from typing import Any
 from rpbc_dist.analysis.logsummary import summary_from_logs
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runner.summary import write_json
+from rpbc_dist.runtime.commands import CommandError, CommandSigner, CommandVerifier
+from rpbc_dist.runtime.credentials import RunCredentials
 from rpbc_dist.runtime.launcher import Child, Launcher, cli_command, is_agent, new_run_id
 from rpbc_dist.runtime.runctl import discover_run, launcher_name
 from rpbc_dist.runtime.session import (
@@ -68,6 +70,11 @@ from rpbc_dist.schemas.hosts import LAUNCHER, NETEM, ROUTER, HostPlan
 from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = ["OVERRUN_S", "REMOTE_GRACE_S", "HostLauncher"]
+
+
+def _b64d(s: str) -> bytes:
+    return base64.b64decode(s)
+
 
 OVERRUN_S = 30.0
 """A run still going this long after its duration is stopped."""
@@ -98,6 +105,7 @@ class HostLauncher(Launcher):
         wait_s: float = 600.0,
         connect: str | None = None,
         agent_args: dict[int, list[str]] | None = None,
+        secrets: RunCredentials | None = None,
     ) -> None:
         plan = scenario.hosts
         if plan is None:
@@ -132,6 +140,8 @@ class HostLauncher(Launcher):
         self.stopped_early = False  # the run ended on a stop request, not by finishing
         self.failed: list[str] = []
         self._entities: list[Any] = []
+        #: the plan's secrets (``deploy certs``): None runs the processes with --insecure
+        self.plan_secrets = secrets
         for name in [*self.local, LAUNCHER]:
             self._zenoh_file(name)  # fail early on a missing configuration
 
@@ -167,27 +177,12 @@ class HostLauncher(Launcher):
     def _agents(self) -> set[str]:
         return {p for p in self.plan.processes() if is_agent(p)}
 
-    def _spawn(self, child: Child) -> None:
-        """As :meth:`Launcher._spawn`, with the child's own environment (``extra['env']``)."""
-        child.log_path = self.dir / f"{child.name}.log"
-        with open(child.log_path, "wb") as fh:
-            child.proc = subprocess.Popen(
-                child.argv,
-                stdout=fh if child.name != ROUTER else subprocess.PIPE,
-                stderr=fh,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-                env=child.extra.get("env"),
-            )
-        self.children.append(child)
-        self._event("spawned", process=child.name, pid=child.proc.pid, host=self.host)
-
     def _on_control(self, sample: Any) -> None:
         try:
-            msg = json.loads(sample.payload.to_bytes())
-            cmd = msg.get("cmd") if isinstance(msg, dict) else None
-        except Exception:
-            return
+            msg = self._open_command(sample.payload.to_bytes())
+        except CommandError:
+            return  # forged or replayed: nobody obeys it
+        cmd = msg.get("cmd")
         if cmd == "start" and not self.started.is_set():
             self.t_start = time.monotonic()
             self.started.set()
@@ -205,7 +200,7 @@ class HostLauncher(Launcher):
             router = Child(
                 ROUTER,
                 cli_command("router", "--listen", self.plan.router_listen, "-o", str(self.dir)),
-                extra={"env": self._env(ROUTER)},
+                env=self._env(ROUTER),
             )
             self._spawn(router)
             line = self._read_line(router, timeout_s=20.0)
@@ -252,18 +247,60 @@ class HostLauncher(Launcher):
             z.declare_subscriber(keys.control_key(self.run), self._on_control),
             z.liveliness().declare_token(keys.alive_key(self.run, self.me)),
         ]
+        self._keys()
         for name in self.local:
             if name != ROUTER:
-                self._spawn(Child(name, self._argv(name), extra={"env": self._env(name)}))
+                self._spawn(
+                    Child(
+                        name,
+                        self._argv(name),
+                        env=self._env(name),
+                        credentials=self._child_credentials(name),
+                    )
+                )
         self._write_host_info()
+
+    def _keys(self) -> None:
+        """Make the run's command signer and verifier (from the plan secrets and the run id)."""
+        self.signer = self.verifier = None
+        if self.plan_secrets is not None:
+            mine = self.plan_secrets.for_process(self.run, LAUNCHER, signer=True)
+            self.signer = CommandSigner(_b64d(mine["control_private"]), self.me)
+            self.verifier = CommandVerifier(_b64d(mine["control_public"]), self.run)
+
+    def _child_credentials(self, name: str) -> dict | None:
+        """Credentials of local process ``name`` (None with --insecure)."""
+        sec = self.plan_secrets
+        if sec is None:
+            return None
+        aid = keys.parse_agent_name(name)
+        if aid is None:
+            return sec.for_process(self.run, name)
+        return sec.for_agent(self.run, aid, self.s.neighbours(aid))
+
+    def _command(self, payload: dict) -> bytes:
+        """A control message: signed with the plan's key, or plain with --insecure."""
+        return self.signer.sign(payload) if self.signer else json.dumps(payload).encode()
+
+    def _open_command(self, raw: bytes) -> dict:
+        if self.verifier is not None:
+            return self.verifier.verify(raw)[1]
+        try:
+            msg = json.loads(raw)
+        except ValueError:
+            raise CommandError("format", "not JSON") from None
+        if not isinstance(msg, dict):
+            raise CommandError("format", "not an object")
+        return msg
 
     def _argv(self, name: str) -> list[str]:
         """Command line of local process ``name`` (netem or an agent)."""
         ep = self.plan.endpoint_for(name)
         common = ["--run", self.run, "-o", str(self.dir)]
+        auth = ["--credentials", "-"] if self.plan_secrets is not None else ["--insecure"]
         if name == NETEM:
             return cli_command(
-                "netem", str(self.path), "--connect", ep, *common, "--open-deadline", "30"
+                "netem", str(self.path), "--connect", ep, *common, "--open-deadline", "30", *auth
             )
         aid = keys.parse_agent_name(name)
         assert aid is not None  # the plan's process names are checked
@@ -281,6 +318,7 @@ class HostLauncher(Launcher):
             repr(self.wait_s + 60.0),
             *(["--clock-offset", repr(self.clock_offset_s)] if self.clock_offset_s else []),
             *(["--clock-rate-ppm", repr(self.clock_rate_ppm)] if self.clock_rate_ppm else []),
+            *auth,
             *self.agent_args.get(aid, []),
         )
 
@@ -347,7 +385,7 @@ class HostLauncher(Launcher):
         """Coordinator: wait for every process, start, watch.  Others: watch local children."""
         if self.coordinator:
             self.wait_ready(timeout_s=self.wait_s)
-            self.ctrl_pub.put(json.dumps({"cmd": "start", "run": self.run}))
+            self.ctrl_pub.put(self._command({"cmd": "start", "run": self.run}))
             if self.t_start is None:
                 self.t_start = time.monotonic()
             self.started.set()
@@ -400,7 +438,7 @@ class HostLauncher(Launcher):
         """Stop command (coordinator; any host when interrupted), local escalation, router last."""
         if self.session is not None and (self.coordinator or self.interrupted):
             try:
-                self.ctrl_pub.put(json.dumps({"cmd": "stop", "run": self.run}))
+                self.ctrl_pub.put(self._command({"cmd": "stop", "run": self.run}))
                 self._event("stop_sent")
             except Exception:
                 pass

@@ -14,6 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rpbc_dist.runtime.commands import CommandSigner
+from rpbc_dist.runtime.credentials import ProcessCredentials
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.hosts import LAUNCHER
@@ -83,6 +85,7 @@ def stop_run(
     zenoh_config: Path | None = None,
     timeout_s: float = 30.0,
     on_sent: Callable[[], None] | None = None,
+    credentials: ProcessCredentials | None = None,
 ) -> list[str]:
     """Publish the stop command of ``run`` and wait until its liveliness tokens are gone.
 
@@ -93,6 +96,8 @@ def stop_run(
             :func:`rpbc_dist.runtime.session.base_config`.
         timeout_s: how long to wait for the processes to leave.
         on_sent: called once the stop command is published.
+        credentials: the launcher's credentials (router login; the stop command is signed
+            with the run's control key, which the agents and the netem require).
 
     Returns:
         The processes still present after ``timeout_s``; ``[]`` when nothing of the run is
@@ -103,9 +108,16 @@ def stop_run(
         SessionOpenError: the router could not be reached.
     """
     keys.check_run_id(run)
-    session = open_session(client_config(connect, config_file=zenoh_config), deadline_s=10.0)
+    login = credentials.zenoh_settings() if credentials is not None else {}
+    session = open_session(client_config(connect, login, config_file=zenoh_config), deadline_s=10.0)
     try:
-        session.put(keys.control_key(run), json.dumps({"cmd": "stop", "run": run}))
+        payload = {"cmd": "stop", "run": run}
+        if credentials is not None and credentials.control_private:
+            signer = CommandSigner(credentials.control_private, f"{credentials.process}:stop")
+            msg = signer.sign(payload)
+        else:
+            msg = json.dumps(payload).encode()
+        session.put(keys.control_key(run), msg)
         if on_sent is not None:
             on_sent()
         t_end = time.monotonic() + timeout_s

@@ -58,6 +58,12 @@ class Cmm(StrictModel):
     redundancy: int = Field(
         16, ge=0, le=255, description="R: previous waves carried by each packet"
     )
+    peer_timeout_s: float = Field(
+        1.0,
+        gt=0.0,
+        description="a side that has played no wave of its peer for this long stops coupling "
+        "to it (start-up rule: no pull) until the peer's waves play again [s]",
+    )
     credit_j: float = Field(
         0.2,
         ge=0.0,

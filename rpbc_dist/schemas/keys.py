@@ -33,6 +33,7 @@ __all__ = [
     "netem_set_key",
     "out_key",
     "out_wildcard",
+    "parse_agent_file",
     "parse_agent_name",
     "parse_alive_key",
     "parse_in_key",
@@ -82,9 +83,27 @@ def agent_name(agent_id: int) -> str:
     return f"{AGENT_PREFIX}{agent_id}"
 
 
-def agent_file(agent_id: int) -> str:
-    """File name of agent ``agent_id``'s MCAP log (``agent-3.mcap``)."""
-    return f"{agent_name(agent_id)}.mcap"
+def agent_file(agent_id: int, incarnation: int = 1) -> str:
+    """File name of agent ``agent_id``'s MCAP log: ``agent-3.mcap`` for its first process,
+    ``agent-3.2.mcap`` for the second incarnation (a restart), and so on."""
+    if incarnation <= 1:
+        return f"{agent_name(agent_id)}.mcap"
+    return f"{agent_name(agent_id)}.{int(incarnation)}.mcap"
+
+
+def parse_agent_file(name: str) -> tuple[int, int] | None:
+    """(agent id, incarnation) of an agent log's file name, else None."""
+    if not name.endswith(".mcap"):
+        return None
+    stem = name[: -len(".mcap")]
+    base, _, inc = stem.partition(".")
+    aid = parse_agent_name(base)
+    if aid is None:
+        return None
+    if not inc:
+        return aid, 1
+    k = _parse_id(inc)
+    return (aid, k) if k is not None and k >= 2 else None
 
 
 def parse_agent_name(name: str) -> int | None:

@@ -23,8 +23,9 @@ Size: ``55 + 8·dim·(1 + n_prev)`` bytes — with the default redundancy R = 16
 
 ``e_cum`` replaces per-packet energy booking: the receiver books E_arr ← max(E_arr, E_cum), so
 the energy of every lost packet is credited by the next packet that arrives, whatever the
-burst length.  The tag is produced by a :class:`Signer` (HMAC-SHA256 truncated to 128 bits,
-keyed per channel) or left zero when the run has no key.
+burst length.  The tag is HMAC-SHA256 over every preceding byte, truncated to 128 bits, with
+the directed channel's key (:func:`encode` with ``key``; :func:`decode` with ``key`` checks it
+before anything else is believed, reason ``auth``).  Without a key the tag is zero.
 
 :func:`decode` validates everything a single packet can show and raises only
 :class:`PacketError` (for *any* input), whose ``reason`` is one of :data:`REASONS`.  Checks
@@ -35,6 +36,8 @@ sequence window, incarnation) are made by the receiving edge side
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import struct
 import threading
@@ -55,6 +58,7 @@ __all__ = [
     "encode",
     "packet_energy",
     "packet_size",
+    "packet_tag",
     "run_tag",
     "wave_energies",
 ]
@@ -70,10 +74,10 @@ REASONS: tuple[str, ...] = (
     "src",
     "dst",
     "dim",
+    "auth",
     "nonfinite",
     "magnitude",
     "energy",
-    "auth",
     "seq",
     "incarnation",
 )
@@ -85,11 +89,11 @@ REASONS: tuple[str, ...] = (
 ``run``          run tag of another run (stale process, replayed capture)
 ``src``/``dst``  ids differ from the channel the key names
 ``dim``          number of wave components differs from the edge's dimension
+``auth``         authentication tag wrong: forged or altered (only when the receiver has keys)
 ``nonfinite``    NaN or ±inf in a wave or in e_cum
 ``magnitude``    a wave component exceeds the receiver's bound
 ``energy``       e_cum negative or smaller than the carried waves' energies; (edge side) E_cum
                  not monotone, or its increment not equal to the carried waves' energies
-``auth``         authentication tag wrong (forged or altered packet)
 ``seq``          (edge side) sequence number beyond what the elapsed time allows
 ``incarnation``  (edge side) a packet of an older incarnation of the sender
 """
@@ -210,11 +214,20 @@ def encode_body(p: WavePacket) -> bytes:
     return head + w.tobytes()
 
 
-def encode(p: WavePacket) -> bytes:
-    """Serialise a packet with its tag (see the module docstring for the layout)."""
+def packet_tag(key: bytes, body: bytes | memoryview) -> bytes:
+    """The authentication tag of ``body``: HMAC-SHA256 with ``key``, first 16 bytes."""
+    return hmac.digest(key, body, hashlib.sha256)[:TAG_SIZE]
+
+
+def encode(p: WavePacket, key: bytes | None = None) -> bytes:
+    """Serialise a packet (see the module docstring for the layout); with ``key`` the tag is
+    the packet's HMAC under that channel key, else ``p.tag`` (zeros by default)."""
+    body = encode_body(p)
+    if key is not None:
+        return body + packet_tag(key, body)
     if len(p.tag) != TAG_SIZE:
         raise ValueError(f"tag must be {TAG_SIZE} bytes, got {len(p.tag)}")
-    return encode_body(p) + p.tag
+    return body + p.tag
 
 
 def _as_bytes(buf: bytes | bytearray | memoryview) -> bytes | bytearray | memoryview:
@@ -254,6 +267,7 @@ def decode(
     dim: int,
     max_abs: float = 1e6,
     period_s: float,
+    key: bytes | None = None,
 ) -> WavePacket:
     """Parse and validate a received packet (everything one packet can show).
 
@@ -266,6 +280,8 @@ def decode(
         max_abs: largest admissible absolute value of a wave component [√W].
         period_s: the network period T_N [s]: e_cum must be at least the energy of the carried
             waves, Σ_m ½|s_m|²·T_N (within :data:`ENERGY_REL_TOL`).
+        key: the channel's HMAC key: the tag must match (reason ``auth``), checked right after
+            the header's size, version and run tag, before any value is believed.
 
     Returns:
         The decoded packet (its ``waves`` is a read-only view of ``buf``'s bytes, copied).
@@ -288,6 +304,10 @@ def decode(
         raise PacketError(
             "size", f"{n} bytes, expected {expected} for dim={p_dim}, n_prev={n_prev}"
         )
+    if key is not None and not hmac.compare_digest(
+        packet_tag(key, buf[: n - TAG_SIZE]), bytes(buf[n - TAG_SIZE : n])
+    ):
+        raise PacketError("auth", "authentication tag does not match (forged or altered)")
     waves = np.frombuffer(bytes(buf[HEADER_SIZE : n - TAG_SIZE]), dtype="<f8").reshape(
         1 + n_prev, p_dim
     )

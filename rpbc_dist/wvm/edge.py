@@ -54,6 +54,9 @@ class ChannelParams:
         max_abs: largest admissible wave component [√W] (bounds E_cum jumps).
         max_lead_ns: how far ahead of the receiver's clock a sequence number may run
             (seq·T_N ≤ t_recv + max_lead), covering clock offsets between hosts [ns].
+        peer_timeout_periods: network ticks without a played slot after which the side
+            decouples from a silent peer (back to the start-up rule: no pull) until its waves
+            play again.
     """
 
     period_s: float
@@ -62,6 +65,7 @@ class ChannelParams:
     playout: PlayoutConfig | None = None
     max_abs: float = 1e3
     max_lead_ns: int = 10_000_000_000
+    peer_timeout_periods: int = 100
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,13 +74,15 @@ class PeriodRecord:
 
     ``e_send`` went into the channel (½|s_send|²T_N), ``e_in`` came out of it (½|s_in|²T_N of
     the held wave) and ``port`` is what the agent delivered at the port, −Σ τᵀ r^s Δt.  After
-    start-up the scattering identity makes e_send − e_in = port (audited from the logs).
+    start-up the scattering identity makes e_send − e_in = port (audited from the logs), except
+    for a ``partial`` period (cut short by a stall of the control loop).
     """
 
     e_send: float
     e_in: float
     port: float
     startup: bool
+    partial: bool = False
 
 
 class EdgeSide:
@@ -136,6 +142,9 @@ class EdgeSide:
         self._plays: deque[tuple[int, int]] = deque(maxlen=GAIN_WINDOW + 1)
         self.last_gain = 1.0
         self._e_in = 0.0  # energy of the held wave over one period
+        self._silent = 0  # consecutive ticks without a played slot
+        self._partial = False  # the open period was cut short by a stall
+        self.first_slot = 0  # first slot credited of the current peer incarnation (audit)
         # outgoing
         self.seq = 0
         self._sum = np.zeros(self.dim)
@@ -181,6 +190,7 @@ class EdgeSide:
             # energy that an earlier incarnation of itself used)
             carried = float(wave_energies(pkt.waves, self.period_s).sum())
             self._cum_offset = max(0.0, pkt.e_cum - carried)
+            self.first_slot = pkt.seq - pkt.n_prev
         arrived = self._arr_base + pkt.e_cum - self._cum_offset
         if arrived > lg.arrived_j:
             lg.arrived_j = arrived  # E_arr ← max(E_arr, E_cum)
@@ -245,6 +255,7 @@ class EdgeSide:
             s = wave
             self.s_last = wave
             self.started = True
+            self._silent = 0
             played = slot
             lg.played += 1
             s = self._gain(s, slot, t_ns)
@@ -254,6 +265,11 @@ class EdgeSide:
                 lg.gaps += 1
             else:
                 lg.lost += 1
+            self._silent += 1
+            if self._silent >= self.channel.peer_timeout_periods:
+                self.started = False  # a silent peer no longer pulls: start-up rule again
+                s = np.zeros(self.dim)
+                lg.decoupled += 1
         else:
             s = np.zeros(self.dim)
         s = self._bound(s)
@@ -318,7 +334,8 @@ class EdgeSide:
         port = -self._port * self.period_s / m  # −Σ τᵀ r^s Δt, Δt = T_N / m
         lg.port_j += port
         self._port = 0.0
-        self.last_period = PeriodRecord(e, self._e_in, port, startup)
+        self.last_period = PeriodRecord(e, self._e_in, port, startup, self._partial)
+        self._partial = False
         self.s_send_last = s_send
         self._ring.appendleft(s_send)
         self.seq += 1
@@ -333,6 +350,18 @@ class EdgeSide:
             lg.sent_j,
             np.array(self._ring),
         )
+
+    def skip_periods(self, p: int) -> None:
+        """The control loop stalled over ``p`` network ticks: nothing was sent for them.  The
+        sequence number advances by ``p`` (it stays aligned with the sender's clock) and the
+        redundancy ring gets ``p`` zero waves (no energy: E_cum unchanged); the period in
+        progress is closed later as a partial one."""
+        if p <= 0:
+            return
+        self.seq += p
+        for _ in range(min(p, self._ring.maxlen or 0)):
+            self._ring.appendleft(np.zeros(self.dim))
+        self._partial = True
 
     # ------------------------------------------------------------------ control rate
     def control_tick(self, r_edge: np.ndarray) -> np.ndarray:

@@ -36,6 +36,7 @@ class EdgeLedger:
     gaps: int = 0  #: ticks with no new slot due, reconstructed
     reservoir_clipped: int = 0
     peer_restarts: int = 0
+    decoupled: int = 0  #: times the side stopped coupling to a silent peer
 
     @property
     def available_j(self) -> float:

@@ -19,6 +19,8 @@ import zenoh
 from pydantic import ValidationError
 
 from rpbc_dist.netem.reconfig import admit, match_channels
+from rpbc_dist.runtime.commands import CommandSigner
+from rpbc_dist.runtime.credentials import ProcessCredentials
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.network import ChannelOverride
@@ -26,6 +28,19 @@ from rpbc_dist.schemas.network import ChannelOverride
 EXIT_OK, EXIT_FAIL, EXIT_INVALID = 0, 1, 2
 
 Printer = Callable[[str], None]
+
+
+def _login(credentials: ProcessCredentials | None) -> dict[str, str]:
+    return credentials.zenoh_settings() if credentials is not None else {}
+
+
+def _signed(run: str, request: dict[str, Any], credentials: ProcessCredentials | None) -> bytes:
+    """The wire bytes of ``request``: signed (with the run id) when the credentials hold the
+    control key, else plain JSON (a netem without credentials)."""
+    if credentials is not None and credentials.control_private:
+        signer = CommandSigner(credentials.control_private, f"{credentials.process}:netem-set")
+        return signer.sign({**request, "run": run})
+    return json.dumps(request).encode()
 
 
 def _stderr(s: str) -> None:
@@ -135,15 +150,18 @@ def send_request(
     timeout_s: float = 5.0,
     out: Printer = print,
     err: Printer = _stderr,
+    credentials: ProcessCredentials | None = None,
 ) -> int:
-    """Publish one netem/set ``request`` (an id is added) and wait for its result.
+    """Publish one netem/set ``request`` (an id is added) and wait for its result; with
+    ``credentials`` (a launcher's: router login and control signing key) the request is
+    signed, as a netem with credentials requires.
 
     Returns an exit code: 0 applied, 1 no netem / rejected by the netem / timeout, 2 invalid
     input (a channel pattern that matches no channel of the running netem).
     """
     t_end = time.monotonic() + timeout_s
     request = {**request, "id": uuid.uuid4().hex}
-    session = open_session(client_config(connect), deadline_s=timeout_s)
+    session = open_session(client_config(connect, _login(credentials)), deadline_s=timeout_s)
     try:
         status = _poll(session, run, t_end)
         if status is None:
@@ -159,7 +177,7 @@ def send_request(
                 f"run {run!r} has: {', '.join(known) or 'none'} (or '*')"
             )
             return EXIT_INVALID
-        session.put(keys.netem_set_key(run), json.dumps(request))
+        session.put(keys.netem_set_key(run), _signed(run, request, credentials))
         res = _await_result(session, run, request["id"], t_end)
         if res is None:
             err(
@@ -206,9 +224,10 @@ def list_stacks(
     timeout_s: float = 5.0,
     out: Printer = print,
     err: Printer = _stderr,
+    credentials: ProcessCredentials | None = None,
 ) -> int:
     """Print the impairment stacks of the running netem (exit 0; 1 if no netem answers)."""
-    session = open_session(client_config(connect), deadline_s=timeout_s)
+    session = open_session(client_config(connect, _login(credentials)), deadline_s=timeout_s)
     try:
         status = _poll(session, run, time.monotonic() + timeout_s)
         if status is None:

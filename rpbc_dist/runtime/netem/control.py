@@ -35,6 +35,7 @@ from rpbc_dist.netem.reconfig import (
     plan,
     stack_json,
 )
+from rpbc_dist.runtime.commands import CommandError
 from rpbc_dist.runtime.netem.scheduler import ErrorHistogram
 from rpbc_dist.schemas import keys
 
@@ -151,6 +152,14 @@ class NetemControl:
             raw = sample.payload.to_bytes()
         except Exception:  # pragma: no cover - defensive
             raw = b""
+        if self.router.verifier is not None:
+            try:
+                payload = self.router.open_command(raw)
+            except CommandError as exc:
+                self._result(None, "?", "?", f"refused: {exc}", raw, t_ns, exc.reason)
+                return
+            payload.pop("run", None)  # checked by the verifier
+            raw = json.dumps(payload).encode()
         self.apply_set(raw, t_ns)
 
     # ------------------------------------------------------------------ status

@@ -39,6 +39,8 @@ from rpbc_dist.logs.netem_layout import NetemLayout
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.netem.channel import ChannelSet, Fate
 from rpbc_dist.netem.reconfig import DEFAULT_LIMITS, SetLimits, clip
+from rpbc_dist.runtime.commands import CommandError, CommandVerifier
+from rpbc_dist.runtime.credentials import ProcessCredentials
 from rpbc_dist.runtime.netem.control import NetemControl
 from rpbc_dist.runtime.netem.scheduler import ChanState, Scheduler
 from rpbc_dist.runtime.session import client_config, close_session, open_session
@@ -64,6 +66,8 @@ class NetemRouter:
         congestion: Zenoh congestion control of forwarded packets, ``drop`` or ``block``.
         lease_ms: announced Zenoh lease.
         limits: bounds of run-time reconfiguration (``netem/set``).
+        credentials: the netem's router login and the run's control public key: ``control``
+            and ``netem/set`` messages must then be signed by a launcher (None: unsigned).
 
     Use :meth:`start`, then :meth:`wait` / :meth:`request_stop`, then :meth:`close` (or just
     :meth:`run`).  Thread-safety: the Zenoh callbacks, the scheduler thread and the status
@@ -85,8 +89,14 @@ class NetemRouter:
         congestion: str = "drop",
         lease_ms: int | None = None,
         limits: SetLimits = DEFAULT_LIMITS,
+        credentials: ProcessCredentials | None = None,
     ) -> None:
         self.scenario = scenario
+        self.credentials = credentials
+        #: verifies signed ``control`` and ``netem/set`` messages (None: unsigned, --insecure)
+        self.verifier = (
+            CommandVerifier(credentials.control_public, run) if credentials is not None else None
+        )
         self.run_id = keys.check_run_id(run)
         self.connect = connect
         self.out_dir = out_dir
@@ -195,10 +205,11 @@ class NetemRouter:
             SessionOpenError: the router could not be reached before the deadline.
         """
         self.open_log()
+        extra = self.credentials.zenoh_settings() if self.credentials is not None else {}
         config = (
-            client_config(self.connect)
+            client_config(self.connect, extra)
             if self.lease_ms is None
-            else client_config(self.connect, lease_ms=self.lease_ms)
+            else client_config(self.connect, extra, lease_ms=self.lease_ms)
         )
         self.session = z = open_session(config, deadline_s=self.open_deadline_s)
         cc = (
@@ -325,23 +336,28 @@ class NetemRouter:
             return
         self.ingest(c, data)
 
+    def open_command(self, raw: bytes) -> dict[str, Any]:
+        """The payload of a ``control`` or ``netem/set`` message: verified against the run's
+        control key when the netem has credentials (raises :class:`CommandError`)."""
+        return _open(self.verifier, raw)
+
     def _on_control(self, sample: zenoh.Sample) -> None:
         t_ns = self.now_ns()
         raw = b""
         try:
             raw = sample.payload.to_bytes()
-            msg = json.loads(raw)
+            msg = self.open_command(raw)
             cmd = msg.get("cmd") if isinstance(msg, dict) else None
             if not isinstance(cmd, str):
-                raise ValueError("expected an object with a string 'cmd'")
-        except Exception as exc:
+                raise CommandError("format", "expected an object with a string 'cmd'")
+        except CommandError as exc:
             self.reject(
                 "control",
                 f"invalid control message: {exc}",
                 keys.control_key(self.run_id),
                 raw,
                 t_ns,
-                "invalid",
+                exc.reason,
             )
             return
         self.event(f"control:{clip(cmd, 40)}", raw.decode("utf-8", "replace")[:500])
@@ -349,6 +365,18 @@ class NetemRouter:
             self.model_t0_s = t_ns * 1e-9
         if cmd == "stop":
             self.request_stop("control stop")
+
+
+def _open(verifier: CommandVerifier | None, raw: bytes) -> dict[str, Any]:
+    if verifier is not None:
+        return verifier.verify(raw)[1]
+    try:
+        msg = json.loads(raw)
+    except ValueError:
+        raise CommandError("format", "not JSON") from None
+    if not isinstance(msg, dict):
+        raise CommandError("format", "not a JSON object")
+    return msg
 
 
 def serve(router: NetemRouter) -> int:

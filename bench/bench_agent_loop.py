@@ -22,7 +22,7 @@ import numpy as np
 from rpbc_dist.agent_proc.core import AgentCore
 from rpbc_dist.logs.agent_layout import AgentLogger
 from rpbc_dist.logs.writer import McapLog
-from rpbc_dist.runtime.launcher import run_experiment
+from rpbc_dist.runtime.experiment import run_experiment
 from rpbc_dist.schemas.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,6 +10,7 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from rpbc_dist.runtime.certs import make_certs
+from rpbc_dist.runtime.credentials import load_plan_secrets
 from rpbc_dist.runtime.deploy import process_names
 from rpbc_dist.schemas.scenario import load_scenario
 
@@ -23,7 +24,10 @@ def test_make_certs_files_chain_names_and_reuse(tmp_path: Path) -> None:
     res = make_certs(s, d, sans=["hub.local"], days=2)
     assert not res.ca_reused
     names = ["router", *process_names(s)]
-    assert res.issued == names
+    assert res.issued == [*names, "run-secrets.json"]
+    # the plan's secrets: owner-only, loadable, a fresh key pair
+    assert stat.S_IMODE((d / "run-secrets.json").stat().st_mode) == 0o600
+    assert load_plan_secrets(d / "run-secrets.json").secret
     ca = x509.load_pem_x509_certificate((d / "ca.pem").read_bytes())
     for n in names:
         cert = x509.load_pem_x509_certificate((d / f"{n}.pem").read_bytes())
@@ -40,5 +44,5 @@ def test_make_certs_files_chain_names_and_reuse(tmp_path: Path) -> None:
     again = make_certs(s, d)
     assert again.ca_reused and again.issued == [] and again.kept == names
     forced = make_certs(s, d, force=True)
-    assert forced.ca_reused and forced.issued == names
+    assert forced.ca_reused and forced.issued == [*names, "run-secrets.json"]  # rotated too
     (x509.load_pem_x509_certificate((d / "agent-1.pem").read_bytes()).verify_directly_issued_by(ca))

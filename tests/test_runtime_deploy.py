@@ -71,7 +71,7 @@ def test_acl_is_deny_by_default_and_loads_into_zenoh() -> None:
             zenoh.KeyExpr(k)  # valid key expression
     # agent 1 may publish only its own outgoing channels
     puts = [r for r in acl["rules"] if r["id"] == "agent-1/ingress/put"]
-    assert puts[0]["key_exprs"] == ["rpbc/*/out/1/0", "rpbc/*/out/1/2"]
+    assert puts[0]["key_exprs"] == ["rpbc/*/out/1/0", "rpbc/*/out/1/2", "rpbc/*/telemetry/agent-1"]
     c = zenoh.Config()
     c.insert_json5("access_control", json.dumps(acl))  # Zenoh accepts every key and value
     assert json.loads(c.get_json("access_control"))["default_permission"] == "deny"
@@ -83,7 +83,11 @@ def test_acl_variants() -> None:
     assert "netem" not in {x["id"] for x in acl["subjects"]}
     assert all("usernames" in x for x in acl["subjects"])
     puts = {r["id"]: r["key_exprs"] for r in acl["rules"]}
-    assert puts["agent-1/ingress/put"] == ["rpbc/r7/in/0/1", "rpbc/r7/in/2/1"]
+    assert puts["agent-1/ingress/put"] == [
+        "rpbc/r7/in/0/1",
+        "rpbc/r7/in/2/1",
+        "rpbc/r7/telemetry/agent-1",
+    ]
     zenoh.Config().insert_json5("access_control", json.dumps(acl))
     with pytest.raises(ValueError):
         acl_config(s, subject_key="interfaces")

@@ -25,6 +25,8 @@ import zenoh
 from mcap.reader import make_reader
 
 from rpbc_dist.logs.encoding import b64_field
+from rpbc_dist.runtime.commands import CommandSigner
+from rpbc_dist.runtime.credentials import ProcessCredentials, RunCredentials
 from rpbc_dist.runtime.netem import build_override, query_status
 from rpbc_dist.runtime.session import client_config, close_session, free_tcp_port, open_session
 from rpbc_dist.schemas import keys
@@ -105,7 +107,12 @@ def session(endpoint: str) -> Iterator[zenoh.Session]:
         close_session(z)
 
 
-def _start_netem(tmp_path: Path, endpoint: str, run: str) -> tuple[subprocess.Popen[str], Path]:
+def _start_netem(
+    tmp_path: Path, endpoint: str, run: str, credentials: dict | None = None
+) -> tuple[subprocess.Popen[str], Path]:
+    """A netem process; with ``credentials`` (sent on stdin, as the launchers do) it requires
+    signed control and netem/set messages, without it runs --insecure."""
+    extra = ["--credentials", "-"] if credentials else ["--insecure"]
     scen = tmp_path / "scenario.yaml"
     scen.write_text(SCENARIO)
     out = tmp_path / "out"
@@ -123,11 +130,16 @@ def _start_netem(tmp_path: Path, endpoint: str, run: str) -> tuple[subprocess.Po
             run,
             "-o",
             str(out),
+            *extra,
         ],
         stdout=subprocess.PIPE,
         stderr=err,
+        stdin=subprocess.PIPE if credentials else subprocess.DEVNULL,
         text=True,
     )
+    if credentials:
+        proc.stdin.write(json.dumps(credentials) + "\n")
+        proc.stdin.flush()
     line = _readline(proc, 30)
     if line.strip() != f"netem ready run={run} channels=2":
         _stop(proc)
@@ -607,3 +619,47 @@ def test_netem_set_verbs_reject_bad_input_locally() -> None:
     ]:
         r = _netem_set(ep, run, *args)
         assert r.returncode == 2 and want in r.stderr, (args, r.stderr)
+
+
+def test_a_netem_with_credentials_obeys_only_signed_commands(
+    tmp_path: Path, endpoint: str, session: zenoh.Session
+) -> None:
+    """Unsigned, forged and replayed netem/set and control messages are refused (answered in
+    the status, counted), a launcher-signed one is applied; the netem keeps working."""
+    run = "tsigned"
+    rc = RunCredentials.new([])
+    proc, _ = _start_netem(tmp_path, endpoint, run, rc.for_process(run, "netem"))
+    try:
+        signer = CommandSigner(
+            ProcessCredentials.from_json(
+                rc.for_process(run, "launcher", signer=True), "launcher", run
+            ).control_private,
+            "launcher",
+        )
+        rogue = CommandSigner(RunCredentials.new([]).plan_json_private(), "launcher")
+        req = {"channel": "1-0", "model": {"loss": {"kind": "bernoulli", "p": 1.0}}}
+        signed = signer.sign({**req, "id": "ok", "run": run})
+        for payload in (
+            json.dumps({**req, "id": "plain"}).encode(),  # unsigned
+            rogue.sign({**req, "id": "rogue", "run": run}),  # another key
+            signer.sign({**req, "id": "other-run", "run": "elsewhere"}),  # another run
+        ):
+            session.put(keys.netem_set_key(run), payload)
+        session.put(keys.control_key(run), json.dumps({"cmd": "stop", "run": run}))
+        session.put(keys.netem_set_key(run), signed)
+        session.put(keys.netem_set_key(run), signed)  # replayed: refused
+        t_end = time.monotonic() + 10
+        st = {}
+        while time.monotonic() < t_end:
+            st = _status(session, run) or {}
+            if any(r.get("id") == "ok" and r["ok"] for r in st.get("sets", [])):
+                break
+            time.sleep(0.05)
+        time.sleep(0.3)
+        st = _status(session, run)
+        assert st["channels"]["1-0"]["model"]["loss"]["p"] == 1.0  # the signed one applied
+        refused = [r for r in st["sets"] if not r["ok"]]
+        assert len(refused) == 4, st["sets"]  # plain, rogue, other run, replay
+        assert proc.poll() is None  # the unsigned stop was refused too
+    finally:
+        _stop(proc)

@@ -91,12 +91,12 @@ def cmd_launch(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             live=not args.quiet,
             zenoh_dir=Path(args.zenoh_dir) if args.zenoh_dir else None,
-            secrets=_plan_secrets(args),
             clock_offset_s=args.clock_offset,
             clock_rate_ppm=args.clock_rate_ppm,
             wait_s=args.wait,
             connect=args.connect,
         )
+        la.plan_secrets = _plan_secrets(args)  # after the plan's own checks
     except ValueError as exc:
         print_error("launch", exc)
         return EXIT_INVALID

@@ -16,7 +16,7 @@ from rpbc_dist.cli.common import (
     print_loop_lines,
     print_summary,
 )
-from rpbc_dist.runtime.launcher import run_experiment
+from rpbc_dist.runtime.experiment import run_experiment
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import gc
 import json
-import os
 import threading
 import time
 from collections import deque
@@ -43,9 +42,10 @@ from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
 from rpbc_dist.logs.agent_layout import AgentLogger, edge_record, scenario_metadata
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runtime.checkpoint import Checkpoint, CheckpointWriter, checkpoint_path
-from rpbc_dist.runtime.commands import CommandError, CommandVerifier
+from rpbc_dist.runtime.commands import CommandCodec, CommandError
 from rpbc_dist.runtime.credentials import ProcessCredentials
 from rpbc_dist.runtime.loopstats import LoopStats
+from rpbc_dist.runtime.realtime import realtime_loop
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import REASONS, PacketError, RejectCounter, decode, encode, run_tag
@@ -111,7 +111,7 @@ class AgentProcess:
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
         self.tx_keys = self.creds.tx if self.creds else {}
         self.rx_keys = self.creds.rx if self.creds else {}
-        self.verifier = CommandVerifier(self.creds.control_public, self.run) if self.creds else None
+        self.commands = CommandCodec(self.run, self.creds.control_public if self.creds else None)
         self.inbox: deque = deque()
         self.rejects = RejectCounter()
         self.control_rejects: dict[str, int] = {}
@@ -254,17 +254,9 @@ class AgentProcess:
             self.start_event.set()
 
     def _command(self, raw: bytes) -> dict[str, Any]:
-        """The payload of a valid command (unsigned JSON only without credentials)."""
-        if self.verifier is not None:
-            signer, payload = self.verifier.verify(raw)
-            return {**payload, "_signer": signer}
-        try:
-            payload = json.loads(raw)
-        except ValueError:
-            raise CommandError("format", "not JSON") from None
-        if not isinstance(payload, dict) or payload.get("run") not in (None, self.run):
-            raise CommandError("run", "not a command of this run")
-        return payload
+        """The payload of a valid command, with its signer (``_signer``)."""
+        signer, payload = self.commands.decode(raw)
+        return {**payload, "_signer": signer}
 
     def _on_query(self, query) -> None:
         try:
@@ -274,33 +266,6 @@ class AgentProcess:
             pass
 
     # ------------------------------------------------------------------ loop
-    def _realtime(self) -> str:
-        """Put the control thread (only) in SCHED_FIFO if allowed; returns what happened.
-
-        The loop sleeps most of each period, so a real-time class costs the rest of the machine
-        little but lets the 1 kHz loop run as soon as its deadline comes, even when the cores
-        are busy.  The process's other threads (MCAP writer, Zenoh) go one level lower: a
-        thread holding the GIL must not be preempted by ordinary processes while the loop waits
-        for it (priority inversion).  They all block between bursts of work.
-        """
-        prio = self.opts.rt_priority
-        if prio <= 0 or not hasattr(os, "sched_setscheduler"):
-            return "off"
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-        except (PermissionError, OSError) as err:
-            return f"normal (SCHED_FIFO refused: {err.strerror})"
-        me = threading.get_native_id()
-        others = 0
-        for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else []:
-            if int(tid) == me:
-                continue
-            try:
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(max(1, prio - 1)))
-                others += 1
-            except (PermissionError, OSError, ValueError):
-                pass
-        return f"SCHED_FIFO {prio} (+{others} threads at {prio - 1})"
 
     def _begin(self, start_timeout_s: float) -> int | None:
         """Wait for the start command (or rejoin the running run); returns the first tick to
@@ -313,7 +278,7 @@ class AgentProcess:
                 return None
             if self.stop_event.is_set():
                 return None
-        sched = self._realtime()
+        sched = realtime_loop(self.opts.rt_priority)
         # move everything allocated at start-up out of the collector's view: collections
         # during the run then only walk the few objects the loop creates
         gc.collect()

@@ -25,7 +25,13 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import (
     Ed25519PublicKey,
 )
 
-__all__ = ["MAX_COMMAND_BYTES", "CommandError", "CommandSigner", "CommandVerifier"]
+__all__ = [
+    "MAX_COMMAND_BYTES",
+    "CommandCodec",
+    "CommandError",
+    "CommandSigner",
+    "CommandVerifier",
+]
 
 MAX_COMMAND_BYTES = 65536
 VERSION = 1
@@ -117,3 +123,47 @@ class CommandVerifier:
             raise CommandError("replay", f"counter {counter} not after {self._last[signer]}")
         self._last[signer] = counter
         return signer, payload
+
+
+class CommandCodec:
+    """Encodes and opens the commands of one run: signed with the control key when the process
+    has it, verified against the public key when it has that; plain JSON only in the
+    ``--insecure`` mode (no keys at all)."""
+
+    def __init__(
+        self,
+        run: str,
+        public_key: bytes | None = None,
+        private_key: bytes | None = None,
+        signer: str = "launcher",
+    ) -> None:
+        self.run = run
+        self.secure = public_key is not None
+        self._verifier = CommandVerifier(public_key, run) if public_key is not None else None
+        self._signer = CommandSigner(private_key, signer) if private_key else None
+
+    def encode(self, payload: dict[str, Any]) -> bytes:
+        """The wire bytes of ``payload`` (signed if this process may sign)."""
+        if self._signer is not None:
+            return self._signer.sign(payload)
+        return json.dumps(payload).encode()
+
+    def decode(self, raw: bytes) -> tuple[str, dict[str, Any]]:
+        """(signer, payload) of a valid command (signer ``"?"`` in the insecure mode).
+
+        Raises:
+            CommandError: refused (never any other exception).
+        """
+        if self._verifier is not None:
+            return self._verifier.verify(raw)
+        if len(raw) > MAX_COMMAND_BYTES:
+            raise CommandError("size", f"{len(raw)} bytes > {MAX_COMMAND_BYTES}")
+        try:
+            payload = json.loads(raw)
+        except ValueError:
+            raise CommandError("format", "not JSON") from None
+        if not isinstance(payload, dict):
+            raise CommandError("format", "not a JSON object")
+        if payload.get("run") not in (None, self.run):
+            raise CommandError("run", "command for another run")
+        return "?", payload

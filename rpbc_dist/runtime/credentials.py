@@ -142,6 +142,10 @@ class RunCredentials:
         write_private(path, "".join(f"{n}:{p}\n" for n, p in sorted(self.passwords.items())))
         return path
 
+    def plan_json_private(self) -> bytes:
+        """The raw control private key (tests and tools that sign directly)."""
+        return _private_bytes(self.control)
+
     def plan_json(self) -> dict[str, Any]:
         """The plan-level secrets (``deploy certs``): secret, signing key, no passwords."""
         return {"secret": _b64(self.secret), "control_private": _b64(_private_bytes(self.control))}

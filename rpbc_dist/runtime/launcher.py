@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -24,13 +23,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-import zenoh
-
-from rpbc_dist.analysis.logsummary import summary_from_logs
 from rpbc_dist.logs.writer import McapLog
-from rpbc_dist.runner.summary import write_json
-from rpbc_dist.runtime.commands import CommandError, CommandSigner, CommandVerifier
+from rpbc_dist.runtime.commands import CommandCodec, CommandError
 from rpbc_dist.runtime.credentials import ProcessCredentials, RunCredentials, write_private
 from rpbc_dist.runtime.deploy import acl_config, dump_json5
 from rpbc_dist.runtime.session import (
@@ -41,18 +35,19 @@ from rpbc_dist.runtime.session import (
     open_session,
     tcp_endpoint,
 )
+from rpbc_dist.runtime.status import print_status
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.hosts import LAUNCHER
 from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = [
+    "SECRETS_DIR",
     "STOP_GRACE_S",
     "Child",
     "Launcher",
     "cli_command",
     "is_agent",
     "new_run_id",
-    "run_experiment",
 ]
 
 STOP_GRACE_S = 5.0
@@ -215,14 +210,13 @@ class Launcher:
         mine = ProcessCredentials.from_json(
             self.creds.for_process(self.run, LAUNCHER, signer=True), LAUNCHER, self.run
         )
-        self.signer = CommandSigner(mine.control_private or b"", LAUNCHER)
+        self.commands = CommandCodec(self.run, mine.control_public, mine.control_private)
         login = mine.zenoh_settings() if self.router_login else {}
         self.session = open_session(client_config(self.endpoint, login), deadline_s=20.0)
         self._live_sub = self.session.liveliness().declare_subscriber(
             keys.alive_wildcard(self.run), self._on_alive, history=True
         )
         self.ctrl_pub = self.session.declare_publisher(keys.control_key(self.run))
-        self._verifier = CommandVerifier(mine.control_public, self.run)
         self._ctrl_sub = self.session.declare_subscriber(
             keys.control_key(self.run), self._on_control
         )
@@ -235,7 +229,7 @@ class Launcher:
     def _on_control(self, sample) -> None:
         """A valid stop command from another signer (``rpbc-dist stop``) ends the run."""
         try:
-            signer, payload = self._verifier.verify(sample.payload.to_bytes())
+            signer, payload = self.commands.decode(sample.payload.to_bytes())
         except CommandError:
             return  # forged or replayed: the agents and the netem refuse it too
         if payload.get("cmd") == "stop" and signer != LAUNCHER:
@@ -376,7 +370,7 @@ class Launcher:
     def go(self) -> None:
         """Publish the start command and watch until the agents finish (or stop / overrun);
         a failed agent is restarted (``restart`` times at most) to rejoin the run."""
-        self.ctrl_pub.put(self.signer.sign({"cmd": "start", "run": self.run}))
+        self.ctrl_pub.put(self.commands.encode({"cmd": "start", "run": self.run}))
         self.t_start = time.monotonic()
         self._event("start_sent")
         last_print = 0.0
@@ -430,59 +424,14 @@ class Launcher:
             self._event("restarted", process=c.name, t=now, restarts=c.restarts)
 
     def _print_status(self, now: float) -> None:
-        parts = []
-        zs = {}
-        try:
-            replies = self.session.get(
-                keys.status_wildcard(self.run),
-                timeout=0.5,
-                target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE,
-            )
-            for r in replies:
-                try:
-                    st = json.loads(r.ok.payload.to_bytes())
-                except Exception:
-                    continue
-                if "id" in st:
-                    zs[st["id"]] = st
-        except Exception:
-            pass
-        for a in self.s.agents:
-            st = zs.get(a.id)
-            if st is None:
-                parts.append(f"{a.id}: -")
-                continue
-            rate = st.get("rate_hz")
-            parts.append(f"{a.id}: {rate or 0:6.1f} Hz miss {st.get('misses', 0)}")
-        ferr = self._formation_error(zs)
-        msg = f"t={now:5.1f}/{self.duration:g} s | " + " | ".join(parts)
-        if ferr is not None:
-            msg += f" | formation err {ferr * 1000:7.2f} mm"
-        if sys.stderr.isatty():
-            sys.stderr.write("\r" + msg[:160] + "   ")
-        else:
-            sys.stderr.write(msg + "\n")
-        sys.stderr.flush()
-
-    def _formation_error(self, zs: dict) -> float | None:
-        worst = 0.0
-        for i, j in self.s.edges():
-            if i not in zs or j not in zs or "z" not in zs[i] or "z" not in zs[j]:
-                return None
-            ea = self.s.edge_axes(i, j)
-            ai, aj = self.s.agent(i).axes, self.s.agent(j).axes
-            zi = np.array([zs[i]["z"][ai.index(a)] for a in ea])
-            zj = np.array([zs[j]["z"][aj.index(a)] for a in ea])
-            worst = max(worst, float(np.linalg.norm(zj - zi - self.s.offset(i, j))))
-        return worst
+        print_status(self.session, self.s, self.run, self.duration, now)
 
     # ------------------------------------------------------------------ stop
     def stop(self) -> None:
         """Stop command, then SIGTERM, then SIGKILL: nothing is left behind."""
         try:
             if self.session is not None:
-                self.ctrl_pub.put(self.signer.sign({"cmd": "stop", "run": self.run}))
+                self.ctrl_pub.put(self.commands.encode({"cmd": "stop", "run": self.run}))
         except Exception:
             pass
         workers = [c for c in self.children if c.name != keys.ROUTER]
@@ -542,85 +491,3 @@ class Launcher:
     def run_report(self) -> dict:
         """What happened to the run's processes: deaths, restarts, who stopped it."""
         return {"deaths": self.deaths, "restarts": self.restarted, "stopped_by": self.stop_source}
-
-
-def run_experiment(
-    scenario_path: Path,
-    scenario: Scenario,
-    run_dir: Path,
-    duration_s: float | None = None,
-    run_id: str | None = None,
-    live: bool = True,
-    agent_args: dict[int, list[str]] | None = None,
-    restart: int = 0,
-    router_login: bool = True,
-    rt_priority: int | None = None,
-) -> tuple[dict, dict]:
-    """Run the distributed experiment; returns (summary, audit).
-
-    Writes ``summary.json`` (from the MCAP files) and ``timing.json`` into ``run_dir``; SIGINT /
-    SIGTERM end the run early (``summary["interrupted"]``).  ``agent_args``: extra command-line
-    arguments per agent id (benchmarks); ``restart``: how often a failed agent is restarted
-    (``--restart on-failure:N``); ``router_login``: the router admits only the run's processes
-    (user/password + access control; False: an open router, every process still authenticates
-    packets and commands); ``rt_priority``: the agents' SCHED_FIFO priority (None: theirs).
-    """
-    la = Launcher(
-        scenario_path,
-        scenario,
-        run_dir,
-        run_id or new_run_id(scenario),
-        duration_s,
-        live,
-        agent_args,
-        restart=restart,
-        router_login=router_login,
-        rt_priority=rt_priority,
-    )
-    previous = {}
-
-    def _stop(signum, frame):  # noqa: ARG001
-        la.stop_requested.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        previous[sig] = signal.signal(sig, _stop)
-    interrupted = False
-    try:
-        la.start()
-        print(
-            f"run {la.run}: router {la.endpoint}"
-            f"{' (login + access control)' if router_login else ' (open)'}, "
-            f"{len(scenario.agents)} agents"
-            f"{', netem' if scenario.network.emulate else ''}; logs in {run_dir}",
-            file=sys.stderr,
-        )
-        la.wait_ready()
-        la.go()
-        interrupted = la.stop_requested.is_set() and la.stop_source == "signal to the launcher"
-    except KeyboardInterrupt:
-        interrupted = True
-        la.stop_source = la.stop_source or "signal to the launcher"
-    finally:
-        la.stop()
-        la.close_log()
-        shutil.rmtree(run_dir / SECRETS_DIR, ignore_errors=True)
-        for sig, h in previous.items():
-            signal.signal(sig, h)
-    procs = la.process_report()
-    died = sorted({d["process"] for d in la.deaths if is_agent(d["process"])})
-    summary, audit = summary_from_logs(
-        run_dir,
-        scenario,
-        extra={
-            "processes": procs,
-            "agents_died": died,
-            "interrupted": interrupted,
-            "run_events": la.run_report(),
-        },
-    )
-    write_json(run_dir / "summary.json", summary)
-    t_total = (time.monotonic() - la.t_start) if la.t_start else 0.0
-    write_json(
-        run_dir / "timing.json", {"wall_s": t_total, "run_id": la.run, "endpoint": la.endpoint}
-    )
-    return summary, audit

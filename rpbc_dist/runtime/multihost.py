@@ -55,7 +55,7 @@ from typing import Any
 from rpbc_dist.analysis.logsummary import summary_from_logs
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runner.summary import write_json
-from rpbc_dist.runtime.commands import CommandError, CommandSigner, CommandVerifier
+from rpbc_dist.runtime.commands import CommandCodec, CommandError
 from rpbc_dist.runtime.credentials import RunCredentials
 from rpbc_dist.runtime.launcher import Child, Launcher, cli_command, is_agent, new_run_id
 from rpbc_dist.runtime.runctl import discover_run, launcher_name
@@ -179,7 +179,7 @@ class HostLauncher(Launcher):
 
     def _on_control(self, sample: Any) -> None:
         try:
-            msg = self._open_command(sample.payload.to_bytes())
+            msg = self.commands.decode(sample.payload.to_bytes())[1]
         except CommandError:
             return  # forged or replayed: nobody obeys it
         cmd = msg.get("cmd")
@@ -261,12 +261,12 @@ class HostLauncher(Launcher):
         self._write_host_info()
 
     def _keys(self) -> None:
-        """Make the run's command signer and verifier (from the plan secrets and the run id)."""
-        self.signer = self.verifier = None
+        """Make the run's command codec (from the plan secrets and the run id)."""
+        pub = priv = None
         if self.plan_secrets is not None:
             mine = self.plan_secrets.for_process(self.run, LAUNCHER, signer=True)
-            self.signer = CommandSigner(_b64d(mine["control_private"]), self.me)
-            self.verifier = CommandVerifier(_b64d(mine["control_public"]), self.run)
+            pub, priv = _b64d(mine["control_public"]), _b64d(mine["control_private"])
+        self.commands = CommandCodec(self.run, pub, priv, signer=self.me)
 
     def _child_credentials(self, name: str) -> dict | None:
         """Credentials of local process ``name`` (None with --insecure)."""
@@ -277,21 +277,6 @@ class HostLauncher(Launcher):
         if aid is None:
             return sec.for_process(self.run, name)
         return sec.for_agent(self.run, aid, self.s.neighbours(aid))
-
-    def _command(self, payload: dict) -> bytes:
-        """A control message: signed with the plan's key, or plain with --insecure."""
-        return self.signer.sign(payload) if self.signer else json.dumps(payload).encode()
-
-    def _open_command(self, raw: bytes) -> dict:
-        if self.verifier is not None:
-            return self.verifier.verify(raw)[1]
-        try:
-            msg = json.loads(raw)
-        except ValueError:
-            raise CommandError("format", "not JSON") from None
-        if not isinstance(msg, dict):
-            raise CommandError("format", "not an object")
-        return msg
 
     def _argv(self, name: str) -> list[str]:
         """Command line of local process ``name`` (netem or an agent)."""
@@ -385,7 +370,7 @@ class HostLauncher(Launcher):
         """Coordinator: wait for every process, start, watch.  Others: watch local children."""
         if self.coordinator:
             self.wait_ready(timeout_s=self.wait_s)
-            self.ctrl_pub.put(self._command({"cmd": "start", "run": self.run}))
+            self.ctrl_pub.put(self.commands.encode({"cmd": "start", "run": self.run}))
             if self.t_start is None:
                 self.t_start = time.monotonic()
             self.started.set()
@@ -438,7 +423,7 @@ class HostLauncher(Launcher):
         """Stop command (coordinator; any host when interrupted), local escalation, router last."""
         if self.session is not None and (self.coordinator or self.interrupted):
             try:
-                self.ctrl_pub.put(self._command({"cmd": "stop", "run": self.run}))
+                self.ctrl_pub.put(self.commands.encode({"cmd": "stop", "run": self.run}))
                 self._event("stop_sent")
             except Exception:
                 pass

@@ -152,7 +152,7 @@ class NetemControl:
             raw = sample.payload.to_bytes()
         except Exception:  # pragma: no cover - defensive
             raw = b""
-        if self.router.verifier is not None:
+        if self.router.commands.secure:
             try:
                 payload = self.router.open_command(raw)
             except CommandError as exc:

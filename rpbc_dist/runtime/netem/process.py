@@ -22,7 +22,6 @@ wall-clock time).
 from __future__ import annotations
 
 import gc
-import json
 import logging
 import os
 import signal
@@ -39,7 +38,7 @@ from rpbc_dist.logs.netem_layout import NetemLayout
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.netem.channel import ChannelSet, Fate
 from rpbc_dist.netem.reconfig import DEFAULT_LIMITS, SetLimits, clip
-from rpbc_dist.runtime.commands import CommandError, CommandVerifier
+from rpbc_dist.runtime.commands import CommandCodec, CommandError
 from rpbc_dist.runtime.credentials import ProcessCredentials
 from rpbc_dist.runtime.netem.control import NetemControl
 from rpbc_dist.runtime.netem.scheduler import ChanState, Scheduler
@@ -93,9 +92,10 @@ class NetemRouter:
     ) -> None:
         self.scenario = scenario
         self.credentials = credentials
-        #: verifies signed ``control`` and ``netem/set`` messages (None: unsigned, --insecure)
-        self.verifier = (
-            CommandVerifier(credentials.control_public, run) if credentials is not None else None
+        #: opens ``control`` and ``netem/set`` messages: signed by a launcher, or (no
+        #: credentials: --insecure) plain JSON
+        self.commands = CommandCodec(
+            run, credentials.control_public if credentials is not None else None
         )
         self.run_id = keys.check_run_id(run)
         self.connect = connect
@@ -339,7 +339,7 @@ class NetemRouter:
     def open_command(self, raw: bytes) -> dict[str, Any]:
         """The payload of a ``control`` or ``netem/set`` message: verified against the run's
         control key when the netem has credentials (raises :class:`CommandError`)."""
-        return _open(self.verifier, raw)
+        return self.commands.decode(raw)[1]
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         t_ns = self.now_ns()
@@ -365,18 +365,6 @@ class NetemRouter:
             self.model_t0_s = t_ns * 1e-9
         if cmd == "stop":
             self.request_stop("control stop")
-
-
-def _open(verifier: CommandVerifier | None, raw: bytes) -> dict[str, Any]:
-    if verifier is not None:
-        return verifier.verify(raw)[1]
-    try:
-        msg = json.loads(raw)
-    except ValueError:
-        raise CommandError("format", "not JSON") from None
-    if not isinstance(msg, dict):
-        raise CommandError("format", "not a JSON object")
-    return msg
 
 
 def serve(router: NetemRouter) -> int:

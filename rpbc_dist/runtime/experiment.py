@@ -1,0 +1,98 @@
+"""``rpbc-dist run``: one whole experiment on this machine (:func:`run_experiment`)."""
+
+from __future__ import annotations
+
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+
+from rpbc_dist.analysis.logsummary import summary_from_logs
+from rpbc_dist.runner.summary import write_json
+from rpbc_dist.runtime.launcher import SECRETS_DIR, Launcher, is_agent, new_run_id
+from rpbc_dist.schemas.scenario import Scenario
+
+__all__ = ["run_experiment"]
+
+
+def run_experiment(
+    scenario_path: Path,
+    scenario: Scenario,
+    run_dir: Path,
+    duration_s: float | None = None,
+    run_id: str | None = None,
+    live: bool = True,
+    agent_args: dict[int, list[str]] | None = None,
+    restart: int = 0,
+    router_login: bool = True,
+    rt_priority: int | None = None,
+) -> tuple[dict, dict]:
+    """Run the distributed experiment; returns (summary, audit).
+
+    Writes ``summary.json`` (from the MCAP files) and ``timing.json`` into ``run_dir``; SIGINT /
+    SIGTERM end the run early (``summary["interrupted"]``).  ``agent_args``: extra command-line
+    arguments per agent id (benchmarks); ``restart``: how often a failed agent is restarted
+    (``--restart on-failure:N``); ``router_login``: the router admits only the run's processes
+    (user/password + access control; False: an open router, every process still authenticates
+    packets and commands); ``rt_priority``: the agents' SCHED_FIFO priority (None: theirs).
+    """
+    la = Launcher(
+        scenario_path,
+        scenario,
+        run_dir,
+        run_id or new_run_id(scenario),
+        duration_s,
+        live,
+        agent_args,
+        restart=restart,
+        router_login=router_login,
+        rt_priority=rt_priority,
+    )
+    previous = {}
+
+    def _stop(signum, frame):  # noqa: ARG001
+        la.stop_requested.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous[sig] = signal.signal(sig, _stop)
+    interrupted = False
+    try:
+        la.start()
+        print(
+            f"run {la.run}: router {la.endpoint}"
+            f"{' (login + access control)' if router_login else ' (open)'}, "
+            f"{len(scenario.agents)} agents"
+            f"{', netem' if scenario.network.emulate else ''}; logs in {run_dir}",
+            file=sys.stderr,
+        )
+        la.wait_ready()
+        la.go()
+        interrupted = la.stop_requested.is_set() and la.stop_source == "signal to the launcher"
+    except KeyboardInterrupt:
+        interrupted = True
+        la.stop_source = la.stop_source or "signal to the launcher"
+    finally:
+        la.stop()
+        la.close_log()
+        shutil.rmtree(run_dir / SECRETS_DIR, ignore_errors=True)
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+    procs = la.process_report()
+    died = sorted({d["process"] for d in la.deaths if is_agent(d["process"])})
+    summary, audit = summary_from_logs(
+        run_dir,
+        scenario,
+        extra={
+            "processes": procs,
+            "agents_died": died,
+            "interrupted": interrupted,
+            "run_events": la.run_report(),
+        },
+    )
+    write_json(run_dir / "summary.json", summary)
+    t_total = (time.monotonic() - la.t_start) if la.t_start else 0.0
+    write_json(
+        run_dir / "timing.json", {"wall_s": t_total, "run_id": la.run, "endpoint": la.endpoint}
+    )
+    return summary, audit

@@ -1,0 +1,37 @@
+"""Real-time scheduling of a process's time-critical thread (SCHED_FIFO, when permitted)."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+__all__ = ["realtime_loop"]
+
+
+def realtime_loop(priority: int) -> str:
+    """Put the calling thread in SCHED_FIFO ``priority`` and the process's other threads one
+    level lower, if allowed; returns what happened (for the log).
+
+    A loop that sleeps most of each period costs the rest of the machine little in a real-time
+    class but runs as soon as its deadline comes, even when the cores are busy.  The other
+    threads (MCAP writer, Zenoh) go one level lower: a thread holding the GIL must not be
+    preempted by ordinary processes while the loop waits for it (priority inversion).  They all
+    block between bursts of work.  ``priority`` ≤ 0: normal scheduling.
+    """
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return "off"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as err:
+        return f"normal (SCHED_FIFO refused: {err.strerror})"
+    me = threading.get_native_id()
+    others = 0
+    for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else []:
+        if int(tid) == me:
+            continue
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(max(1, priority - 1)))
+            others += 1
+        except (PermissionError, OSError, ValueError):
+            pass
+    return f"SCHED_FIFO {priority} (+{others} threads at {priority - 1})"

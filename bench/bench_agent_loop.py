@@ -26,7 +26,7 @@ from rpbc_dist.runtime.launcher import run_experiment
 from rpbc_dist.schemas.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "deploy" / "scenarios" / "paper.yaml"
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 
 
 def tick_costs(blocks: int = 20, block: int = 500) -> tuple[float, float]:

@@ -7,7 +7,7 @@ Usage::
 
 Generates (unless ``DIR`` already holds one) a synthetic run folder with the real
 :class:`rpbc_dist.logs.writer.McapLog` and the topics, record layouts and rates of a real
-``rpbc-dist run deploy/scenarios/paper.yaml`` (as written by ``agent_proc/agentlog.py`` and
+``rpbc-dist run paper`` (as written by ``agent_proc/agentlog.py`` and
 ``netem/process.py``):
 
 * ``agent-0.mcap`` (Panda, 1 kHz control) and ``agent-1/2.mcap`` (diff-drive, 100 Hz):
@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "deploy" / "scenarios" / "paper.yaml"
+SCENARIO = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 TARGET_S = 30.0
 F_N = 100  # network rate [Hz]
 T_N = 1.0 / F_N

@@ -36,7 +36,7 @@ def speed(path: Path, duration: float, mcap: bool = False) -> float:
 
 
 def panda_tick_us(n: int = 5000) -> tuple[float, float]:
-    s = load_scenario(ROOT / "deploy" / "scenarios" / "paper.yaml")
+    s = load_scenario(ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml")
     core = AgentCore(s, 0)
     for _ in range(100):
         core.control_tick()
@@ -62,7 +62,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
     args = ap.parse_args()
-    sc = ROOT / "deploy" / "scenarios"
+    sc = ROOT / "rpbc_dist" / "data" / "scenarios"
     d = args.duration
     cons = speed(sc / "point_mass_consensus.yaml", d)
     paper = speed(sc / "paper.yaml", d)

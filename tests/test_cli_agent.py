@@ -9,7 +9,7 @@ import pytest
 from rpbc_dist.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "deploy" / "scenarios" / "paper.yaml"
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 
 
 def test_unknown_agent_id_is_invalid_input(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,7 +11,7 @@ from rpbc_dist.cli import common
 from rpbc_dist.schemas.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-GOOD = ROOT / "deploy" / "scenarios" / "point_mass_consensus.yaml"
+GOOD = ROOT / "rpbc_dist" / "data" / "scenarios" / "point_mass_consensus.yaml"
 
 
 def test_exit_codes() -> None:

@@ -11,7 +11,7 @@ from rpbc_dist.cli import main
 from rpbc_dist.runtime.deploy import dump_json5
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_HOSTS = ROOT / "deploy" / "scenarios" / "paper_hosts.yaml"
+PAPER_HOSTS = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper_hosts.yaml"
 
 
 def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

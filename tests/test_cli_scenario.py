@@ -68,7 +68,7 @@ def test_cli_validate_bad_yaml(tmp_path: Path) -> None:
 
 
 def test_cli_validate_good_file() -> None:
-    p = _cli("validate", str(ROOT / "deploy/scenarios/point_mass_consensus.yaml"))
+    p = _cli("validate", str(ROOT / "rpbc_dist/data/scenarios/point_mass_consensus.yaml"))
     assert p.returncode == 0, p.stderr
     assert "5 agents, 5 edges, 10 directed channels" in p.stdout
 

@@ -11,7 +11,7 @@ from rpbc_dist.schemas.hosts import HostPlan, endpoint_host
 from rpbc_dist.schemas.scenario import ScenarioError, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_HOSTS = ROOT / "deploy" / "scenarios" / "paper_hosts.yaml"
+PAPER_HOSTS = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper_hosts.yaml"
 
 RING3 = {
     "name": "ring3",
@@ -106,7 +106,7 @@ def test_plan_problems_against_the_scenario() -> None:
 
 def test_paper_hosts_scenario_is_the_paper_scenario_with_a_plan() -> None:
     s = load_scenario(PAPER_HOSTS)
-    paper = load_scenario(ROOT / "deploy" / "scenarios" / "paper.yaml")
+    paper = load_scenario(ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml")
     assert s.hosts is not None and s.hosts.problems(s.ids, s.network.emulate) == []
     assert s.hosts.processes_on("robots-pc") == ["agent-1", "agent-2"]
     assert s.hosts.processes_on("panda-pc") == ["agent-0"]

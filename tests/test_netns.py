@@ -34,7 +34,7 @@ from rpbc_dist.logs.scan import read_records
 
 ROOT = Path(__file__).resolve().parents[1]
 IP = shutil.which("ip")
-PAPER_HOSTS = ROOT / "deploy" / "scenarios" / "paper_hosts.yaml"
+PAPER_HOSTS = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper_hosts.yaml"
 HUB_IP = "10.77.0.1"
 INTRUDER_SEQ0 = 3_000_000
 # a guard against a broken loop, not a real-time claim: the fraction is printed above; 1 kHz

@@ -14,7 +14,7 @@ from rpbc_dist.runtime.deploy import process_names
 from rpbc_dist.schemas.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_HOSTS = ROOT / "deploy" / "scenarios" / "paper_hosts.yaml"
+PAPER_HOSTS = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper_hosts.yaml"
 
 
 def test_make_certs_files_chain_names_and_reuse(tmp_path: Path) -> None:

@@ -239,7 +239,7 @@ def test_paper_scenario_distributed_matches_sim(tmp_path: Path) -> None:
     from rpbc_dist.runner.sim import run_sim
     from rpbc_dist.schemas.scenario import load_scenario
 
-    path = ROOT / "deploy" / "scenarios" / "paper.yaml"
+    path = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
     out = tmp_path / "run"
     p = _launch(path, out, "--duration", "40")
     stdout, _ = p.communicate(timeout=400)

@@ -19,7 +19,7 @@ from rpbc_dist.schemas.scenario import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = sorted((ROOT / "deploy" / "scenarios").glob("*.yaml"))
+SCENARIOS = sorted((ROOT / "rpbc_dist" / "data" / "scenarios").glob("*.yaml"))
 
 
 def _pm(i: int, z0=(0.0, 0.0), **kw) -> dict:
@@ -233,7 +233,7 @@ def test_shipped_point_mass_scenarios_exist() -> None:
 
 
 def test_consensus_ring_edges() -> None:
-    s = load_scenario(ROOT / "deploy/scenarios/point_mass_consensus.yaml")
+    s = load_scenario(ROOT / "rpbc_dist/data/scenarios/point_mass_consensus.yaml")
     assert s.edges() == [(0, 1), (1, 2), (2, 3), (3, 4), (0, 4)]
     assert s.neighbours(0) == [1, 4] and s.neighbours(2) == [1, 3]
     assert len(s.directed_channels()) == 10
@@ -310,7 +310,7 @@ def test_circle_three_agents_equilateral(R: float, phase: float) -> None:
 
 
 def test_shipped_circle_is_triangle_of_side_r_sqrt3() -> None:
-    s = load_scenario(ROOT / "deploy/scenarios/point_mass_circle.yaml")
+    s = load_scenario(ROOT / "rpbc_dist/data/scenarios/point_mass_circle.yaml")
     assert len(s.ids) == 3
     for i, j in s.edges():
         assert float(np.linalg.norm(s.offset(i, j))) == pytest.approx(0.1 * math.sqrt(3.0))

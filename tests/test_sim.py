@@ -18,8 +18,8 @@ from rpbc_dist.runner.summary import CONVERGED_POS_M, CONVERGED_SPEED, SETTLING_
 from rpbc_dist.schemas.scenario import Scenario, parse_scenario, scenario_dir
 
 ROOT = Path(__file__).resolve().parents[1]
-CIRCLE = ROOT / "deploy/scenarios/point_mass_circle.yaml"
-CONSENSUS = ROOT / "deploy/scenarios/point_mass_consensus.yaml"
+CIRCLE = ROOT / "rpbc_dist/data/scenarios/point_mass_circle.yaml"
+CONSENSUS = ROOT / "rpbc_dist/data/scenarios/point_mass_consensus.yaml"
 
 
 def _doc(path: Path) -> dict:

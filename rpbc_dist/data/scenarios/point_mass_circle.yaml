@@ -1,3 +1,5 @@
+# Three point masses form a circle of radius 0.1 m through the paper's network.
+#
 # Three point masses on a complete graph form a circle of radius 0.1 m (an equilateral
 # triangle of side 0.1*sqrt(3) m), through the paper's network (0.2-0.4 s random walk, 5 % loss).
 name: point_mass_circle

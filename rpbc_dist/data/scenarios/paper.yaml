@@ -1,3 +1,5 @@
+# The paper's experiment: a Panda and two diff-drive robots form a circle; 0.2-0.4 s delays, 5 % loss.
+#
 # The paper's experiment (IFAC 2020, §5; docs/design.md §1.6): a Franka Panda and two Elisa-3-class
 # differential-drive robots form a circle of radius 0.1 m in the ground plane (an equilateral
 # triangle of side 0.1*sqrt(3) m); the Panda's end-effector height is a leader axis held at

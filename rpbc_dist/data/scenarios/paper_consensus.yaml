@@ -1,3 +1,5 @@
+# The paper's robustness study (Fig. 6): a Panda and one diff-drive robot reach consensus.
+#
 # The paper's robustness study (Fig. 6): the Panda and ONE differential-drive robot reach
 # consensus in the ground plane (x, y) while the Panda's height is held at 0.3 m.  Same gains
 # and network as paper.yaml; `rpbc-dist sweep` varies the delay bounds and the loss.

@@ -1,3 +1,5 @@
+# Five heterogeneous agents (Panda, UR5, three diff-drive robots) in a ring over long, bursty links.
+#
 # A ring of five heterogeneous agents through long, bursty links (Communication v2's test
 # case, docs/design.md §1.4b): a Franka Panda, a UR5 and three differential-drive robots form a
 # regular pentagon of radius 0.1 m in the ground plane while both arms hold their end effector

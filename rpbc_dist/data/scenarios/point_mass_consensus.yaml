@@ -1,3 +1,5 @@
+# Five point masses reach consensus over a ring through the paper's network.
+#
 # Five point masses in the plane reach consensus over a ring, through the paper's network:
 # per directed channel a random-walk delay in [0.2, 0.4] s with |dT/dt| <= 0.5, and 5 % loss.
 name: point_mass_consensus

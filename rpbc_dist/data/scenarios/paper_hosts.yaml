@@ -1,4 +1,6 @@
-# The paper's experiment (deploy/scenarios/paper.yaml) placed on three hosts (Issue 6,
+# The paper's experiment on three hosts (hub, Panda PC, robots' PC) for `rpbc-dist launch`.
+#
+# The paper's experiment (the built-in scenario paper.yaml) placed on three hosts (Issue 6,
 # docs/running-across-hosts.md):
 #   hub        the Zenoh router and the netem router (it publishes the start command)
 #   panda-pc   the Franka Panda's agent (agent-0, 1 kHz)

@@ -33,7 +33,7 @@ __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: the command table, in the order of ``rpbc-dist --help``
 COMMANDS = (
-    scenario,  # validate, schema
+    scenario,  # validate, schema, scenarios
     sim,  # sim
     sweep,  # sweep
     router,  # router

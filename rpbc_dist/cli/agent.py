@@ -7,12 +7,21 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist.cli.common import EXIT_INVALID, load_scenario_or_exit
+from rpbc_dist.cli.common import (
+    EXIT_FAIL,
+    EXIT_INVALID,
+    load_scenario_or_exit,
+    positive_float,
+    print_error,
+)
 from rpbc_dist.runtime.agent import run_agent_process
+from rpbc_dist.runtime.session import SessionOpenError
+from rpbc_dist.schemas import keys
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
-    """Run agent ``--id`` of the scenario; exit 2 if the scenario or the id is invalid."""
+    """Run agent ``--id`` of the scenario; exit 2 if the scenario, the id or the run id is
+    invalid, 1 if the router cannot be reached."""
     scenario = load_scenario_or_exit(args.scenario)
     if args.id not in scenario.ids:
         print(
@@ -20,30 +29,39 @@ def cmd_agent(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INVALID
-    return run_agent_process(
-        scenario,
-        args.id,
-        args.connect,
-        args.run,
-        Path(args.output or "."),
-        clock_offset_s=args.clock_offset,
-        duration_s=args.duration,
-        log_states=not args.no_state_log,
-        rt_priority=args.rt_priority,
-        start_timeout_s=args.start_timeout,
-        clock_rate_ppm=args.clock_rate_ppm,
-    )
+    try:
+        keys.check_run_id(args.run)
+    except ValueError as exc:
+        print_error("agent", exc)
+        return EXIT_INVALID
+    try:
+        return run_agent_process(
+            scenario,
+            args.id,
+            args.connect,
+            args.run,
+            Path(args.output or "."),
+            clock_offset_s=args.clock_offset,
+            duration_s=args.duration,
+            log_states=not args.no_state_log,
+            rt_priority=args.rt_priority,
+            start_timeout_s=args.start_timeout,
+            clock_rate_ppm=args.clock_rate_ppm,
+        )
+    except SessionOpenError as exc:
+        print_error("agent", exc)
+        return EXIT_FAIL
 
 
 def add_commands(subparsers: Any) -> None:
     """Register ``agent``."""
     a = subparsers.add_parser("agent", help="run one agent process (Zenoh client)")
-    a.add_argument("scenario")
+    a.add_argument("scenario", help="scenario file or built-in name")
     a.add_argument("--id", type=int, required=True)
     a.add_argument("--connect", required=True, help="router endpoint, e.g. tcp/127.0.0.1:7447")
     a.add_argument("--run", required=True, help="run id (shared by all processes of a run)")
     a.add_argument("-o", "--output", help="folder of the MCAP log (default .)")
-    a.add_argument("--duration", type=float, help="override duration_s [s]")
+    a.add_argument("--duration", type=positive_float, help="override duration_s [s]")
     a.add_argument(
         "--clock-offset",
         type=float,

@@ -1,19 +1,31 @@
-"""What the verb modules share: exit codes, loading a scenario, run folders, summary lines.
+"""What the verb modules share: exit codes, loading and checking a scenario, error messages.
 
 Exit status of every command: :data:`EXIT_OK` 0 success, :data:`EXIT_FAIL` 1 the run finished but
 did not converge / a check failed, :data:`EXIT_INVALID` 2 invalid input (scenario file or
 arguments), :data:`EXIT_DATA_LOST` 3 data was lost (``recover``), :data:`EXIT_INTERRUPTED` 130
 interrupted (Ctrl-C).
+
+A scenario argument is a file or the name of a built-in scenario (:mod:`rpbc_dist.cli.shipped`);
+:func:`load_scenario_or_exit` reports every problem of it in one pass — the schema's, the
+robots' (their models are loaded) and the channels' (delay trace files are read) — and exits 2
+before anything is started or written.  Run folders are :mod:`rpbc_dist.cli.rundir`, the
+summary lines :mod:`rpbc_dist.cli.report` (both re-exported here).
 """
 
 from __future__ import annotations
 
-import json
+import argparse
+import math
+import re
 import sys
-import time
-from pathlib import Path
 
-from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario
+from rpbc_dist.agent_proc.checks import check_robots
+from rpbc_dist.cli.report import SUMMARY_KEYS, print_loop_lines, print_summary
+from rpbc_dist.cli.rundir import default_run_dir
+from rpbc_dist.cli.shipped import ScenarioNotFound, resolve_scenario
+from rpbc_dist.netem.channel import Channel
+from rpbc_dist.schemas.problems import unaffected
+from rpbc_dist.schemas.scenario import Scenario, ScenarioError, load_scenario, scenario_dir
 
 __all__ = [
     "EXIT_DATA_LOST",
@@ -22,8 +34,12 @@ __all__ = [
     "EXIT_INVALID",
     "EXIT_OK",
     "SUMMARY_KEYS",
+    "channel_problems",
+    "clean_error",
     "default_run_dir",
+    "input_problems",
     "load_scenario_or_exit",
+    "positive_float",
     "print_error",
     "print_loop_lines",
     "print_summary",
@@ -36,53 +52,81 @@ EXIT_INVALID = 2
 EXIT_DATA_LOST = 3
 EXIT_INTERRUPTED = 130
 
-#: the summary lines of ``sim``, ``run`` and ``analyze``, in this order
-SUMMARY_KEYS = (
-    "converged",
-    "settling_time_s",
-    "final_formation_error_m",
-    "final_leader_error_m",
-    "final_coop_speed_max",
-    "passivity",
+#: a source location inside a library's message: Zenoh's "at /root/.cargo/.../orchestrator.rs:447."
+#: or a C++ library's "at line 103 in /project/urdfdom/.../model.cpp"
+_SOURCE_REF = re.compile(
+    r"\s+at\s+(?:line\s+\d+\s+in\s+)?/\S+\.(?:rs|c|cc|cpp|cxx|h|hpp)(?::\d+(?::\d+)?)?\.?",
 )
+#: Rust's debug form of an endpoint in Zenoh's messages: ``Single(tcp/127.0.0.1:7447)``
+_RUST_WRAPPER = re.compile(r"\bSingle\(([^()]*)\)")
+
+
+def clean_error(message: object) -> str:
+    """``message`` for a person: library source paths removed, Rust wrappers unwrapped,
+    whitespace runs collapsed (``"Unable to connect to any of [tcp/1.2.3.4:7447]!"``)."""
+    text = _RUST_WRAPPER.sub(r"\1", _SOURCE_REF.sub("", str(message)))
+    return " ".join(text.split())
+
+
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0 (``--duration``), else a usage error (exit 2)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def print_error(command: str, message: object) -> None:
+    """``rpbc-dist COMMAND: MESSAGE`` on stderr (:func:`clean_error` applied)."""
+    print(f"rpbc-dist {command}: {clean_error(message)}", file=sys.stderr)
 
 
 def report_scenario_error(path: str, err: ScenarioError) -> None:
     """Print one ``PATH: problem`` line per problem of ``err`` to stderr."""
     for line in err.problems:
-        print(f"{path}: {line}", file=sys.stderr)
+        print(f"{path}: {clean_error(line)}", file=sys.stderr)
 
 
-def load_scenario_or_exit(path: str) -> Scenario:
-    """The scenario at ``path``; else its problems on stderr and ``SystemExit(EXIT_INVALID)``."""
+def channel_problems(s: Scenario) -> list[str]:
+    """Problems of the channel models that only building them shows (a delay trace file that
+    cannot be read, ...): one ``network.<where>: reason`` line each, duplicates dropped."""
+    out: list[str] = []
+    for src, dst in s.directed_channels():
+        try:
+            Channel(s.channel_model(src, dst), s.seed, src, dst, base_dir=scenario_dir(s))
+        except ValueError as exc:
+            where = f"channels.{src}-{dst}" if f"{src}-{dst}" in s.network.channels else "default"
+            line = f"network.{where}: {clean_error(exc)}"
+            if line not in out:
+                out.append(line)
+    return out
+
+
+def input_problems(s: Scenario) -> list[str]:
+    """What a valid scenario may still get wrong: its robots (:func:`check_robots`) and its
+    channels (:func:`channel_problems`)."""
+    return [*check_robots(s), *channel_problems(s)]
+
+
+def load_scenario_or_exit(arg: str) -> Scenario:
+    """The scenario ``arg`` names (a file, else a built-in name), checked completely (module
+    docstring); else every problem on stderr and ``SystemExit(EXIT_INVALID)``."""
     try:
-        return load_scenario(path)
-    except ScenarioError as err:
-        report_scenario_error(path, err)
+        path = resolve_scenario(arg)
+    except ScenarioNotFound as exc:
+        print(f"{arg}: {exc}", file=sys.stderr)
         raise SystemExit(EXIT_INVALID) from None
-
-
-def print_error(command: str, message: object) -> None:
-    """``rpbc-dist COMMAND: MESSAGE`` on stderr."""
-    print(f"rpbc-dist {command}: {message}", file=sys.stderr)
-
-
-def default_run_dir(s: Scenario, kind: str) -> Path:
-    """``runs/<scenario name>-<kind>-<date>-<time>``: the output folder when ``-o`` is not given."""
-    return Path("runs") / f"{s.name}-{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def print_summary(summary: dict, keys: tuple[str, ...] = SUMMARY_KEYS) -> None:
-    """One ``key: json value`` line per summary key on stdout."""
-    for k in keys:
-        print(f"{k}: {json.dumps(summary.get(k))}")
-
-
-def print_loop_lines(summary: dict, *, miss_fraction: bool = False) -> None:
-    """One line per agent: control-loop lateness percentiles and deadline misses."""
-    for name, lp in summary.get("loop", {}).items():
-        print(
-            f"agent {name}: lateness p50 {lp['lateness_p50_us']} us, p99 "
-            f"{lp['lateness_p99_us']} us, misses {lp['misses']}"
-            + (f" ({lp.get('miss_fraction')})" if miss_fraction else "")
-        )
+    try:
+        s = load_scenario(path)
+        problems = input_problems(s)
+    except ScenarioError as err:
+        problems = err.problems
+        if err.partial is not None:
+            problems = problems + unaffected(input_problems(err.partial), err.pruned)
+    if problems:
+        report_scenario_error(arg, ScenarioError(problems))
+        raise SystemExit(EXIT_INVALID)
+    return s

@@ -1,4 +1,4 @@
-"""``rpbc-dist deploy acl`` and ``rpbc-dist deploy certs``: access control and certificates."""
+"""``rpbc-dist deploy acl | certs | files``: access control, certificates, shipped files."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from rpbc_dist.cli.common import (
     load_scenario_or_exit,
     print_error,
 )
+from rpbc_dist.cli.shipped import DEPLOY_KINDS, copy_deploy_files
 from rpbc_dist.runtime.certs import make_certs
 from rpbc_dist.runtime.deploy import ACL_SUBJECT_KEYS, acl_config, dump_json5
 
@@ -70,8 +71,22 @@ def cmd_certs(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_files(args: argparse.Namespace) -> int:
+    """``rpbc-dist deploy files DIR [--only KIND ...]``: copy the shipped deployment files."""
+    dest = Path(args.dir)
+    if dest.exists() and not dest.is_dir():
+        print_error("deploy files", f"{dest} is not a folder")
+        return EXIT_INVALID
+    written, kept = copy_deploy_files(dest, tuple(args.only or DEPLOY_KINDS))
+    for f in written:
+        print(f"wrote {f}")
+    for f in kept:
+        print(f"kept  {f} (exists)")
+    return EXIT_OK
+
+
 def add_commands(subparsers: Any) -> None:
-    """Register ``deploy acl`` and ``deploy certs``."""
+    """Register ``deploy acl``, ``deploy certs`` and ``deploy files``."""
     dp = subparsers.add_parser(
         "deploy", help="deployment helpers: Zenoh access control, certificates"
     )
@@ -118,3 +133,14 @@ def add_commands(subparsers: Any) -> None:
         help="router.json5 without access control (mutual TLS only)",
     )
     c.set_defaults(func=cmd_certs)
+    f = sub.add_parser(
+        "files",
+        help="copy the shipped deployment files (Zenoh configurations, systemd unit, Foxglove "
+        "layout) into a folder",
+        description=cmd_files.__doc__,
+    )
+    f.add_argument("dir", help="target folder (DIR/zenoh/, DIR/systemd/, DIR/foxglove/)")
+    f.add_argument(
+        "--only", nargs="+", choices=DEPLOY_KINDS, metavar="KIND", help="only these folders"
+    )
+    f.set_defaults(func=cmd_files)

@@ -25,6 +25,7 @@ from rpbc_dist.runtime.multihost import HostLauncher
 from rpbc_dist.runtime.runctl import stop_run
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.scenario import scenario_file
 
 #: the summary lines a coordinator prints
 HOST_SUMMARY_KEYS = ("converged", "settling_time_s", "final_formation_error_m", "passivity")
@@ -48,7 +49,7 @@ def _coordinator_summary(la: HostLauncher) -> int:
         print(f"no summary: {exc}", file=sys.stderr)
         return EXIT_FAIL
     print_summary(summary, HOST_SUMMARY_KEYS)
-    print_loop_lines(summary, miss_fraction=True)
+    print_loop_lines(summary)
     for p in audit["problems"]:
         print(f"audit: {p}", file=sys.stderr)
     print(f"wrote {out / 'summary.json'}")
@@ -76,7 +77,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         if args.run is not None:
             keys.check_run_id(args.run)
         la = HostLauncher(
-            Path(args.scenario),
+            scenario_file(s),
             s,
             args.host,
             Path(args.output) if args.output else None,
@@ -141,7 +142,7 @@ def add_commands(subparsers: Any) -> None:
         "plan. The router's host also starts the Zenoh router, waits for every "
         "process of the plan and publishes the start command.",
     )
-    la.add_argument("scenario")
+    la.add_argument("scenario", help="scenario file (with a hosts: plan) or built-in name")
     la.add_argument("--host", required=True, help="this host's name in the plan")
     la.add_argument(
         "--run",

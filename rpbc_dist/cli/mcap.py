@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from rpbc_dist.analysis.clocks import CLOCK_HOST, CLOCK_LOG, CLOCKS, clock_offsets, timeline
+from rpbc_dist.cli.common import print_error
 from rpbc_dist.logs.merge import merge_sources, open_sources
 from rpbc_dist.logs.recover import recover_file
 from rpbc_dist.logs.scan import NotMcapError
@@ -147,7 +148,7 @@ def cmd_play(args: argparse.Namespace) -> int:
             stop=lambda: stop_flag["stop"],
         )
     except (FileNotFoundError, NotMcapError, ValueError, RuntimeError) as exc:
-        print(f"rpbc-dist play: {exc}", file=sys.stderr)
+        print_error("play", exc)
         return EXIT_INVALID
     finally:
         signal.signal(signal.SIGINT, old_int)

@@ -24,13 +24,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, report_scenario_error
+from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, load_scenario_or_exit, print_error
 from rpbc_dist.netem.reconfig import CHANNEL_PATTERN, SetLimits
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.scenario import ScenarioError, load_scenario
 
 VERBS = ("add", "update", "remove", "list", "set")
 
@@ -45,13 +44,10 @@ def cmd_netem(args: argparse.Namespace) -> int:
     )
     try:
         run = keys.check_run_id(args.run)
-        scenario = load_scenario(args.scenario)
     except ValueError as exc:
-        print(f"rpbc-dist netem: {exc}", file=sys.stderr)
+        print_error("netem", exc)
         return EXIT_INVALID
-    except ScenarioError as err:
-        report_scenario_error(args.scenario, err)
-        return EXIT_INVALID
+    scenario = load_scenario_or_exit(args.scenario)
     if not scenario.network.emulate:
         print(
             "rpbc-dist netem: warning: the scenario has network.emulate = false; agents will "
@@ -73,12 +69,12 @@ def cmd_netem(args: argparse.Namespace) -> int:
             limits=SetLimits(max_delay_s=args.max_delay),
         )
     except ValueError as exc:  # e.g. a delay trace file that cannot be read
-        print(f"rpbc-dist netem: {args.scenario}: {exc}", file=sys.stderr)
+        print_error("netem", f"{args.scenario}: {exc}")
         return EXIT_INVALID
     try:
         return serve(router)
     except SessionOpenError as exc:
-        print(f"rpbc-dist netem: {exc}", file=sys.stderr)
+        print_error("netem", exc)
         return EXIT_FAIL
 
 
@@ -89,7 +85,7 @@ def _add_netem(sub: Any) -> None:
         description="Forward rpbc/<run>/out/<src>/<dst> to rpbc/<run>/in/<dst>/<src> through "
         "the scenario's impairment stacks (delay, loss, duplication, down windows).",
     )
-    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("scenario", help="scenario YAML file or built-in name")
     p.add_argument(
         "--connect",
         required=True,
@@ -252,14 +248,14 @@ def cmd_netem_set(args: argparse.Namespace) -> int:
             raise ValueError(f"{args.verb} needs --channel")
         request = None if args.verb == "list" else build_request(args)
     except ValueError as exc:
-        print(f"rpbc-dist netem-set: {exc}", file=sys.stderr)
+        print_error("netem-set", exc)
         return EXIT_INVALID
     try:
         if request is None:
             return list_stacks(args.run, args.connect, args.channel or "*", timeout_s=args.timeout)
         return send_request(args.run, args.connect, request, timeout_s=args.timeout)
     except SessionOpenError as exc:
-        print(f"rpbc-dist netem-set: {exc}", file=sys.stderr)
+        print_error("netem-set", exc)
         return EXIT_FAIL
 
 

@@ -9,38 +9,96 @@ from typing import Any
 
 from rpbc_dist.cli.common import (
     EXIT_FAIL,
+    EXIT_INTERRUPTED,
+    EXIT_INVALID,
     EXIT_OK,
-    default_run_dir,
     load_scenario_or_exit,
+    positive_float,
+    print_error,
     print_loop_lines,
     print_summary,
 )
-from rpbc_dist.runtime.launcher import run_experiment
+from rpbc_dist.cli.rundir import RunDirError, claim_run_dir, default_run_dir, release_run_dir
+from rpbc_dist.runtime.launcher import new_run_id, run_experiment
+from rpbc_dist.runtime.session import SessionOpenError
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.scenario import Scenario, scenario_file
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    """Run the experiment; exit 0 if the formation converged, else 1."""
-    s = load_scenario_or_exit(args.scenario)
-    out = Path(args.output) if args.output else default_run_dir(s, "run")
-    summary, audit = run_experiment(
-        Path(args.scenario), s, out, duration_s=args.duration, run_id=args.run, live=not args.quiet
-    )
+def _report(summary: dict, audit: dict, out: Path) -> None:
+    """The summary, the loop lines and what went wrong, on stdout / stderr."""
     print_summary(summary)
     print_loop_lines(summary)
     for p in audit["problems"]:
         print(f"audit: {p}", file=sys.stderr)
     if summary.get("agents_died"):
-        print(f"agents that died: {summary['agents_died']}", file=sys.stderr)
+        print(f"agents that died: {', '.join(summary['agents_died'])}", file=sys.stderr)
     print(f"wrote {out / 'summary.json'}")
+
+
+def _agent_args(s: Scenario, args: argparse.Namespace) -> dict[int, list[str]] | None:
+    """The options ``run`` passes on to every agent process."""
+    if args.rt_priority is None:
+        return None
+    return {a.id: ["--rt-priority", str(args.rt_priority)] for a in s.agents}
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run the experiment; exit 0 if the formation converged, 1 if not, 2 on invalid input,
+    130 when interrupted (Ctrl-C / SIGTERM)."""
+    s = load_scenario_or_exit(args.scenario)
+    try:
+        if args.run is not None:
+            keys.check_run_id(args.run)
+        out = claim_run_dir(args.output, default_run_dir(s, "run"), "run")
+    except (RunDirError, ValueError) as exc:
+        print_error("run", exc)
+        return EXIT_INVALID
+    run_id = args.run or (out.name if args.output is None else new_run_id(s))
+    duration = s.duration_s if args.duration is None else args.duration
+    try:
+        summary, audit = run_experiment(
+            scenario_file(s),
+            s,
+            out,
+            duration_s=args.duration,
+            run_id=run_id,
+            live=not args.quiet,
+            agent_args=_agent_args(s, args),
+        )
+    except (RuntimeError, SessionOpenError, FileNotFoundError) as exc:
+        print_error("run", exc)
+        return EXIT_FAIL
+    finally:
+        release_run_dir(out)
+    if summary.get("interrupted"):
+        print(
+            f"interrupted at t = {summary.get('duration_s', 0.0):.2f} s (of {duration:g} s); "
+            f"the summary of the run until then: {out / 'summary.json'}"
+        )
+        return EXIT_INTERRUPTED
+    _report(summary, audit, out)
     return EXIT_OK if summary["converged"] else EXIT_FAIL
 
 
 def add_commands(subparsers: Any) -> None:
     """Register ``run``."""
     run = subparsers.add_parser("run", help="run the distributed experiment on this machine")
-    run.add_argument("scenario")
-    run.add_argument("--duration", type=float, help="override duration_s [s]")
-    run.add_argument("-o", "--output", help="run folder (default runs/<name>-run-<time>)")
-    run.add_argument("--run", help="run id (default <name>-<time>-<pid>)")
+    run.add_argument("scenario", help="scenario file or built-in name (rpbc-dist scenarios)")
+    run.add_argument("--duration", type=positive_float, help="override duration_s [s]")
+    run.add_argument(
+        "-o",
+        "--output",
+        help="run folder, refused if it holds another run's files "
+        "(default runs/<name>-run-<date>-<time>-<pid>, whose name is also the run id)",
+    )
+    run.add_argument("--run", help="run id (default: the folder's name)")
+    run.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="SCHED_FIFO priority of the agents' control threads (default: the agent's, 10; "
+        "0: normal scheduling; needs root or CAP_SYS_NICE, else falls back to normal)",
+    )
     run.add_argument("-q", "--quiet", action="store_true", help="no live status")
     run.set_defaults(func=cmd_run)

@@ -22,6 +22,8 @@ from rpbc_dist.logs.scan import McapScan, Msg, ScanReport, has_summary, summary_
 from rpbc_dist.schemas.topics import EVENTS
 
 __all__ = [
+    "MIN_RATE_MESSAGES",
+    "MIN_RATE_SPAN_S",
     "FileSurvey",
     "TopicStats",
     "file_info",
@@ -29,7 +31,24 @@ __all__ = [
     "process_name",
     "source_files",
     "survey",
+    "topic_rate",
 ]
+
+
+MIN_RATE_MESSAGES = 10
+"""A topic's rate is given only over at least this many messages ..."""
+MIN_RATE_SPAN_S = 2.0
+"""... spread over at least this long [s] (fewer, or a shorter span, says nothing about a rate:
+two messages 20 µs apart are not a rate of 50 000/s)."""
+
+
+def topic_rate(count: int, first: int | None, last: int | None) -> float | None:
+    """Messages per second of a topic: (count − 1) / (last − first) over its log-time range
+    [ns]; ``None`` below :data:`MIN_RATE_MESSAGES` messages or :data:`MIN_RATE_SPAN_S`."""
+    if count < MIN_RATE_MESSAGES or first is None or last is None:
+        return None
+    span = (last - first) * 1e-9
+    return (count - 1) / span if span >= MIN_RATE_SPAN_S else None
 
 
 @dataclass
@@ -176,13 +195,12 @@ def source_files(inputs: Sequence[str | Path], exclude: Path | None = None) -> l
 
 def _topic_info(sv: FileSurvey, cid: int, ch: Channel, label: str | None) -> dict[str, Any]:
     st = sv.stats.get(cid, TopicStats())
-    span = (st.last - st.first) * 1e-9 if st.count > 1 else 0.0  # type: ignore[operator]
     sch = sv.schemas.get(ch.schema_id)
     return {
         "topic": ch.topic,
         "channel_id": cid,
         "messages": st.count,
-        "rate_hz": (st.count - 1) / span if span > 0 else None,
+        "rate_hz": topic_rate(st.count, st.first, st.last),
         "first_s": None if st.first is None else st.first * 1e-9,
         "last_s": None if st.last is None else st.last * 1e-9,
         "message_encoding": ch.message_encoding,
@@ -194,7 +212,8 @@ def _topic_info(sv: FileSurvey, cid: int, ch: Channel, label: str | None) -> dic
 def file_info(sv: FileSurvey, label: dict[int, str | None] | None = None) -> dict[str, Any]:
     """A JSON-able description of one surveyed file (what ``rpbc-dist info --json`` prints).
 
-    Times in s (log times × 1e-9), rates in Hz over each topic's own time range; ``label``:
+    Times in s (log times × 1e-9), rates in Hz over each topic's own time range (``None`` for
+    fewer than 10 messages or less than 2 s: :func:`topic_rate`); ``label``:
     the clock of each channel (see :mod:`rpbc_dist.analysis.clocks`), ``None`` = unknown.
     """
     rep = sv.report

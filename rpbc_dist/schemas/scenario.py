@@ -10,13 +10,13 @@ naming the field path (``agents[1].control_rate_hz: ...``).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import Field, PrivateAttr, ValidationError
+from pydantic import Field, PrivateAttr
 
 from rpbc_dist.schemas.agents import (
     AGENT_KINDS,
@@ -32,6 +32,8 @@ from rpbc_dist.schemas.base import AXES, Axis, StrictModel
 from rpbc_dist.schemas.cmm import Cmm, Playout
 from rpbc_dist.schemas.hosts import HostPlan
 from rpbc_dist.schemas.network import ChannelModel, ChannelOverride
+from rpbc_dist.schemas.problems import Loc, unaffected, validate_all
+from rpbc_dist.schemas.semantic import semantic_problems
 
 __all__ = [
     "AGENT_KINDS",
@@ -55,14 +57,27 @@ __all__ = [
     "load_scenario",
     "parse_scenario",
     "scenario_dir",
+    "scenario_file",
 ]
 
 
 class ScenarioError(Exception):
-    """A scenario file is invalid; ``problems`` holds one ``path: reason`` line per problem."""
+    """A scenario file is invalid; ``problems`` holds one ``path: reason`` line per problem.
 
-    def __init__(self, problems: list[str]):
+    ``partial`` is the scenario with the invalid values pruned, if that one is valid (a basis
+    for further checks, e.g. loading the robots, whose lines should then be filtered with
+    :func:`rpbc_dist.schemas.problems.unaffected` and ``pruned``, the paths pruned).
+    """
+
+    def __init__(
+        self,
+        problems: list[str],
+        partial: Scenario | None = None,
+        pruned: Sequence[Loc] = (),
+    ):
         self.problems = problems
+        self.partial = partial
+        self.pruned = list(pruned)
         super().__init__("\n".join(problems))
 
 
@@ -242,235 +257,19 @@ class Scenario(StrictModel):
         return int(round(self.agent(agent_id).control_rate_hz / self.network.rate_hz))
 
 
-# --------------------------------------------------------------------------- semantic checks
-def _semantic_problems(s: Scenario) -> list[str]:
-    """What pydantic cannot check: cross-references between sections, in a fixed order."""
-    p = _agents_problems(s)
-    id_problems = _graph_id_problems(s)
-    p += id_problems
-    if id_problems or len(set(s.ids)) != len(s.agents):
-        return p  # the checks below assume valid, unique ids
-    return [*p, *_graph_problems(s), *_formation_problems(s), *_network_problems(s)]
-
-
-def _agents_problems(s: Scenario) -> list[str]:
-    """``agents``: unique ids, control rates, axes, initial states."""
-    p: list[str] = []
-    seen: dict[int, int] = {}
-    for n, a in enumerate(s.agents):
-        if a.id in seen:
-            p.append(f"agents[{n}].id: duplicate agent id {a.id} (also agents[{seen[a.id]}])")
-        seen.setdefault(a.id, n)
-        p += _agent_problems(n, a, s.network.rate_hz)
-    return p
-
-
-def _agent_problems(n: int, a: AgentModel, network_rate_hz: float) -> list[str]:
-    """Problems of agent ``agents[n]`` on its own."""
-    p: list[str] = []
-    ratio = a.control_rate_hz / network_rate_hz
-    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
-        p.append(
-            f"agents[{n}].control_rate_hz: {a.control_rate_hz:g} Hz is not an integer "
-            f"multiple of network.rate_hz {network_rate_hz:g} Hz"
-        )
-    if a.coop_axes is not None:
-        for ax in a.coop_axes:
-            if ax not in a.axes:
-                p.append(
-                    f"agents[{n}].coop_axes: agent kind {a.kind} has no axis '{ax}' "
-                    f"(its axes: {', '.join(a.axes)})"
-                )
-    for ax in a.leader:
-        if ax not in a.axes:
-            p.append(
-                f"agents[{n}].leader.{ax}: agent kind {a.kind} has no axis '{ax}' "
-                f"(its axes: {', '.join(a.axes)})"
-            )
-    if isinstance(a, PointMassAgent):
-        if len(a.z0) != a.dim:
-            p.append(f"agents[{n}].z0: expected {a.dim} values (dim), got {len(a.z0)}")
-        if a.v0 is not None and len(a.v0) != a.dim:
-            p.append(f"agents[{n}].v0: expected {a.dim} values (dim), got {len(a.v0)}")
-    return p
-
-
-def _graph_id_problems(s: Scenario) -> list[str]:
-    """``graph``: explicit edges and overrides name existing agents; no self-loops."""
-    p: list[str] = []
-    g, ids = s.graph, set(s.ids)
-    if g.topology == "explicit":
-        if not g.edges and len(s.ids) > 1:
-            p.append("graph.edges: explicit topology needs at least one edge")
-        for n, (a, b) in enumerate(g.edges):
-            for k, v in enumerate((a, b)):
-                if v not in ids:
-                    p.append(f"graph.edges[{n}][{k}]: unknown agent id {v}")
-            if a == b:
-                p.append(f"graph.edges[{n}]: self-loop on agent {a}")
-    for n, o in enumerate(g.overrides):
-        for k, v in enumerate(o.between):
-            if v not in ids:
-                p.append(f"graph.overrides[{n}].between[{k}]: unknown agent id {v}")
-    return p
-
-
-def _graph_problems(s: Scenario) -> list[str]:
-    """``graph`` (valid ids): connected, and every edge joins agents sharing an axis."""
-    p: list[str] = []
-    ids, edges = s.ids, s.edges()
-    if len(ids) > 1:
-        reach = {ids[0]}
-        frontier = [ids[0]]
-        while frontier:
-            v = frontier.pop()
-            for a, b in edges:
-                for u, w in ((a, b), (b, a)):
-                    if u == v and w not in reach:
-                        reach.add(w)
-                        frontier.append(w)
-        missing = sorted(set(ids) - reach)
-        if missing:
-            p.append(
-                f"graph: the graph is disconnected: agents {missing} cannot be reached "
-                f"from agent {ids[0]}"
-            )
-    for a, b in edges:
-        if not s.edge_axes(a, b):
-            where = "graph"
-            if s.graph.topology == "explicit":
-                n = next(k for k, e in enumerate(s.graph.edges) if set(e) == {a, b})
-                where = f"graph.edges[{n}]"
-            p.append(
-                f"{where}: edge {a}-{b} joins agents that share no cooperative axis "
-                f"({list(s.agent(a).cooperative_axes)} vs {list(s.agent(b).cooperative_axes)})"
-            )
-    return p
-
-
-def _formation_problems(s: Scenario) -> list[str]:
-    """``formation``: offsets on edges, a position per agent, circle axes."""
-    f, ids = s.formation, s.ids
-    p = _offsets_problems(s) if f.kind == "offsets" else []
-    if f.kind == "positions":
-        for aid in ids:
-            if aid not in f.positions:
-                p.append(f"formation.positions: no target position for agent {aid}")
-        for aid in f.positions:
-            if aid not in ids:
-                p.append(f"formation.positions.{aid}: unknown agent id")
-    if f.kind == "circle" and not 1 <= len(f.axes) <= 2:
-        p.append("formation.axes: a circle needs one or two axes")
-    if f.kind == "circle":
-        for n, a in enumerate(s.agents):
-            missing = [ax for ax in f.axes if ax not in a.cooperative_axes]
-            if missing:
-                p.append(
-                    f"formation.axes: agent {a.id} (agents[{n}]) has no cooperative axis "
-                    f"{', '.join(missing)} (its cooperative axes: {list(a.cooperative_axes)})"
-                )
-    return p
-
-
-def _offsets_problems(s: Scenario) -> list[str]:
-    """``formation.offsets``: keys are edges, lengths match the edge axes, z*_ij = −z*_ji."""
-    p: list[str] = []
-    offsets, ids, edges = s.formation.offsets, s.ids, s.edges()
-    for key, v in offsets.items():
-        try:
-            i, j = (int(x) for x in key.split("-"))
-        except ValueError:
-            p.append(f"formation.offsets.{key}: key must be 'i-j' with agent ids")
-            continue
-        if i not in ids or j not in ids:
-            p.append(f"formation.offsets.{key}: unknown agent id")
-            continue
-        if (min(i, j), max(i, j)) not in edges:
-            p.append(f"formation.offsets.{key}: {i}-{j} is not an edge of the graph")
-            continue
-        dim = len(s.edge_axes(i, j))
-        if len(v) != dim:
-            p.append(
-                f"formation.offsets.{key}: expected {dim} values for axes "
-                f"{list(s.edge_axes(i, j))}, got {len(v)}"
-            )
-            continue
-        rev = offsets.get(f"{j}-{i}")
-        if rev is not None and len(rev) == len(v):
-            if any(abs(x + y) > 1e-12 for x, y in zip(v, rev)):
-                p.append(
-                    f"formation.offsets.{key}: z*_{i}{j} = {v} is not −z*_{j}{i} = "
-                    f"{[-x for x in rev]}"
-                )
-    return p
-
-
-def _network_problems(s: Scenario) -> list[str]:
-    """``network.channels``: every override names a directed channel of the graph."""
-    p: list[str] = []
-    for key in s.network.channels:
-        try:
-            i, j = (int(x) for x in key.split("-"))
-        except ValueError:
-            p.append(f"network.channels.{key}: key must be 'src-dst' with agent ids")
-            continue
-        if (i, j) not in s.directed_channels():
-            p.append(f"network.channels.{key}: {i}->{j} is not a directed channel of the graph")
-    return p
-
-
-def _fmt_loc(loc: Iterable[Any]) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif part in AGENT_KINDS or part in {
-            "constant",
-            "uniform",
-            "random_walk",
-            "trace",
-            "none",
-            "bernoulli",
-            "gilbert_elliott",
-        }:
-            continue  # discriminator tag inserted by pydantic; the user never wrote it
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "(top level)"
-
-
-def _pydantic_problems(err: ValidationError) -> list[str]:
-    p = []
-    for e in err.errors():
-        loc = _fmt_loc(e["loc"])
-        if e["type"] == "union_tag_invalid":
-            ctx = e.get("ctx", {})
-            p.append(
-                f"{loc}.{ctx.get('discriminator', 'kind').strip(chr(39))}: unknown kind "
-                f"{ctx.get('tag')!r} (expected one of {ctx.get('expected_tags')})"
-            )
-        elif e["type"] == "union_tag_not_found":
-            p.append(f"{loc}.kind: missing (expected one of the known kinds)")
-        elif e["type"] == "extra_forbidden":
-            p.append(f"{loc}: unknown field")
-        else:
-            p.append(f"{loc}: {e['msg']}")
-    return p
-
-
 def parse_scenario(data: Any, source: str | Path | None = None) -> Scenario:
-    """Validate an already-parsed document; raise ScenarioError with every problem."""
+    """Validate an already-parsed document; raise ScenarioError with every problem found in one
+    pass: pydantic's, those its errors hide, and the checks across sections
+    (:mod:`rpbc_dist.schemas.problems`, :mod:`rpbc_dist.schemas.semantic`)."""
     if not isinstance(data, dict):
         raise ScenarioError([f"(top level): expected a mapping, got {type(data).__name__}"])
-    try:
-        s = Scenario.model_validate(data)
-    except ValidationError as err:
-        raise ScenarioError(_pydantic_problems(err)) from None
-    problems = _semantic_problems(s)
+    s, problems, pruned = validate_all(Scenario, data)
+    if s is not None:
+        if source is not None:
+            s._source = Path(source)
+        problems += unaffected(semantic_problems(s), pruned)
     if problems:
-        raise ScenarioError(problems)
-    if source is not None:
-        s._source = Path(source)
+        raise ScenarioError(problems, partial=s, pruned=pruned)
     return s
 
 
@@ -488,6 +287,11 @@ def load_scenario(path: str | Path) -> Scenario:
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
         raise ScenarioError([f"not valid YAML{where}: {getattr(err, 'problem', err)}"]) from None
     return parse_scenario(data, source=path)
+
+
+def scenario_file(s: Scenario) -> Path | None:
+    """The file ``s`` was read from (``None`` for a scenario parsed from a document)."""
+    return s._source
 
 
 def scenario_dir(s: Scenario) -> Path:

@@ -1,0 +1,65 @@
+"""Checks of a scenario's robots that need their models: what ``rpbc-dist validate`` adds to
+the schema checks, so that a run never starts with a robot its plant cannot build.
+
+Every URDF arm is loaded with the plant's own loader (:func:`~rpbc_dist.agent_proc.urdf_arm.
+load_arm_model`), so a check passes exactly when the plant would find the robot, its URDF file
+(relative paths are relative to the current folder, as for the plant) and its end-effector
+frame; ``q0`` must then have one value per joint coordinate of the model.
+"""
+
+from __future__ import annotations
+
+import re
+
+from rpbc_dist.agent_proc.urdf_arm import load_arm_model
+from rpbc_dist.schemas.agents import UrdfArmAgent
+from rpbc_dist.schemas.scenario import Scenario
+
+__all__ = ["check_robots"]
+
+#: where a C++ library's message names its own source file ("... at line 103 in /x/model.cpp")
+_SOURCE_REF = re.compile(r"\s*at line \d+ in \S+\.(?:cpp|cc|cxx|hpp|h)\b\.?", re.MULTILINE)
+
+
+def _clean(exc: BaseException) -> str:
+    """The message of ``exc`` on one line, without the library's source locations."""
+    return " ".join(_SOURCE_REF.sub("", str(exc)).split())
+
+
+def _short_frames(msg: str, keep: int = 8) -> str:
+    """The loader's "ee_frame 'x' not in f.urdf; frames: a, b, …" with only the last ``keep``
+    frames (the end of the chain, where end effectors are)."""
+    head, sep, frames = msg.partition("; frames: ")
+    names = frames.split(", ")
+    if not sep or len(names) <= keep:
+        return msg
+    return f"{head}; its last frames: {', '.join(names[-keep:])}"
+
+
+def _arm_problems(n: int, a: UrdfArmAgent) -> list[str]:
+    """Problems of arm agent ``agents[n]``: robot / URDF, end-effector frame, length of q0."""
+    try:
+        arm = load_arm_model(a.robot, a.ee_frame, a.base)
+    except FileNotFoundError as exc:  # example-robot-data is not installed where expected
+        return [f"agents[{n}].robot: {_clean(exc)}"]
+    except (ValueError, RuntimeError) as exc:
+        msg = _clean(exc)
+        if msg.startswith("ee_frame "):
+            return [f"agents[{n}].ee_frame: {_short_frames(msg)}"]
+        return [f"agents[{n}].robot: {msg}"]
+    if a.q0 is not None and len(a.q0) != arm.model.nq:
+        return [
+            f"agents[{n}].q0: expected {arm.model.nq} values (the joint coordinates of "
+            f"{a.robot!r}), got {len(a.q0)}"
+        ]
+    return []
+
+
+def check_robots(scenario: Scenario) -> list[str]:
+    """One ``agents[n].field: reason`` line per problem of the scenario's robot models (every
+    URDF arm is loaded; the other kinds have no model file)."""
+    problems: list[str] = []
+    for n, a in enumerate(scenario.agents):
+        if isinstance(a, UrdfArmAgent):
+            problems += _arm_problems(n, a)
+    return problems

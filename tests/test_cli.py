@@ -15,6 +15,7 @@ from rpbc_dist.cli import COMMANDS, build_parser, main
 VERBS = [
     "validate",
     "schema",
+    "scenarios",
     "sim",
     "sweep",
     "router",
@@ -41,7 +42,7 @@ def _subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser
 
 def test_every_command_is_in_the_table_in_order() -> None:
     assert list(_subparsers(build_parser())) == VERBS
-    assert list(_subparsers(_subparsers(build_parser())["deploy"])) == ["acl", "certs"]
+    assert list(_subparsers(_subparsers(build_parser())["deploy"])) == ["acl", "certs", "files"]
 
 
 def test_each_verb_module_registers_its_commands_with_an_exit_code_function() -> None:

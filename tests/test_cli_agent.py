@@ -36,4 +36,4 @@ def test_invalid_scenario_is_invalid_input(
             ]
         )
     assert exc.value.code == 2
-    assert "none.yaml: cannot read" in capsys.readouterr().err
+    assert "none.yaml: no such file, and not a built-in scenario" in capsys.readouterr().err

@@ -25,7 +25,7 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:  # load_scenario_or_exit
         main(["deploy", "acl", str(tmp_path / "missing.yaml")])
     assert exc.value.code == 2
-    assert "missing.yaml: cannot read" in capsys.readouterr().err
+    assert "missing.yaml: no such file" in capsys.readouterr().err
     assert "// a\n{" in dump_json5({}, "a")
 
 

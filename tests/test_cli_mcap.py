@@ -28,7 +28,7 @@ from mcap_files import (
 
 
 def test_info_counts_rates_ranges_metadata_finished_and_torn(tmp_path: Path) -> None:
-    f = write_mcap(tmp_path / "agent-0.mcap", 900, jitter=False)
+    f = write_mcap(tmp_path / "agent-0.mcap", 900, jitter=False, step=10_000_000)
     rc, out = run_cli("info", "--json", str(f))
     assert rc == 0
     info = json.loads(out)
@@ -38,9 +38,9 @@ def test_info_counts_rates_ranges_metadata_finished_and_torn(tmp_path: Path) -> 
     assert set(by) == set(TOPICS)
     for t in TOPICS:
         assert by[t]["messages"] == 300
-        assert by[t]["rate_hz"] == pytest.approx(1000.0 / 3, rel=0.01)  # every 3 ms
+        assert by[t]["rate_hz"] == pytest.approx(100.0 / 3, rel=0.01)  # every 30 ms
     assert by["/agent/tick"]["first_s"] == 0.0
-    assert by["/net/tx"]["last_s"] == pytest.approx(899e-3)
+    assert by["/net/tx"]["last_s"] == pytest.approx(8.99)
     assert info["metadata"]["run"]["process"] == "agent-0"
     # torn copy: not finished, says how much is lost
     torn = tmp_path / "torn.mcap"
@@ -55,6 +55,24 @@ def test_info_counts_rates_ranges_metadata_finished_and_torn(tmp_path: Path) -> 
     assert rc == 0
     assert "finished (summary present)" in out and "TORN" in out
     assert "<300 chars>" in out
+
+
+def test_info_gives_no_rate_for_a_few_messages_or_a_short_span(tmp_path: Path) -> None:
+    # 2 messages per topic 30 µs apart: not a rate of 33 333/s (issue 11); 9 messages over
+    # 9 s, or 300 over 0.9 s, neither
+    for n, step in ((6, 10_000), (27, 1_000_000_000), (900, 1_000_000)):
+        f = write_mcap(tmp_path / f"agent-{n}.mcap", n, jitter=False, step=step)
+        rc, out = run_cli("info", "--json", str(f))
+        assert rc == 0
+        assert all(t["rate_hz"] is None for t in json.loads(out)["topics"]), (n, out)
+        rc, out = run_cli("info", str(f))
+        assert rc == 0 and "33333" not in out
+        (row,) = [ln for ln in out.splitlines() if ln.strip().startswith("/agent/tick")]
+        assert row.split()[2] == "-", row  # the rate column
+    # 10 messages over 2.7 s: a rate
+    f = write_mcap(tmp_path / "agent-30.mcap", 30, jitter=False, step=100_000_000)
+    rc, out = run_cli("info", "--json", str(f))
+    assert all(t["rate_hz"] == pytest.approx(10 / 3) for t in json.loads(out)["topics"])
 
 
 # --------------------------------------------------------------------------------- recover

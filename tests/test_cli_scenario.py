@@ -82,3 +82,63 @@ def test_cli_schema_is_json() -> None:
     assert {"agents", "lambda", "network", "graph", "formation", "cmm"} <= set(props)
     assert "lambda_" not in props  # by alias
     assert schema == Scenario.model_json_schema(by_alias=True)
+
+
+# --------------------------------------------------------------------------- built-in scenarios
+SHIPPED = sorted((ROOT / "rpbc_dist" / "data" / "scenarios").glob("*.yaml"))
+
+
+def test_scenarios_lists_every_shipped_scenario_with_its_description(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from rpbc_dist.cli import main
+
+    assert len(SHIPPED) >= 6
+    assert main(["scenarios"]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert [r.split()[0] for r in rows] == [f.stem for f in SHIPPED]
+    for row, f in zip(rows, SHIPPED):
+        first = f.read_text().splitlines()[0]
+        assert first.startswith("# ") and len(first) <= 102, f.name  # a one-line description
+        assert row.split(None, 1)[1] == first[2:]
+
+
+def test_scenarios_copy_and_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from rpbc_dist.cli import main
+
+    paper = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
+    assert main(["scenarios", "copy", "paper", str(tmp_path / "mine")]) == 0
+    copied = tmp_path / "mine" / "paper.yaml"
+    assert copied.read_text() == paper.read_text()
+    assert f"wrote {copied}" in capsys.readouterr().out
+    assert main(["scenarios", "copy", "paper", str(tmp_path / "mine")]) == 2  # exists
+    assert "--force" in capsys.readouterr().err
+    assert main(["scenarios", "copy", "paper.yaml", str(tmp_path / "x.yaml")]) == 0
+    assert (tmp_path / "x.yaml").read_text() == paper.read_text()
+    with pytest.raises(SystemExit) as exc:
+        main(["scenarios", "copy", "papper", str(tmp_path)])
+    assert exc.value.code == 2 and "no built-in scenario 'papper'" in capsys.readouterr().err
+    assert main(["scenarios", "show", "paper"]) == 0
+    assert capsys.readouterr().out == paper.read_text()
+
+
+def test_validate_by_name_and_a_path_wins_over_a_name(tmp_path: Path) -> None:
+    p = _cli("validate", "point_mass_circle")
+    assert p.returncode == 0 and "point_mass_circle: ok — 3 agents" in p.stdout, p.stderr
+    d = copy.deepcopy(BASE)
+    d["agents"] = d["agents"][:2]
+    (tmp_path / "point_mass_circle").write_text(yaml.safe_dump(d))  # a file named like one
+    p = _cli("validate", "point_mass_circle", cwd=tmp_path)
+    assert p.returncode == 0 and "ok — 2 agents" in p.stdout, p.stderr
+
+
+def test_validate_loads_the_robots(tmp_path: Path) -> None:
+    # issue 11: `robot: pandaa` was "ok — 3 agents", exit 0
+    text = (ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml").read_text()
+    assert "robot: panda\n" in text
+    bad = tmp_path / "pandaa.yaml"
+    bad.write_text(text.replace("robot: panda\n", "robot: pandaa\n"))
+    p = _cli("validate", str(bad))
+    assert p.returncode == 2, p.stdout
+    assert p.stderr.startswith(f"{bad}: agents[0].robot: robot 'pandaa' is neither a known robot")
+    assert "Traceback" not in p.stderr and len(p.stderr.splitlines()) == 1

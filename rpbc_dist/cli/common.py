@@ -55,7 +55,7 @@ EXIT_INTERRUPTED = 130
 #: a source location inside a library's message: Zenoh's "at /root/.cargo/.../orchestrator.rs:447."
 #: or a C++ library's "at line 103 in /project/urdfdom/.../model.cpp"
 _SOURCE_REF = re.compile(
-    r"\s+at\s+(?:line\s+\d+\s+in\s+)?/\S+\.(?:rs|c|cc|cpp|cxx|h|hpp)(?::\d+(?::\d+)?)?\.?",
+    r"\s+at\s+(?:line\s+\d+\s+in\s+)?/\S+?\.(?:rs|cpp|cxx|cc|hpp|c|h)(?::\d+(?::\d+)?)?\b\.?",
 )
 #: Rust's debug form of an endpoint in Zenoh's messages: ``Single(tcp/127.0.0.1:7447)``
 _RUST_WRAPPER = re.compile(r"\bSingle\(([^()]*)\)")

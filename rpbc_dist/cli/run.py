@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +40,25 @@ def _report(summary: dict, audit: dict, out: Path) -> None:
     print(f"wrote {out / 'summary.json'}")
 
 
+@contextlib.contextmanager
+def _signals_seen() -> Iterator[set[int]]:
+    """The signals delivered while the block runs, whoever handles them (the launcher installs
+    its own SIGINT / SIGTERM handlers): read from a :func:`signal.set_wakeup_fd` pipe."""
+    seen: set[int] = set()
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    os.set_blocking(r, False)
+    old = signal.set_wakeup_fd(w)
+    try:
+        yield seen
+    finally:
+        signal.set_wakeup_fd(old)
+        with contextlib.suppress(BlockingIOError):
+            seen.update(os.read(r, 1024))
+        os.close(r)
+        os.close(w)
+
+
 def _agent_args(s: Scenario, args: argparse.Namespace) -> dict[int, list[str]] | None:
     """The options ``run`` passes on to every agent process."""
     if args.rt_priority is None:
@@ -57,16 +80,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     run_id = args.run or (out.name if args.output is None else new_run_id(s))
     duration = s.duration_s if args.duration is None else args.duration
     try:
-        summary, audit = run_experiment(
-            scenario_file(s),
-            s,
-            out,
-            duration_s=args.duration,
-            run_id=run_id,
-            live=not args.quiet,
-            agent_args=_agent_args(s, args),
-        )
+        with _signals_seen() as seen:
+            summary, audit = run_experiment(
+                scenario_file(s),
+                s,
+                out,
+                duration_s=args.duration,
+                run_id=run_id,
+                live=not args.quiet,
+                agent_args=_agent_args(s, args),
+            )
     except (RuntimeError, SessionOpenError, FileNotFoundError) as exc:
+        if seen & {signal.SIGINT, signal.SIGTERM}:
+            print(f"interrupted before the start; nothing to summarise (logs in {out})")
+            return EXIT_INTERRUPTED
         print_error("run", exc)
         return EXIT_FAIL
     finally:

@@ -122,14 +122,19 @@ def test_scenarios_copy_and_show(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert capsys.readouterr().out == paper.read_text()
 
 
-def test_validate_by_name_and_a_path_wins_over_a_name(tmp_path: Path) -> None:
-    p = _cli("validate", "point_mass_circle")
-    assert p.returncode == 0 and "point_mass_circle: ok — 3 agents" in p.stdout, p.stderr
+def test_validate_by_name_and_a_path_wins_over_a_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from rpbc_dist.cli import main
+
+    assert main(["validate", "point_mass_circle"]) == 0
+    assert capsys.readouterr().out.startswith("point_mass_circle: ok — 3 agents")
     d = copy.deepcopy(BASE)
     d["agents"] = d["agents"][:2]
     (tmp_path / "point_mass_circle").write_text(yaml.safe_dump(d))  # a file named like one
-    p = _cli("validate", "point_mass_circle", cwd=tmp_path)
-    assert p.returncode == 0 and "ok — 2 agents" in p.stdout, p.stderr
+    monkeypatch.chdir(tmp_path)
+    assert main(["validate", "point_mass_circle"]) == 0
+    assert "ok — 2 agents" in capsys.readouterr().out
 
 
 def test_validate_loads_the_robots(tmp_path: Path) -> None:

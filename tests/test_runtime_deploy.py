@@ -96,8 +96,7 @@ def test_committed_example_acl_is_up_to_date() -> None:
     committed = (ROOT / "rpbc_dist" / "data" / "zenoh" / "paper_hosts.acl.json5").read_text()
     body = committed[committed.index("{") :]
     assert json.loads(body) == {"access_control": acl_config(s)}, (
-        "regenerate: rpbc-dist deploy acl paper_hosts "
-        "-o rpbc_dist/data/zenoh/paper_hosts.acl.json5"
+        "regenerate: rpbc-dist deploy acl paper_hosts -o rpbc_dist/data/zenoh/paper_hosts.acl.json5"
     )
 
 

@@ -68,6 +68,8 @@ def _lock(d: Path, kind: str) -> None:
             f"{d} is in use by another rpbc-dist command ({LOCK} exists); choose another "
             "folder with -o"
         ) from None
+    except OSError as exc:
+        raise RunDirError(f"cannot write into {d}: {exc.strerror or exc}") from None
     with os.fdopen(fd, "w") as fh:
         json.dump({"pid": os.getpid(), "kind": kind, "t_wall": time.time()}, fh)
 
@@ -92,18 +94,28 @@ def claim_run_dir(output: str | Path | None, default: Path, kind: str) -> Path:
                 f"{d} holds the files of another run ({shown}); choose another folder with -o "
                 "or remove them"
             )
-        d.mkdir(parents=True, exist_ok=True)
+        _mkdir(d, exist_ok=True)
         _lock(d, kind)
         return d
     for k in range(1, 1000):
         d = default if k == 1 else default.with_name(f"{default.name}-{k}")
         try:
-            d.mkdir(parents=True, exist_ok=False)
+            _mkdir(d, exist_ok=False)
         except FileExistsError:
             continue
         _lock(d, kind)
         return d
     raise RunDirError(f"no free folder {default}-N")
+
+
+def _mkdir(d: Path, exist_ok: bool) -> None:
+    """``d.mkdir(parents=True)``; RunDirError if it cannot be made (FileExistsError passes)."""
+    try:
+        d.mkdir(parents=True, exist_ok=exist_ok)
+    except FileExistsError:
+        raise
+    except OSError as exc:
+        raise RunDirError(f"cannot create {d}: {exc.strerror or exc}") from None
 
 
 def release_run_dir(d: Path) -> None:

@@ -74,10 +74,12 @@ def test_passivity_is_a_readable_block() -> None:
     )
     text = "\n".join(block)
     assert "{" not in text  # not raw JSON
-    assert "min margin E_sent − E_used: 0 J" in text
-    assert "credit used: at most 0.0332 J (16.6 % of β)" in text
-    assert "0.0168 J … 0.0361 J" in text  # start-up energy
-    assert "5724 periods checked, 0 mismatches (max error 4.3e-19 J)" in text
+    assert block[1:] == [
+        "  margin E_sent − E_used: min 0 J",
+        "  credit used: max 0.0332 J = 16.6 % of β, above β on 0 ticks",
+        "  start-up energy: 0.0168 J … 0.0361 J per channel",
+        "  port identity checks: 5724 periods, 0 mismatches (max error 4.3e-19 J)",
+    ]
     bad = report.passivity_lines({**SUMMARY["passivity"], "violations": 3})
     assert bad[0].startswith("passivity: VIOLATED on 3 ticks")
     assert report.passivity_lines(None) == ["passivity: -"]

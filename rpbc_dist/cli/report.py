@@ -142,23 +142,23 @@ def passivity_lines(p: dict | None) -> list[str]:
     else:
         head = f"VIOLATED on {v} ticks — criterion E_used ≤ E_sent + β on every channel"
     lines = [f"passivity: {head} at every network tick (β = {fmt_energy(beta)})"]
-    lines.append(f"  min margin E_sent − E_used: {fmt_energy(p.get('min_margin_j'))}")
+    lines.append(f"  margin E_sent − E_used: min {fmt_energy(p.get('min_margin_j'))}")
     used = p.get("credit_used_j_max")
-    share = f" ({fmt_percent(used / beta)} of β)" if used is not None and beta > 0 else ""
+    share = f" = {fmt_percent(used / beta)} of β" if used is not None and beta > 0 else ""
     lines.append(
-        f"  credit used: at most {fmt_energy(used)}{share}, more than β on "
+        f"  credit used: max {fmt_energy(used)}{share}, above β on "
         f"{p.get('credit_exceeded', 0)} ticks"
     )
     startup = [c.get("startup_j") for c in channels.values() if c.get("startup_j") is not None]
     if startup:
         lo, hi = min(startup), max(startup)
         span = fmt_energy(lo) if lo == hi else f"{fmt_energy(lo)} … {fmt_energy(hi)}"
-        lines.append(f"  start-up energy (waves sent before the edge started): {span} per channel")
+        lines.append(f"  start-up energy: {span} per channel")
     port = p.get("port")
     if port:
         lines.append(
-            f"  port identity (energy in − out = energy delivered): {port.get('periods', 0)} "
-            f"periods checked, {port.get('mismatches', 0)} mismatches (max error "
+            f"  port identity checks: {port.get('periods', 0)} periods, "
+            f"{port.get('mismatches', 0)} mismatches (max error "
             f"{fmt_energy(port.get('max_error_j'))})"
         )
     return lines

@@ -36,10 +36,13 @@ def _short_frames(msg: str, keep: int = 8) -> str:
     return f"{head}; its last frames: {', '.join(names[-keep:])}"
 
 
-def _arm_problems(n: int, a: UrdfArmAgent) -> list[str]:
-    """Problems of arm agent ``agents[n]``: robot / URDF, end-effector frame, length of q0."""
+def _arm_problems(n: int, a: UrdfArmAgent, nq_of: dict[tuple[str, str | None], int]) -> list[str]:
+    """Problems of arm agent ``agents[n]``: robot / URDF, end-effector frame, length of q0
+    (``nq_of``: the models loaded so far, by robot and frame)."""
+    key = (a.robot, a.ee_frame)
     try:
-        arm = load_arm_model(a.robot, a.ee_frame, a.base)
+        if key not in nq_of:
+            nq_of[key] = load_arm_model(a.robot, a.ee_frame, a.base).model.nq
     except FileNotFoundError as exc:  # example-robot-data is not installed where expected
         return [f"agents[{n}].robot: {_clean(exc)}"]
     except (ValueError, RuntimeError) as exc:
@@ -47,9 +50,9 @@ def _arm_problems(n: int, a: UrdfArmAgent) -> list[str]:
         if msg.startswith("ee_frame "):
             return [f"agents[{n}].ee_frame: {_short_frames(msg)}"]
         return [f"agents[{n}].robot: {msg}"]
-    if a.q0 is not None and len(a.q0) != arm.model.nq:
+    if a.q0 is not None and len(a.q0) != nq_of[key]:
         return [
-            f"agents[{n}].q0: expected {arm.model.nq} values (the joint coordinates of "
+            f"agents[{n}].q0: expected {nq_of[key]} values (the joint coordinates of "
             f"{a.robot!r}), got {len(a.q0)}"
         ]
     return []
@@ -59,7 +62,8 @@ def check_robots(scenario: Scenario) -> list[str]:
     """One ``agents[n].field: reason`` line per problem of the scenario's robot models (every
     URDF arm is loaded; the other kinds have no model file)."""
     problems: list[str] = []
+    nq_of: dict[tuple[str, str | None], int] = {}
     for n, a in enumerate(scenario.agents):
         if isinstance(a, UrdfArmAgent):
-            problems += _arm_problems(n, a)
+            problems += _arm_problems(n, a, nq_of)
     return problems

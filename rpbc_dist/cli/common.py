@@ -94,9 +94,15 @@ def channel_problems(s: Scenario) -> list[str]:
     """Problems of the channel models that only building them shows (a delay trace file that
     cannot be read, ...): one ``network.<where>: reason`` line each, duplicates dropped."""
     out: list[str] = []
+    seen: set[str] = set()  # each distinct model is built once (large graphs, long traces)
     for src, dst in s.directed_channels():
+        model = s.channel_model(src, dst)
+        key = model.model_dump_json()
+        if key in seen:
+            continue
+        seen.add(key)
         try:
-            Channel(s.channel_model(src, dst), s.seed, src, dst, base_dir=scenario_dir(s))
+            Channel(model, s.seed, src, dst, base_dir=scenario_dir(s))
         except ValueError as exc:
             where = f"channels.{src}-{dst}" if f"{src}-{dst}" in s.network.channels else "default"
             line = f"network.{where}: {clean_error(exc)}"

@@ -156,3 +156,16 @@ def test_positive_float() -> None:
 def test_print_error(capsys: pytest.CaptureFixture[str]) -> None:
     common.print_error("deploy acl", ValueError("nope"))
     assert capsys.readouterr().err == "rpbc-dist deploy acl: nope\n"
+
+
+def test_a_real_connection_error_has_no_rust_source_path(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # issue 11: "a connection error prints a Rust source path" (nothing listens on port 9)
+    from rpbc_dist.cli import main
+
+    argv = ["netem-set", "--run", "r", "--connect", "tcp/127.0.0.1:9", "--channel", "0-1"]
+    assert main([*argv, "--loss", "0.1", "--timeout", "0.3"]) == common.EXIT_FAIL
+    err = capsys.readouterr().err
+    assert err.startswith("rpbc-dist netem-set: could not open a Zenoh session"), err
+    assert ".rs" not in err and "/root/" not in err and ".cargo" not in err, err

@@ -146,22 +146,16 @@ def unaffected(lines: Sequence[str], pruned: Sequence[Loc]) -> list[str]:
     """
     keys = []
     for loc in pruned:
-        item = fmt_loc(loc[:2] if len(loc) > 1 and isinstance(loc[1], int) else loc[:1])
-        keys.append((item, fmt_loc(loc), len(loc) > 1 and isinstance(loc[1], int)))
-    out = []
-    for line in lines:
+        entry = len(loc) > 1 and isinstance(loc[1], int)  # agents[1]..., not network...
+        keys.append((fmt_loc(loc[:2] if entry else loc[:1]), fmt_loc(loc), entry))
+
+    def concerns(line: str, item: str, full: str, entry: bool) -> bool:
         path = line.partition(": ")[0]
-        hit = False
-        for item, full, is_entry in keys:
-            if (
-                path == item
-                or path.startswith(item + ".")
-                or path.startswith(item + "[")
-                or full in line
-                or (is_entry and item in line)
-            ):
-                hit = True
-                break
-        if not hit:
-            out.append(line)
-    return out
+        return (
+            path == item
+            or path.startswith((item + ".", item + "["))
+            or full in line
+            or (entry and item in line)
+        )
+
+    return [ln for ln in lines if not any(concerns(ln, *k) for k in keys)]

@@ -35,6 +35,8 @@ class ChannelAudit:
     margins: list[float] = field(default_factory=list)
     credit_used: list[float] = field(default_factory=list)
     startup_j: float = 0.0  #: the sender's total start-up energy [J]
+    #: receiver ticks that booked a sequence number beyond the sender's complete log
+    phantom: int = 0
 
     def tick(self, used_j: float, sent_h_j: float, startup_h_j: float) -> None:
         """One receiver tick: E_used_i, E_sent_j(h) and E_startup_j(h) [J]."""
@@ -79,7 +81,7 @@ def passivity_section(
         a = channels[key]
         m = np.asarray(a.margins[1:], dtype=float)
         c = np.asarray(a.credit_used[1:], dtype=float)
-        v = int(np.sum(m < -credit_j - VIOLATION_TOL_J))
+        v = int(np.sum(m < -credit_j - VIOLATION_TOL_J)) + a.phantom
         x = int(np.sum(c > credit_j + VIOLATION_TOL_J))
         violations += v
         exceeded += x

@@ -12,6 +12,7 @@ offset or a rate difference between hosts can be emulated; ticks stay in lock-st
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import time
 from dataclasses import dataclass, field
@@ -28,7 +29,7 @@ from rpbc_dist.runner.passivity import ChannelAudit, PortAudit, passivity_sectio
 from rpbc_dist.runner.progress import Progress
 from rpbc_dist.runner.summary import ChannelFigures, build_summary, write_json
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import decode, encode, run_tag
+from rpbc_dist.schemas.packet import channel_key, decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, scenario_dir
 
 
@@ -84,6 +85,9 @@ class _Sim:
         self.n_periods = int(round(duration / self.T_N))
         self.run_id = f"sim-{scenario.name}"
         self.tag = run_tag(self.run_id)
+        #: channel keys as in the runtime (a per-run secret derived from the run id and seed,
+        #: so that the sim's bytes are reproducible): every packet is signed and verified
+        self.secret = hashlib.sha256(f"rpbc-sim/{self.run_id}/{scenario.seed}".encode()).digest()
         self.agents = {a.id: AgentCore(scenario, a.id, run_tag=self.tag) for a in scenario.agents}
         self.order = sorted(self.agents)
         self.clocks = {i: (clocks or {}).get(i, AgentClock()) for i in self.order}
@@ -142,7 +146,7 @@ class _Sim:
         for i in self.order:
             t_ns = self.clocks[i].ns(t)
             for j, pkt in self.agents[i].finish_period(t_ns).items():
-                raw = encode(pkt)
+                raw = encode(pkt, channel_key(self.secret, self.run_id, i, j))
                 self.n_pkt += 1
                 self.stats[f"{i}-{j}"].sent += 1
                 edge = self.agents[i].edges[j]
@@ -189,6 +193,7 @@ class _Sim:
                 dim=rcv.edges[a.src].dim,
                 max_abs=MAX_WAVE,
                 period_s=self.T_N,
+                key=channel_key(self.secret, self.run_id, a.src, a.dst),
             )
             status = rcv.receive(a.src, pkt, t_recv_ns)
             drained[a.dst].append({"src": a.src, "seq": pkt.seq})
@@ -218,8 +223,11 @@ class _Sim:
             self.zdot[i][k] = ts.zdot
         for s_, d in self.channels:
             rx = self.agents[d].edges[s_]
-            h = rx.highest_seq
-            sent, startup = self.cum_sent[(s_, d)][h - 1] if h >= 1 else (0.0, 0.0)
+            h, f = rx.highest_seq, rx.first_slot
+            cum = self.cum_sent[(s_, d)]
+            sent, startup = cum[h - 1] if h >= 1 else (0.0, 0.0)
+            if h >= 1 and f >= 2:  # credited from the first slot the receiver booked
+                sent, startup = sent - cum[f - 2][0], startup - cum[f - 2][1]
             key = f"{s_}-{d}"
             self.audit[key].tick(rx.ledger.used_j, sent, startup)
             self.margins[key][k] = sent - rx.ledger.used_j

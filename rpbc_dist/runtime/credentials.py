@@ -21,8 +21,6 @@ mode 0600 with ``--credentials``), never in its arguments, its environment or a 
 from __future__ import annotations
 
 import base64
-import hashlib
-import hmac
 import json
 import os
 import secrets
@@ -36,6 +34,7 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.packet import channel_key
 
 __all__ = [
     "PLAN_SECRETS",
@@ -54,12 +53,6 @@ SECRET_BYTES = 32
 
 class CredentialError(ValueError):
     """Credentials missing, unreadable, too widely readable, or not for this process."""
-
-
-def channel_key(secret: bytes, run: str, src: int, dst: int) -> bytes:
-    """The HMAC key of the directed channel ``src → dst`` of run ``run``."""
-    msg = f"rpbc/channel/{keys.check_run_id(run)}/{int(src)}/{int(dst)}".encode()
-    return hmac.digest(secret, msg, hashlib.sha256)
 
 
 def _b64(b: bytes) -> str:

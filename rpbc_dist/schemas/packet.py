@@ -46,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rpbc_dist.schemas.keys import check_run_id
+
 __all__ = [
     "HEADER_SIZE",
     "REASONS",
@@ -114,6 +116,16 @@ def packet_size(dim: int, n_prev: int) -> int:
 def run_tag(run_id: str) -> int:
     """The 32-bit run tag of a run id: ``zlib.crc32(run_id.encode("utf-8"))``."""
     return zlib.crc32(run_id.encode("utf-8")) & 0xFFFFFFFF
+
+
+def channel_key(secret: bytes, run: str, src: int, dst: int) -> bytes:
+    """The HMAC key of the directed channel ``src → dst`` of run ``run``.
+
+    ``HMAC-SHA256(secret, "rpbc/channel/<run>/<src>/<dst>")`` (32 bytes): one key per
+    directed edge, so a process holding the keys of its own edges cannot forge others.
+    """
+    msg = f"rpbc/channel/{check_run_id(run)}/{int(src)}/{int(dst)}".encode()
+    return hmac.digest(secret, msg, hashlib.sha256)
 
 
 def packet_energy(wave: np.ndarray, period_s: float) -> float:

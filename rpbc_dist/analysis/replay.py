@@ -5,6 +5,12 @@ file's metadata), feeding every network tick the packets that the log says were 
 tick (``/net/rx`` with ``drained_period``, in file order) and the tick's consumption time
 (``t_consume_ns``), and compares every control tick's state with ``/agent/state``.
 
+Lifecycle events are replayed where the log has them: a ``stall`` (the loop fell behind by
+more than the stall threshold) skips the same control and network ticks
+(:meth:`AgentCore.skip`), and the ``rejoined`` record that opens a restarted incarnation's
+file (``agent-<id>.<k>.mcap``) resumes the core at the logged tick from the logged plant state
+(:meth:`AgentCore.resume`), so every incarnation replays on its own.
+
 The file is read once, in order (the writer keeps the order of logging: packets, then the
 tick, then that period's control ticks), so memory stays flat on long runs.
 """
@@ -26,6 +32,7 @@ from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import decode, run_tag
 from rpbc_dist.schemas.scenario import Scenario
+from rpbc_dist.schemas.topics import EVENTS
 
 
 @dataclass
@@ -39,6 +46,9 @@ class ReplayResult:
     per_field: dict[str, float] = field(default_factory=dict)
     first_mismatch_tick: int | None = None
     t_end: float = 0.0
+    t_start: float | None = None
+    incarnation: int = 1
+    stalls: int = 0  #: stalls replayed (ticks skipped as the agent skipped them)
 
 
 class ReplayError(RuntimeError):
@@ -48,10 +58,19 @@ class ReplayError(RuntimeError):
 class _Replayer:
     """Re-executes one agent record by record (the file order of its log)."""
 
-    def __init__(self, path: Path, scenario: Scenario, agent_id: int, out: McapLog | None):
+    def __init__(
+        self,
+        path: Path,
+        scenario: Scenario,
+        agent_id: int,
+        out: McapLog | None,
+        incarnation: int = 1,
+    ):
         run_id = read_metadata(path).get("run", {}).get("run_id", "")
         self.tag = run_tag(run_id)
-        self.core = AgentCore(scenario, agent_id, run_tag=self.tag)
+        self.core = AgentCore(scenario, agent_id, run_tag=self.tag, incarnation=incarnation)
+        self.incarnation = incarnation
+        self.resumed = incarnation <= 1  # a restarted incarnation starts at its rejoin record
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
         self.agent = agent_id
         self.res = ReplayResult(agent_id, per_field={f: 0.0 for f in FIELDS})
@@ -59,10 +78,33 @@ class _Replayer:
         self.out = out
         self.saw_tick = False
 
+    def event(self, obj: dict) -> None:
+        """A lifecycle record: a stall skips ticks, a rejoin resumes the core."""
+        ev = obj.get("event")
+        if ev == "stall":
+            if int(obj["from_tick"]) != self.core.tick:
+                raise ReplayError(
+                    f"stall from tick {obj['from_tick']} where replay is at {self.core.tick}"
+                )
+            p = self.core.skip(int(obj["skipped_ticks"]))
+            if p != int(obj["skipped_periods"]):
+                raise ReplayError(
+                    f"stall at tick {obj['from_tick']}: replay skipped {p} periods, the log "
+                    f"{obj['skipped_periods']}"
+                )
+            self.res.stalls += 1
+        elif ev == "rejoined":
+            self.core.resume(int(obj["tick"]), int(obj["period"]), obj["plant"])
+            self.resumed = True
+
     def tick(self, obj: dict) -> None:
         """A network tick: the period's packets, in their logged order, then the playout."""
         core = self.core
         k = int(obj["period"])
+        if not self.resumed:
+            raise ReplayError(
+                f"incarnation {self.incarnation}: network tick before the 'rejoined' record"
+            )
         if k != core.period:
             raise ReplayError(f"log has tick {k} where replay expected {core.period}")
         t_ns = int(obj["t_consume_ns"])
@@ -117,6 +159,8 @@ class _Replayer:
                     res.first_mismatch_tick = n
             res.ticks += 1
             res.t_end = n * core.dt
+            if res.t_start is None:
+                res.t_start = res.t_end
             if self.out is not None:
                 self.out.log(
                     "/replay/state",
@@ -127,13 +171,17 @@ class _Replayer:
 
 
 def replay(
-    run_dir: Path, agent_id: int, until_s: float | None = None, out_mcap: Path | None = None
+    run_dir: Path,
+    agent_id: int,
+    until_s: float | None = None,
+    out_mcap: Path | None = None,
+    incarnation: int = 1,
 ) -> ReplayResult:
     """Re-execute agent ``agent_id`` of ``run_dir`` from its log and compare every control
     tick's state with the logged one (up to ``until_s``; ``out_mcap``: write the replayed
-    states there)."""
+    states there; ``incarnation``: which process of a restarted agent, 1 = the first)."""
     run_dir = Path(run_dir)
-    path = run_dir / keys.agent_file(agent_id)
+    path = run_dir / keys.agent_file(agent_id, incarnation)
     if not path.exists():
         raise ReplayError(f"{path}: no such log")
     scenario = scenario_from_run(run_dir)
@@ -144,12 +192,15 @@ def replay(
         if out_mcap is not None
         else None
     )
-    rp = _Replayer(path, scenario, agent_id, out)
+    rp = _Replayer(path, scenario, agent_id, out, incarnation)
+    rp.res.incarnation = incarnation
     try:
         for topic, log_ns, _pub, _seq, obj in read_records(
-            path, topics={"/net/rx", "/agent/tick", "/agent/state"}
+            path, topics={"/net/rx", "/agent/tick", "/agent/state", EVENTS}
         ):
-            if topic == "/net/rx":
+            if topic == EVENTS:
+                rp.event(obj)
+            elif topic == "/net/rx":
                 rp.pending.append((int(obj["drained_period"]), obj))
             elif topic == "/agent/tick":
                 if until_s is not None and int(obj["period"]) * rp.core.period_s > until_s:

@@ -1,0 +1,287 @@
+"""The hardened runtime with real processes: restart and rejoin, stalls, floods, outsiders.
+
+Every test launches ``rpbc-dist run`` (a real local Zenoh router, real agent and netem
+processes) and reads the real MCAP files back.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from packets import packet
+
+from rpbc_dist.analysis.replay import replay
+from rpbc_dist.logs.scan import read_records
+from rpbc_dist.runtime.session import client_config, close_session, open_session
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.packet import encode, run_tag
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
+
+pytestmark = pytest.mark.slow
+
+RING3 = """
+name: ring3
+seed: 2
+duration_s: {duration}
+network:
+  rate_hz: 100
+  default:
+    delay: {{kind: constant, value_s: 0.05}}
+graph: {{topology: ring, K: 1.5, b: 1.0}}
+agents:
+  - {{id: 0, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.1, 0.0]}}
+  - {{id: 1, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [-0.1, 0.05]}}
+  - {{id: 2, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.0, -0.1]}}
+"""
+
+
+def _launch(scenario: Path | str, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rpbc_dist.cli", "run", str(scenario), "-o", str(out), "-q", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        cwd=ROOT,
+    )
+
+
+def _wait_file(path: Path, timeout: float) -> dict:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if path.exists():
+            try:
+                return json.loads(path.read_text())
+            except ValueError:
+                pass
+        time.sleep(0.1)
+    raise AssertionError(f"{path} did not appear within {timeout} s")
+
+
+def _last_period(run_dir: Path, agent: int) -> int:
+    """The last network tick agent ``agent`` logged (its file is still open)."""
+    last = -1
+    for _t, *_r, obj in read_records(run_dir / keys.agent_file(agent), topics={"/agent/tick"}):
+        last = int(obj["period"])
+    return last
+
+
+def _wait_period(run_dir: Path, agent: int, period: int, timeout: float = 120.0) -> None:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if (run_dir / keys.agent_file(agent)).exists() and _last_period(run_dir, agent) >= period:
+            return
+        time.sleep(0.3)
+    raise AssertionError(f"agent {agent} did not reach period {period} within {timeout} s")
+
+
+def _finish(p: subprocess.Popen, timeout: float) -> str:
+    try:
+        stdout, _ = p.communicate(timeout=timeout)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    return stdout.decode(errors="replace")
+
+
+def _events(path: Path) -> list[dict]:
+    return [obj for _t, *_r, obj in read_records(path, topics={"/events"})]
+
+
+def test_killed_arm_restarts_rejoins_and_the_formation_holds(tmp_path: Path) -> None:
+    """The paper's run (60 s): SIGKILL the Panda's agent at 20 s; with ``--restart
+    on-failure`` it is back within 5 s from its checkpoint, the triangle holds within 2 mm of
+    the paper's, both incarnations are audited and the summary records death and restart."""
+    out = tmp_path / "run"
+    p = _launch(PAPER, out, "--duration", "60", "--restart", "on-failure")
+    info = _wait_file(out / "run.json", 60)
+    _wait_period(out, 0, 20 * 100)
+    os.kill(info["pids"]["agent-0"], signal.SIGKILL)
+    text = _finish(p, 300)
+    assert p.returncode == 0, text
+    s = json.loads((out / "summary.json").read_text())
+    ev = s["run_events"]
+    assert [d["process"] for d in ev["deaths"]] == ["agent-0"], ev
+    assert [r["process"] for r in ev["restarts"]] == ["agent-0"], ev
+    died_at = ev["deaths"][0]["t_s"]
+    # the new incarnation writes its own file, opened by its 'rejoined' record
+    second = out / keys.agent_file(0, 2)
+    rejoined = [e for e in _events(second) if e.get("event") == "rejoined"]
+    assert len(rejoined) == 1 and rejoined[0]["incarnation"] == 2
+    back_s = rejoined[0]["period"] / 100 - died_at
+    assert 0 < back_s < 5.0, f"back after {back_s:.2f} s"
+    assert s["loop"]["0"]["incarnations"] == 2
+    assert s["agents_missing"] == []
+    assert s["converged"] is True, s
+    assert s["passivity"]["violations"] == 0
+    # the formation: an equilateral triangle of side √3 · 0.1 m at height 0.3 m, ±2 mm
+    pos = s["final_positions"]
+    for i, j in (("0", "1"), ("0", "2"), ("1", "2")):
+        side = math.dist(pos[i][:2], pos[j][:2])
+        assert abs(side - math.sqrt(3) * 0.1) < 2e-3, (i, j, side)
+    assert abs(pos["0"][2] - 0.3) < 2e-3
+    # both incarnations replay bit-exactly (the second from its logged checkpoint)
+    for inc in (1, 2):
+        r = replay(out, 0, incarnation=inc)
+        assert r.ticks > 1000 and r.max_abs_diff == 0.0, (inc, r)
+
+
+def test_stopped_agent_skips_instead_of_bursting(tmp_path: Path) -> None:
+    """SIGSTOP one agent for 5 s: it resumes at the next network tick (the skipped ticks are
+    counted and logged), sends no burst of stale packets, and the run converges."""
+    sc = tmp_path / "ring3.yaml"
+    sc.write_text(RING3.format(duration=20))
+    out = tmp_path / "run"
+    p = _launch(sc, out)
+    info = _wait_file(out / "run.json", 60)
+    _wait_period(out, 1, 300)
+    pid = info["pids"]["agent-1"]
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(5.0)
+    os.kill(pid, signal.SIGCONT)
+    text = _finish(p, 120)
+    assert p.returncode == 0, text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["converged"] is True and s["passivity"]["violations"] == 0
+    lp = s["loop"]["1"]
+    assert lp["stalls"] >= 1
+    stalls = [e for e in _events(out / "agent-1.mcap") if e.get("event") == "stall"]
+    assert stalls and sum(e["skipped_periods"] for e in stalls) >= 400  # ≥ 4 s at 100 Hz
+    # no burst: never more packets per channel sent within one period than one
+    sent: dict[int, dict[int, int]] = {}
+    for _t, *_r, obj in read_records(out / "agent-1.mcap", topics={"/net/tx"}):
+        per = sent.setdefault(int(obj["dst"]), {})
+        per[int(obj["period"])] = per.get(int(obj["period"]), 0) + 1
+    assert sent and all(max(per.values()) == 1 for per in sent.values())
+    r = replay(out, 1)
+    assert r.stalls == len(stalls) and r.max_abs_diff == 0.0
+
+
+def _flood(endpoint: str, key: str, payloads: list[bytes], n: int, login: dict) -> None:
+    z = open_session(client_config(endpoint, login), deadline_s=10)
+    try:
+        pub = z.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        for k in range(n):
+            pub.put(payloads[k % len(payloads)])
+            if k % 5000 == 4999:
+                time.sleep(0.05)  # keep the 2-core machine's other processes breathing
+        pub.undeclare()
+    finally:
+        close_session(z)
+
+
+def _netem_login(run_dir: Path) -> dict:
+    """The router login of the netem process (an insider without any channel key)."""
+    for line in (run_dir / ".secrets" / "users.txt").read_text().splitlines():
+        name, _, pw = line.partition(":")
+        if name == keys.NETEM:
+            return {"transport/auth/usrpwd/user": name, "transport/auth/usrpwd/password": pw}
+    raise AssertionError("no netem user")
+
+
+@pytest.mark.parametrize("who", ["outsider", "insider"])
+def test_flood_is_rejected_counted_and_the_log_stays_small(tmp_path: Path, who: str) -> None:
+    """100 000 hostile packets at agent 1: from an outsider (open router) or from an insider
+    logged in with the netem's router credentials (no channel key).  Every one is rejected
+    and counted, only a sample is logged, and the run converges."""
+    sc = tmp_path / "ring3.yaml"
+    sc.write_text(RING3.format(duration=25))
+    out = tmp_path / "run"
+    p = _launch(sc, out, *(["--open-router"] if who == "outsider" else []))
+    try:
+        info = _wait_file(out / "run.json", 60)
+        _wait_period(out, 1, 200)
+        run = info["run_id"]
+        tag = run_tag(run)
+        payloads = [
+            encode(packet(tag, 0, 1, 10**6 + k, [(0.5, 0.5)] * 17)) for k in range(64)
+        ]  # well formed, wrong (absent) key
+        login = {} if who == "outsider" else _netem_login(out)
+        _flood(info["endpoint"], keys.in_key(run, 1, 0), payloads, 100_000, login)
+        text = _finish(p, 180)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["converged"] is True and s["passivity"]["violations"] == 0
+    rej = s["loop"]["1"]["packets_rejected"]
+    # the router may drop some on the way to a busy agent (best effort); most arrive, and
+    # every one that arrives is refused
+    assert rej["auth"] >= 50_000, rej
+    logged = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
+    assert 0 < len(logged) < 5_000  # sampled, not one record per hostile packet
+    assert (out / "agent-1.mcap").stat().st_size < 50e6
+
+
+def test_non_member_is_refused_at_the_router(tmp_path: Path) -> None:
+    """With the default router (login + access control) a client without the run's
+    credentials cannot open a session; one with a wrong password neither."""
+    sc = tmp_path / "ring3.yaml"
+    sc.write_text(RING3.format(duration=10))
+    out = tmp_path / "run"
+    p = _launch(sc, out)
+    try:
+        info = _wait_file(out / "run.json", 60)
+        for login in (
+            {},
+            {"transport/auth/usrpwd/user": "netem", "transport/auth/usrpwd/password": "wrong"},
+        ):
+            with pytest.raises(Exception):  # noqa: B017 (zenoh raises ZError)
+                z = open_session(client_config(info["endpoint"], login), deadline_s=3)
+                close_session(z)
+        text = _finish(p, 120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, text
+    assert json.loads((out / "summary.json").read_text())["converged"] is True
+
+
+def test_forged_stop_and_netem_set_are_rejected(tmp_path: Path) -> None:
+    """A stop command and a netem reconfiguration that are not signed with the run's control
+    key are rejected and counted; the run goes on to its end and converges."""
+    sc = tmp_path / "ring3.yaml"
+    sc.write_text(RING3.format(duration=14))
+    out = tmp_path / "run"
+    p = _launch(sc, out, "--open-router")
+    try:
+        info = _wait_file(out / "run.json", 60)
+        _wait_period(out, 0, 200)
+        run = info["run_id"]
+        z = open_session(client_config(info["endpoint"]), deadline_s=10)
+        try:
+            for _ in range(3):
+                z.put(keys.control_key(run), json.dumps({"cmd": "stop", "run": run}).encode())
+                z.put(
+                    keys.netem_set_key(run),
+                    json.dumps({"run": run, "set": {"default.loss.p": 1.0}}).encode(),
+                )
+                time.sleep(0.3)
+        finally:
+            close_session(z)
+        text = _finish(p, 120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is False and s["converged"] is True
+    assert s["run_events"]["stopped_by"] in (None, "duration"), s["run_events"]
+    for i in ("0", "1", "2"):
+        assert sum(s["loop"][i]["commands_rejected"].values()) >= 3, s["loop"][i]
+    netem_rej = [
+        obj for _t, *_r, obj in read_records(out / "netem.mcap", topics={"/netem/rejected"})
+    ]
+    assert sum(r["kind"] == "set" for r in netem_rej) >= 3, netem_rej
+    # the loss was not applied: packets still flowed to the end
+    assert s["network"]["0-1"]["dropped"] == 0

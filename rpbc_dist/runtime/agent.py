@@ -314,6 +314,8 @@ class AgentProcess:
             drained,
             loop={"lateness_us": lat / 1e3, "misses": self.misses},
         )
+        if k % TELEMETRY_EVERY == 0:
+            self._publish_telemetry(t_run_ns, k, lat)
 
     def _publish_telemetry(self, t_run_ns: int, k: int, lateness_ns: int) -> None:
         """One live-telemetry message (JSON, :data:`rpbc_dist.schemas.topics.TELEMETRY_SCHEMA`):

@@ -1,11 +1,11 @@
 """``rpbc-dist run``: the whole distributed experiment on this machine, one OS process each.
 
-Starts the Zenoh router, the netem router (unless ``network.emulate`` is false) and one agent
-process per agent; waits for every liveliness token; publishes the start command; shows live
-status; stops everything at the end or on Ctrl-C / SIGTERM (stop command → SIGTERM → SIGKILL,
-so that no process is left behind even when one hangs); then recomputes ``summary.json`` from
-the processes' MCAP files.  An agent that dies mid-run is reported and recorded; the others
-keep running.
+Starts the Zenoh router, the netem router (unless ``network.emulate`` is false), the live view
+(``rpbc-dist live``, with ``live_port``) and one agent process per agent; waits for every
+liveliness token; publishes the start command; shows live status; stops everything at the end
+or on Ctrl-C / SIGTERM (stop command → SIGTERM → SIGKILL, so that no process is left behind
+even when one hangs); then recomputes ``summary.json`` from the processes' MCAP files.  An
+agent that dies mid-run is reported and recorded; the others keep running.
 
 Every child is ``python -m rpbc_dist.cli <verb> ...`` (:func:`cli_command`): the router, the
 netem and the agents are the same commands a user would type.
@@ -51,6 +51,8 @@ __all__ = [
 
 STOP_GRACE_S = 5.0
 """How long the workers get to obey the stop command before SIGTERM."""
+LIVE = "live"
+"""Process name of the live view (``rpbc-dist live``)."""
 
 
 @dataclass
@@ -101,8 +103,13 @@ class Launcher:
         duration_s: float | None = None,
         live: bool = True,
         agent_args: dict[int, list[str]] | None = None,
+        live_port: int | None = None,
+        live_host: str = "127.0.0.1",
     ) -> None:
         self.path = Path(scenario_path).resolve()
+        #: Foxglove live view (one more child, ``rpbc-dist live``) on this port; None: none
+        self.live_port = live_port
+        self.live_host = live_host
         self.s = scenario
         self.dir = run_dir
         self.run = keys.check_run_id(run_id)
@@ -150,6 +157,8 @@ class Launcher:
         names = {keys.agent_name(a.id) for a in self.s.agents}
         if self.s.network.emulate:
             names.add("netem")
+        if self.live_port is not None:
+            names.add(LIVE)
         return names
 
     # ------------------------------------------------------------------ start
@@ -185,6 +194,10 @@ class Launcher:
         common = ["--connect", self.endpoint, "--run", self.run, "-o", str(self.dir)]
         if self.s.network.emulate:
             self._spawn(Child(keys.NETEM, cli_command("netem", str(self.path), *common)))
+        if self.live_port is not None:
+            live = ["--port", str(self.live_port), "--host", self.live_host]
+            live += ["--connect", self.endpoint, "--run", self.run]
+            self._spawn(Child(LIVE, cli_command("live", str(self.path), *live)))
         for a in self.s.agents:
             self._spawn(
                 Child(
@@ -422,12 +435,15 @@ def run_experiment(
     run_id: str | None = None,
     live: bool = True,
     agent_args: dict[int, list[str]] | None = None,
+    live_port: int | None = None,
+    live_host: str = "127.0.0.1",
 ) -> tuple[dict, dict]:
     """Run the distributed experiment; returns (summary, audit).
 
     Writes ``summary.json`` (from the MCAP files) and ``timing.json`` into ``run_dir``; SIGINT /
     SIGTERM end the run early (``summary["interrupted"]``).  ``agent_args``: extra command-line
-    arguments per agent id (benchmarks).
+    arguments per agent id (benchmarks).  ``live_port``: also serve the Foxglove live view
+    there (bound to ``live_host``).
     """
     la = Launcher(
         scenario_path,
@@ -437,6 +453,8 @@ def run_experiment(
         duration_s,
         live,
         agent_args,
+        live_port,
+        live_host,
     )
     previous = {}
 
@@ -453,6 +471,8 @@ def run_experiment(
             f"{', netem' if scenario.network.emulate else ''}; logs in {run_dir}",
             file=sys.stderr,
         )
+        if live_port is not None:
+            print(f"live view: ws://{live_host}:{live_port} (Foxglove WebSocket)", file=sys.stderr)
         la.wait_ready()
         la.go()
         interrupted = la.stop_requested.is_set()

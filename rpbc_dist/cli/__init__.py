@@ -18,6 +18,7 @@ from rpbc_dist.cli import (
     analyze,
     deploy,
     launch,
+    live,
     mcap,
     netem,
     replay,
@@ -43,6 +44,7 @@ COMMANDS = (
     analyze,  # analyze
     replay,  # replay
     mcap,  # info, recover, merge, play
+    live,  # live, live-layout
     launch,  # launch, stop
     deploy,  # deploy acl, deploy certs
 )

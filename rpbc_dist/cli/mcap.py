@@ -15,6 +15,8 @@
 ``play RUN_DIR|FILE... --rate R``
     republishes the logged JSON payloads on Zenoh keys ``<prefix>/<process>/<topic>`` with the
     logged timing scaled by 1/R, like ``rosbag play`` (:mod:`rpbc_dist.runtime.play`).
+    With ``--live [PORT]`` it serves the run to Foxglove instead, the channels of
+    ``rpbc-dist run --live``, without Zenoh (:mod:`rpbc_dist.runtime.live_play`).
 
 Exit status: 0 ok, 2 invalid input, 3 data lost (``recover``), 130 interrupted (``play``).
 """
@@ -29,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from rpbc_dist.analysis.clocks import CLOCK_HOST, CLOCK_LOG, CLOCKS, clock_offsets, timeline
+from rpbc_dist.cli.live import add_live_port_option, live_available, missing_live_message
 from rpbc_dist.logs.merge import merge_sources, open_sources
 from rpbc_dist.logs.recover import recover_file
 from rpbc_dist.logs.scan import NotMcapError
@@ -115,8 +118,43 @@ def _progress_printer(quiet: bool) -> Any:
     return progress
 
 
+def _play_live(args: argparse.Namespace, stop: Any) -> int:
+    """``rpbc-dist play --live``: serve the recording to Foxglove."""
+    if not live_available():
+        print(f"rpbc-dist play: {missing_live_message()}", file=sys.stderr)
+        return EXIT_INVALID
+    # optional heavy dependency: imported only when the live view is used
+    from rpbc_dist.runtime.live_play import play_live
+
+    def ready(server: Any) -> None:
+        print(f"live view: ws://{args.live_host}:{server.port} (Foxglove WebSocket)", flush=True)
+
+    try:
+        stats = play_live(
+            args.inputs,
+            args.live,
+            args.live_host,
+            rate=args.rate,
+            loop=args.loop,
+            start_offset_s=args.start_offset,
+            clock=args.clock,
+            progress=_progress_printer(args.quiet),
+            stop=stop,
+            ready=ready,
+            settle_s=args.wait,
+        )
+    except (FileNotFoundError, NotMcapError, ValueError, RuntimeError) as exc:
+        print(f"rpbc-dist play: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    if sys.stderr.isatty() and not args.quiet:
+        sys.stderr.write("\n")
+    print(stats.done_line())
+    return EXIT_INTERRUPTED if stats.interrupted else 0
+
+
 def cmd_play(args: argparse.Namespace) -> int:
-    """``rpbc-dist play``: republish logged messages on Zenoh; Ctrl-C stops it (exit 130)."""
+    """``rpbc-dist play``: republish logged messages on Zenoh (or, ``--live``, serve them to
+    Foxglove); Ctrl-C stops it (exit 130)."""
     router = None
     stop_flag = {"stop": False}
 
@@ -125,6 +163,12 @@ def cmd_play(args: argparse.Namespace) -> int:
 
     old_int = signal.signal(signal.SIGINT, _on_signal)
     old_term = signal.signal(signal.SIGTERM, _on_signal)
+    if args.live is not None:
+        try:
+            return _play_live(args, lambda: stop_flag["stop"])
+        finally:
+            signal.signal(signal.SIGINT, old_int)
+            signal.signal(signal.SIGTERM, old_term)
     try:
         connect = args.connect
         if not connect:
@@ -201,6 +245,14 @@ def _add_play(subparsers: Any) -> None:
         help="host (default): align the processes' clocks; log: log times as written",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    add_live_port_option(p, "the recording (the channels of `run --live`; no Zenoh)")
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="with --live: wait S seconds for a viewer before playing (default 0)",
+    )
     p.set_defaults(func=cmd_play)
 
 

@@ -12,6 +12,10 @@ Agent (``agent-<id>.mcap``, layout in :mod:`rpbc_dist.logs.agent_layout`): :data
 
 Poses for Foxglove's 3D panel use the well-known schema :data:`POSE_SCHEMA_NAME`
 (:data:`FOXGLOVE_POSE_SCHEMA`).
+
+Live telemetry (not an MCAP topic): every agent process publishes a JSON message of
+:data:`TELEMETRY_SCHEMA` on the Zenoh key ``rpbc/<run>/telemetry/<proc>`` every
+``TELEMETRY_EVERY`` network ticks (best effort); the live view reads it.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ __all__ = [
     "POSE_TOPIC",
     "PRESENCE",
     "PRESENCE_SCHEMA",
+    "TELEMETRY_EDGE_SCHEMA",
+    "TELEMETRY_SCHEMA",
 ]
 
 # ---- agent -------------------------------------------------------------------------------
@@ -191,4 +197,67 @@ FOXGLOVE_POSE_SCHEMA: dict[str, Any] = {
         },
     },
     "required": ["timestamp", "frame_id", "pose"],
+}
+
+
+# ---- live telemetry (Zenoh, not MCAP) ------------------------------------------------------
+_NUMS: dict[str, Any] = {"type": "array", "items": _N}
+
+#: one edge side of a telemetry message (the ``/agent/tick`` ledger entry,
+#: :func:`rpbc_dist.logs.agent_layout.edge_record`): energies [J], packet counters, playout
+TELEMETRY_EDGE_SCHEMA: dict[str, Any] = {
+    "title": "rpbc.TelemetryEdge",
+    "type": "object",
+    "properties": {
+        "sent": {"type": "number", "description": "E_cum sent towards the neighbour [J]"},
+        "startup": {"type": "number", "description": "part of sent during start-up [J]"},
+        "arrived": {"type": "number", "description": "E_arr from the neighbour [J]"},
+        "used": {"type": "number", "description": "energy of the applied waves [J]"},
+        "credit": {"type": "number", "description": "declared credit β of the channel [J]"},
+        "highest_seq": _I,
+        "played": _I,
+        "lost": _I,
+        "gaps": _I,
+        "late": _I,
+        "duplicate": _I,
+        "rejected": _I,
+        "clipped": _I,
+        "skipped": _I,
+        "delay_ns": {
+            "type": "integer",
+            "description": "playout delay (schedule origin + depth) [ns]; null before the "
+            "first packet",
+        },
+        "depth_ns": {"type": "integer", "description": "playout jitter depth [ns]"},
+        "period": _obj("rpbc.TelemetryPeriod", e_send=_N, e_in=_N, port=_N, startup=_N),
+    },
+}
+
+#: JSON message an agent publishes on ``rpbc/<run>/telemetry/<proc>``
+#: (:meth:`rpbc_dist.runtime.agent.AgentProcess._publish_telemetry`)
+TELEMETRY_SCHEMA: dict[str, Any] = {
+    "title": "rpbc.Telemetry",
+    "type": "object",
+    "properties": {
+        "proc": {"type": "string", "description": "process name (agent-<id>)"},
+        "t": {"type": "number", "description": "the agent's run clock [s]"},
+        "period": {"type": "integer", "description": "network period index k"},
+        "axes": {"type": "array", "items": _S, "description": "task axes of z"},
+        "z": {**_NUMS, "description": "task coordinates [m]"},
+        "zdot": {**_NUMS, "description": "task velocity [m/s]"},
+        "q": {
+            **_NUMS,
+            "description": "plant configuration: joint angles [rad] of an arm, (x, y, θ) of a "
+            "differential drive",
+        },
+        "edges": {
+            "type": "object",
+            "description": "per neighbour id (a decimal string): the edge side",
+            "properties": {},
+            "additionalProperties": TELEMETRY_EDGE_SCHEMA,
+        },
+        "lateness_us": {"type": "number", "description": "lateness of this tick's start [µs]"},
+        "misses": {"type": "integer", "description": "deadline misses so far"},
+    },
+    "required": ["proc", "t", "period", "axes", "z", "zdot", "q", "edges"],
 }

@@ -1,0 +1,271 @@
+"""The live view: a Foxglove WebSocket server fed by what a run's processes already publish.
+
+``rpbc-dist live SCENARIO --run ID --connect EP --port P`` (:func:`run_live_process`; started
+by ``rpbc-dist run --live`` as one more child of the launcher) is a separate process, outside
+every control loop:
+
+* it subscribes to the agents' telemetry (``rpbc/<run>/telemetry/*``, published best effort
+  with congestion control *drop*: a slow live server loses telemetry, it never delays an
+  agent) and queries the netem's status queryable twice a second;
+* the Zenoh callback only appends the raw bytes to a bounded queue (oldest dropped when the
+  worker falls behind); one worker thread decodes, computes (:class:`LiveModel`) and logs on
+  the Foxglove channels (:mod:`rpbc_dist.runtime.live_channels`);
+* the Foxglove SDK keeps a bounded backlog per client and drops its oldest messages when a
+  viewer is slow, so neither a slow nor an absent viewer slows anything upstream;
+* the process lowers its own CPU priority (``nice`` +10) so that on a loaded machine it yields
+  to the agents.
+
+:class:`LiveServer` is the Foxglove side shared with ``rpbc-dist play --live``
+(:mod:`rpbc_dist.runtime.live_play`), which feeds it from MCAP files instead of Zenoh.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import foxglove
+import zenoh
+from foxglove.websocket import Capability, ServerListener
+
+from rpbc_dist.runtime.live_channels import SCENE, LiveChannels, description_topic
+from rpbc_dist.runtime.live_model import LiveModel
+from rpbc_dist.runtime.session import client_config, close_session, open_session
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.scenario import Scenario
+
+__all__ = [
+    "DEFAULT_PORT",
+    "LIVE_PROC",
+    "LiveServer",
+    "run_live_process",
+]
+
+DEFAULT_PORT = 8765
+"""Foxglove's default WebSocket port."""
+LIVE_PROC = "live"
+"""Process name of the live server (its liveliness token, log file)."""
+INBOX_MAX = 2000
+"""Raw messages queued between the Zenoh callback and the worker (oldest dropped beyond)."""
+BACKLOG = 512
+"""Messages the Foxglove SDK buffers per client before dropping the oldest."""
+SCENE_EVERY_NS = 100_000_000
+STATIC_EVERY_NS = 1_000_000_000
+NETEM_EVERY_S = 0.5
+NICE = 10
+
+
+class _Listener(ServerListener):
+    """Foxglove SDK listener: a new subscriber of a static topic gets it at once."""
+
+    def __init__(self, topics: set[str], due: threading.Event) -> None:
+        self.topics = topics
+        self.due = due
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:  # noqa: ARG002
+        """A client subscribed to ``channel``."""
+        if getattr(channel, "topic", "") in self.topics:
+            self.due.set()
+
+
+class LiveServer:
+    """A Foxglove WebSocket server showing one scenario's run (module docstring).
+
+    Feed it with :meth:`telemetry` / :meth:`netem` and call :meth:`tick` regularly; every
+    message is logged at the given log time [ns].  ``time_capability``: advertise the server's
+    clock (``rpbc-dist play --live``, whose log times are the recording's).
+
+    Raises:
+        RuntimeError: the port cannot be bound (from the Foxglove SDK).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        port: int = DEFAULT_PORT,
+        host: str = "127.0.0.1",
+        name: str = "rpbc-dist",
+        network: bool | None = None,
+        time_capability: bool = False,
+    ) -> None:
+        self.model = LiveModel(scenario)
+        self.ctx = foxglove.Context()
+        self._static_due = threading.Event()
+        self._static_due.set()
+        static_topics = {SCENE, *(description_topic(a) for a in self.model.arm_names())}
+        caps = [Capability.Time] if time_capability else []
+        self.server = foxglove.start_server(
+            name=name,
+            host=host,
+            port=port,
+            capabilities=caps,
+            server_listener=_Listener(static_topics, self._static_due),
+            asset_handler=self.model.assets,
+            context=self.ctx,
+            message_backlog_size=BACKLOG,
+        )
+        emulate = scenario.network.emulate if network is None else network
+        self.channels = LiveChannels(
+            self.ctx, self.model.agent_names(), self.model.arm_names(), emulate
+        )
+        self.published = 0
+        self._next_scene = 0
+        self._next_static = 0
+
+    @property
+    def port(self) -> int:
+        """The port the server listens on."""
+        return int(self.server.port)
+
+    # ------------------------------------------------------------------ feeding
+    def telemetry(self, msg: dict[str, Any], t_ns: int) -> None:
+        """One agent telemetry message, logged at ``t_ns``."""
+        self.published += self.channels.publish(self.model.on_telemetry(msg, t_ns), t_ns)
+
+    def netem(self, status: dict[str, Any], t_ns: int) -> None:
+        """One netem status snapshot, logged at ``t_ns``."""
+        self.published += self.channels.publish(self.model.on_netem(status, t_ns), t_ns)
+
+    def tick(self, t_ns: int, now_ns: int | None = None) -> None:
+        """Log the periodic messages that are due, at log time ``t_ns``: scene and formation
+        (10 Hz), bodies and URDFs (1 Hz, and at once for a new subscriber); due by ``now_ns``
+        (a monotonic clock [ns]; default ``t_ns``)."""
+        now = t_ns if now_ns is None else now_ns
+        if self._static_due.is_set() or now >= self._next_static:
+            self._static_due.clear()
+            self._next_static = now + STATIC_EVERY_NS
+            self.published += self.channels.publish(self.model.static(t_ns), t_ns)
+        if now >= self._next_scene:
+            self._next_scene = now + SCENE_EVERY_NS
+            self.published += self.channels.publish(self.model.scene(t_ns), t_ns)
+
+    def broadcast_time(self, t_ns: int) -> None:
+        """Tell the clients the server's current time (with the Time capability)."""
+        self.server.broadcast_time(int(t_ns))
+
+    def close(self) -> None:
+        """Close the channels and stop the server."""
+        self.channels.close()
+        self.server.stop()
+
+
+class _ZenohFeed:
+    """Zenoh side of :func:`run_live_process`: telemetry subscriber, netem poller, control."""
+
+    def __init__(self, run: str, connect: str, netem: bool) -> None:
+        self.run = run
+        self.inbox: deque[tuple[str, int, bytes]] = deque(maxlen=INBOX_MAX)
+        self.stop = threading.Event()
+        self.session = open_session(client_config(connect), deadline_s=30.0)
+        z = self.session
+        self.entities = [
+            z.declare_subscriber(keys.telemetry_wildcard(run), self._on_telemetry),
+            z.declare_subscriber(keys.control_key(run), self._on_control),
+            z.liveliness().declare_token(keys.alive_key(run, LIVE_PROC)),
+        ]
+        self.poller = threading.Thread(target=self._poll_netem, daemon=True) if netem else None
+        if self.poller is not None:
+            self.poller.start()
+
+    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+        self.inbox.append(("t", time.time_ns(), sample.payload.to_bytes()))
+
+    def _on_control(self, sample: zenoh.Sample) -> None:
+        try:
+            if json.loads(sample.payload.to_bytes()).get("cmd") == "stop":
+                self.stop.set()
+        except Exception:
+            pass
+
+    def _poll_netem(self) -> None:
+        key = keys.status_key(self.run, "netem")
+        while not self.stop.wait(NETEM_EVERY_S):
+            try:
+                for r in self.session.get(key, timeout=NETEM_EVERY_S):
+                    if r.ok is not None:
+                        self.inbox.append(("n", time.time_ns(), r.ok.payload.to_bytes()))
+            except Exception:  # a closing session, a vanished netem
+                pass
+
+    def close(self) -> bool:
+        self.stop.set()
+        if self.poller is not None:
+            self.poller.join(2.0)
+        for e in self.entities:
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        return close_session(self.session, timeout_s=2.0)
+
+
+def _pump(feed: _ZenohFeed, live: LiveServer) -> int:
+    """Hand every queued message to the server; returns how many."""
+    n = 0
+    while feed.inbox:
+        kind, t_ns, raw = feed.inbox.popleft()
+        try:
+            obj = json.loads(raw)
+        except ValueError:
+            continue
+        if not isinstance(obj, dict):
+            continue
+        if kind == "t":
+            live.telemetry(obj, t_ns)
+        else:
+            live.netem(obj, t_ns)
+        n += 1
+    return n
+
+
+def run_live_process(
+    scenario: Scenario,
+    run: str,
+    connect: str,
+    port: int = DEFAULT_PORT,
+    host: str = "127.0.0.1",
+    *,
+    nice: int = NICE,
+    stop: Callable[[], bool] | None = None,
+) -> int:
+    """The live server process (``rpbc-dist live``) until the run's stop command, SIGTERM or
+    SIGINT; prints ``live ready ws://HOST:PORT run=RUN`` once serving.  Returns 0.
+
+    Raises:
+        RuntimeError: the port cannot be bound.
+        rpbc_dist.runtime.session.SessionOpenError: the router is not reachable.
+    """
+    run = keys.check_run_id(run)
+    if nice > 0:
+        try:
+            os.nice(nice)
+        except OSError:  # pragma: no cover - not allowed to change it
+            pass
+    live = LiveServer(scenario, port, host, name=f"rpbc-dist {run}")
+    feed = _ZenohFeed(run, connect, scenario.network.emulate)
+
+    def _stop(signum, frame):  # noqa: ARG001
+        feed.stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    print(f"live ready ws://{host}:{live.port} run={run}", flush=True)
+    try:
+        while not feed.stop.is_set() and not (stop is not None and stop()):
+            _pump(feed, live)
+            live.tick(time.time_ns())
+            feed.stop.wait(0.01)
+    finally:
+        clean = feed.close()
+        live.close()
+    sys.stdout.flush()
+    if not clean:  # pragma: no cover - a hung session
+        os._exit(0)
+    return 0

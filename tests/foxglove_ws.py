@@ -140,7 +140,9 @@ def decode_protobuf(types: dict[str, list[_Field]], name: str, b: bytes) -> dict
             vals, i = [], 0
             if f.type in _SCALAR:
                 size = struct.calcsize(_SCALAR[f.type])
-                vals = [struct.unpack_from(_SCALAR[f.type], v, k)[0] for k in range(0, len(v), size)]
+                vals = [
+                    struct.unpack_from(_SCALAR[f.type], v, k)[0] for k in range(0, len(v), size)
+                ]
             else:
                 while i < len(v):
                     x, i = _varint(v, i)
@@ -181,7 +183,11 @@ class FoxgloveClient:
     errors: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.ws = connect(self.url, subprotocols=list(self.subprotocols), open_timeout=10)
+        # entered like a context manager (websockets >= 17.1); closed by close()
+        self.ws = connect(
+            self.url, subprotocols=list(self.subprotocols), open_timeout=10, close_timeout=1
+        )
+        self.ws.__enter__()
         self.subprotocol = self.ws.subprotocol
         self._subs: dict[int, int] = {}
         self._types: dict[int, dict[str, list[_Field]]] = {}

@@ -28,6 +28,8 @@ VERBS = [
     "recover",
     "merge",
     "play",
+    "live",
+    "live-layout",
     "launch",
     "stop",
     "deploy",

@@ -95,6 +95,7 @@ class LiveServer:
         network: bool | None = None,
         time_capability: bool = False,
     ) -> None:
+        self.scenario = scenario
         self.model = LiveModel(scenario)
         self.ctx = foxglove.Context()
         self._static_due = threading.Event()
@@ -115,6 +116,7 @@ class LiveServer:
         self.channels = LiveChannels(
             self.ctx, self.model.agent_names(), self.model.arm_names(), emulate
         )
+        self._want = self.channels.wants
         self.published = 0
         self._next_scene = 0
         self._next_static = 0
@@ -127,11 +129,13 @@ class LiveServer:
     # ------------------------------------------------------------------ feeding
     def telemetry(self, msg: dict[str, Any], t_ns: int) -> None:
         """One agent telemetry message, logged at ``t_ns``."""
-        self.published += self.channels.publish(self.model.on_telemetry(msg, t_ns), t_ns)
+        self.published += self.channels.publish(
+            self.model.on_telemetry(msg, t_ns, self._want), t_ns
+        )
 
     def netem(self, status: dict[str, Any], t_ns: int) -> None:
         """One netem status snapshot, logged at ``t_ns``."""
-        self.published += self.channels.publish(self.model.on_netem(status, t_ns), t_ns)
+        self.published += self.channels.publish(self.model.on_netem(status, t_ns, self._want), t_ns)
 
     def tick(self, t_ns: int, now_ns: int | None = None) -> None:
         """Log the periodic messages that are due, at log time ``t_ns``: scene and formation
@@ -141,10 +145,18 @@ class LiveServer:
         if self._static_due.is_set() or now >= self._next_static:
             self._static_due.clear()
             self._next_static = now + STATIC_EVERY_NS
-            self.published += self.channels.publish(self.model.static(t_ns), t_ns)
+            self.published += self.channels.publish(self.model.static(t_ns, self._want), t_ns)
         if now >= self._next_scene:
             self._next_scene = now + SCENE_EVERY_NS
-            self.published += self.channels.publish(self.model.scene(t_ns), t_ns)
+            self.published += self.channels.publish(self.model.scene(t_ns, self._want), t_ns)
+
+    def reset(self) -> None:
+        """Forget what was shown (trails, netem windows): a recording starts again."""
+        self.model = LiveModel(self.scenario)
+
+    def flush(self, t_ns: int) -> None:
+        """Log the scene and formation now (the end of a run or a recording)."""
+        self.published += self.channels.publish(self.model.scene(t_ns, self._want), t_ns)
 
     def broadcast_time(self, t_ns: int) -> None:
         """Tell the clients the server's current time (with the Time capability)."""
@@ -262,6 +274,8 @@ def run_live_process(
             _pump(feed, live)
             live.tick(time.time_ns())
             feed.stop.wait(0.01)
+        _pump(feed, live)
+        live.flush(time.time_ns())
     finally:
         clean = feed.close()
         live.close()

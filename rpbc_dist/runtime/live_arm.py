@@ -96,37 +96,36 @@ class ArmFrames:
         self._assets = self._asset_map()
 
     # ------------------------------------------------------------------ kinematics
-    def _update(self, q: np.ndarray) -> None:
-        pin.framesForwardKinematics(self.model, self.data, q)
-
-    def transforms(self, q: list[float] | np.ndarray) -> list[Transform]:
-        """``world → <prefix>root`` and every ``<prefix>parent → <prefix>child`` link transform
-        at joint angles ``q`` [rad] (an empty list if ``q`` has the wrong size)."""
+    def frames(
+        self, q: list[float] | np.ndarray
+    ) -> tuple[list[Transform], tuple[float, float, float, float]] | None:
+        """At joint angles ``q`` [rad] (one forward-kinematics pass): ``world → <prefix>root``
+        and every ``<prefix>parent → <prefix>child`` link transform, and the end effector's
+        world orientation (x, y, z, w); ``None`` if ``q`` has the wrong size."""
         qa = np.asarray(q, dtype=float)
         if qa.shape != (self.nq,) or not np.all(np.isfinite(qa)):
-            return []
-        self._update(qa)
+            return None
+        pin.framesForwardKinematics(self.model, self.data, qa)
         o = self.data.oMf
         pre = self.prefix
         out = [_se3_transform(WORLD, pre + self.root, self.base * o[self._root_id])]
         for p, c, ip, ic in self._tree:
             out.append(_se3_transform(pre + p, pre + c, o[ip].actInv(o[ic])))
-        return out
+        return out, quat_xyzw(self.base.rotation @ o[self.ee_frame_id].rotation)
 
-    def ee_pose(self, q: list[float] | np.ndarray) -> tuple[np.ndarray, tuple[float, ...]] | None:
-        """World position [m] and orientation (x, y, z, w) of the end-effector frame."""
+    def ee_position(self, q: list[float] | np.ndarray) -> np.ndarray | None:
+        """World position [m] of the end-effector frame at ``q``."""
         qa = np.asarray(q, dtype=float)
         if qa.shape != (self.nq,) or not np.all(np.isfinite(qa)):
             return None
-        self._update(qa)
-        m = self.base * self.data.oMf[self.ee_frame_id]
-        return np.array(m.translation), quat_xyzw(m.rotation)
+        pin.framesForwardKinematics(self.model, self.data, qa)
+        return np.array((self.base * self.data.oMf[self.ee_frame_id]).translation)
 
     def bones(self) -> list[tuple[str, tuple[float, float, float]]]:
         """(frame, child origin in that frame) of every link with a child whose origin is not
         its own: the segments of a stick figure, fixed in the link frames (the neutral pose
         gives the constant joint offsets)."""
-        self._update(pin.neutral(self.model))
+        pin.framesForwardKinematics(self.model, self.data, pin.neutral(self.model))
         o = self.data.oMf
         out = []
         for p, _c, ip, ic in self._tree:

@@ -237,6 +237,11 @@ class LiveChannels:
         """Every topic, sorted."""
         return sorted([*self.typed, *self.json])
 
+    def wants(self, topic: str) -> bool:
+        """Whether someone subscribed to ``topic`` (messages for nobody are not built)."""
+        ch = self.json.get(topic) or self.typed.get(topic)
+        return ch is not None and ch.has_sinks()
+
     def publish(self, out: list[tuple[str, Any]], log_time_ns: int) -> int:
         """Log every ``(topic, message)`` of ``out`` (a dict on a JSON channel, a Foxglove
         message on a typed one) at ``log_time_ns``; returns how many were logged (unknown

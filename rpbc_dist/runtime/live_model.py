@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -26,6 +27,7 @@ import numpy as np
 from foxglove.messages import (
     FrameTransform,
     FrameTransforms,
+    Point3,
     PoseInFrame,
     Quaternion,
     SceneUpdate,
@@ -60,6 +62,14 @@ __all__ = ["LiveModel", "Out", "finite"]
 
 Out = list[tuple[str, Any]]
 """Messages to publish: (topic, JSON dict or Foxglove message)."""
+Want = Callable[[str], bool]
+"""Whether a topic is wanted (has a subscriber): messages of the others are not built."""
+
+
+def _every(topic: str) -> bool:  # noqa: ARG001
+    """Every topic is wanted."""
+    return True
+
 
 TRAIL_MAX_POINTS = 4000
 TRAIL_MIN_STEP_M = 5e-4
@@ -98,6 +108,8 @@ class _Agent:
     last: dict[str, Any] | None = None
     xyz: np.ndarray | None = None
     trail: deque = field(default_factory=lambda: deque(maxlen=TRAIL_MAX_POINTS))
+    #: the trail as Foxglove points (built once per point)
+    trail_points: deque = field(default_factory=lambda: deque(maxlen=TRAIL_MAX_POINTS))
 
     @property
     def frame(self) -> str:
@@ -176,9 +188,10 @@ class LiveModel:
         return out
 
     # ------------------------------------------------------------------ telemetry
-    def on_telemetry(self, msg: dict[str, Any], t_ns: int) -> Out:
-        """One agent's telemetry message → its pose, frames, state and energy (``[]`` if the
-        message is not one of this scenario's agents or is malformed)."""
+    def on_telemetry(self, msg: dict[str, Any], t_ns: int, want: Want = _every) -> Out:
+        """One agent's telemetry message → its pose, frames, state and energy, those whose
+        topic ``want`` (``[]`` if the message is not one of this scenario's agents or is
+        malformed).  The model's state is updated either way."""
         aid = keys.parse_agent_name(str(msg.get("proc", "")))
         ag = self.agents.get(aid) if aid is not None else None
         try:
@@ -193,14 +206,22 @@ class LiveModel:
         self.telemetry_count[ag.id] += 1
         xyz = self._xyz(ag, z)
         ag.xyz = xyz
-        if not ag.trail or float(np.linalg.norm(xyz - ag.trail[-1])) >= TRAIL_MIN_STEP_M:
+        if not ag.trail or math.dist(xyz, ag.trail[-1]) >= TRAIL_MIN_STEP_M:
             ag.trail.append(xyz)
-        transforms, quat = self._frames(ag, q, xyz)
+            ag.trail_points.append(Point3(x=xyz[0], y=xyz[1], z=xyz[2]))
+        out: Out = []
         ts = timestamp(t_ns)
-        out: Out = [
-            (pose_topic(ag.name), PoseInFrame(timestamp=ts, frame_id=WORLD, pose=pose(xyz, quat)))
-        ]
-        if transforms:
+        if want(pose_topic(ag.name)) or want(TF):
+            transforms, quat = self._frames(ag, q, xyz)
+            out.append(
+                (
+                    pose_topic(ag.name),
+                    PoseInFrame(timestamp=ts, frame_id=WORLD, pose=pose(xyz, quat)),
+                )
+            )
+        else:
+            transforms = []
+        if transforms and want(TF):
             out.append(
                 (
                     TF,
@@ -220,8 +241,10 @@ class LiveModel:
                     ),
                 )
             )
-        out.append((state_topic(ag.name), self._state(ag, msg, z, zdot, q)))
-        out.append((energy_topic(ag.name), self._energy(ag, msg)))
+        if want(state_topic(ag.name)):
+            out.append((state_topic(ag.name), self._state(ag, msg, z, zdot, q)))
+        if want(energy_topic(ag.name)):
+            out.append((energy_topic(ag.name), self._energy(ag, msg)))
         return out
 
     def _frames(
@@ -229,9 +252,8 @@ class LiveModel:
     ) -> tuple[list[Transform], tuple[float, float, float, float]]:
         """(frame transforms, orientation of the pose) of an agent at configuration q."""
         if ag.arm is not None:
-            ee = ag.arm.ee_pose(q)
-            quat = ee[1] if ee is not None else (0.0, 0.0, 0.0, 1.0)
-            return ag.arm.transforms(q), quat
+            fr = ag.arm.frames(q)
+            return fr if fr is not None else ([], (0.0, 0.0, 0.0, 1.0))
         if ag.kind == "diff_drive" and len(q) >= 3:
             quat = quat_from_yaw(q[2])
             return [Transform(WORLD, ag.frame, (q[0], q[1], 0.0), quat)], quat
@@ -306,7 +328,7 @@ class LiveModel:
         )
 
     # ------------------------------------------------------------------ netem
-    def on_netem(self, status: dict[str, Any], t_ns: int) -> Out:
+    def on_netem(self, status: dict[str, Any], t_ns: int, want: Want = _every) -> Out:
         """A netem status snapshot (``channels``: per ``src-dst`` the counters ``in``,
         ``out``, ``dropped`` and ``delay.{min_s, mean_s, max_s}``; ``t_s``) → ``/network``."""
         chans = status.get("channels")
@@ -318,6 +340,8 @@ class LiveModel:
         out = []
         for name in sorted(chans, key=lambda c: tuple(int(x) for x in c.split("-"))):
             out.append(self._channel(name, chans[name]))
+        if not want(NETWORK):
+            return []
         return [(NETWORK, _clean({"t_s": t_s, "interval_s": interval, "channels": out}))]
 
     def _channel(self, name: str, c: dict[str, Any]) -> dict[str, Any]:
@@ -377,15 +401,17 @@ class LiveModel:
             "edges": errs,
         }
 
-    def scene(self, t_ns: int) -> Out:
+    def scene(self, t_ns: int, want: Want = _every) -> Out:
         """``/formation`` and the moving part of ``/scene`` (trails, formation graph, target)."""
         out: Out = []
-        form = self.formation()
-        if form is not None:
+        form = self.formation() if want(FORMATION) or want(SCENE) else None
+        if form is not None and want(FORMATION):
             out.append((FORMATION, form))
+        if not want(SCENE):
+            return out
         ts = timestamp(t_ns)
         ents = [
-            trail_entity(ts, ag.name, ag.trail, ag.color)
+            trail_entity(ts, ag.name, list(ag.trail_points), ag.color)
             for ag in self.agents.values()
             if len(ag.trail) >= 2
         ]
@@ -424,7 +450,7 @@ class LiveModel:
         return out
 
     # ------------------------------------------------------------------ static
-    def static(self, t_ns: int) -> Out:
+    def static(self, t_ns: int, want: Want = _every) -> Out:
         """Bodies and stick figures (frame-locked ``/scene`` entities) and the URDFs."""
         ts = timestamp(t_ns)
         ents = []
@@ -432,7 +458,9 @@ class LiveModel:
         for ag in self.agents.values():
             ents.append(body_entity(ts, ag.name, ag.frame, ag.kind, ag.color, ag.cfg))
             if ag.arm is not None:
-                out.append((description_topic(ag.name), {"data": ag.arm.urdf}))
+                if want(description_topic(ag.name)):
+                    out.append((description_topic(ag.name), {"data": ag.arm.urdf}))
                 ents += bone_entities(ts, ag.name, ag.bones, ag.color)
-        out.append((SCENE, SceneUpdate(entities=ents)))
+        if want(SCENE):
+            out.append((SCENE, SceneUpdate(entities=ents)))
         return out

@@ -39,6 +39,8 @@ __all__ = ["NETEM_EVERY_NS", "RunReplay", "play_live", "scenario_of"]
 
 NETEM_EVERY_NS = 500_000_000
 """Log time between two netem status snapshots (the live server polls twice a second)."""
+LINGER_S = 0.5
+"""How long the server stays up after the last message."""
 TOPICS = (AGENT_TICK, AGENT_STATE, NETEM_OUT, NETEM_DROP)
 
 
@@ -184,6 +186,8 @@ def play_live(
             ready(live)
         time.sleep(settle_s)
         while not stopped():
+            if stats.loops:
+                live.reset()  # a new pass: fresh trails and netem windows
             replay = RunReplay(live)
             if not _one_pass(
                 src, offsets, wanted, replay, rate, start_offset_s, stats, stopped, progress
@@ -194,6 +198,7 @@ def play_live(
             if not loop:
                 break
         stats.published = live.published
+        time.sleep(LINGER_S)  # let the clients' queues drain before the server stops
     finally:
         live.close()
     return stats
@@ -215,6 +220,7 @@ def _one_pass(
     wall0 = time.perf_counter()
     unix0 = time.time_ns()
     t_first: int | None = None
+    log_ns = unix0
     next_report = wall0
     for t, i, _g, _k, m in merged_messages(src.surveys, offsets, wanted):
         if t_first is None:
@@ -239,4 +245,7 @@ def _one_pass(
                 progress(f"play --live: {(t - t_first) * 1e-9:9.3f} s, {live.published} msgs")
         if stopped():
             return False
+    if t_first is not None:
+        live.flush(log_ns)
+        live.broadcast_time(log_ns)
     return True

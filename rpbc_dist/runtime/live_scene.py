@@ -72,7 +72,7 @@ def _points(pts: Iterable[Sequence[float]]) -> list[Point3]:
     return [Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in pts]
 
 
-def trail_entity(ts: Timestamp, name: str, pts: Iterable[Sequence[float]], rgb: RGB) -> SceneEntity:
+def trail_entity(ts: Timestamp, name: str, pts: list[Point3], rgb: RGB) -> SceneEntity:
     """``<name>/trail``: the points as a line strip in ``world``."""
     return SceneEntity(
         timestamp=ts,
@@ -83,7 +83,7 @@ def trail_entity(ts: Timestamp, name: str, pts: Iterable[Sequence[float]], rgb: 
                 type=LinePrimitiveLineType.LineStrip,
                 thickness=2.0,
                 scale_invariant=True,
-                points=_points(pts),
+                points=pts,
                 color=color(rgb, 0.9),
             )
         ],

@@ -10,7 +10,8 @@ that drifting machine load hits every variant alike:
   channel for the whole run.
 
 Printed per run: the Panda's deadline misses (fraction of its 1 kHz ticks) and p99 lateness,
-the robots' misses, the live server's CPU use; then the medians per variant.  Also the cost of
+the robots' misses, the live server's CPU use in steady state (second half of the run, from
+/proc); then the medians per variant.  Also the cost of
 building and encoding one telemetry message in the agent (the part of the live view that runs
 inside the control loop, every ``TELEMETRY_EVERY`` network ticks, with or without ``--live``).
 """
@@ -89,7 +90,7 @@ def _watch(
             client = None
             time.sleep(0.2)
     live_pid = None
-    t0 = time.monotonic()
+    samples: list[tuple[float, float]] = []  # (monotonic s, live server CPU s)
     while proc.poll() is None:
         if live_pid is None and (run_dir / "run.json").exists():
             try:
@@ -99,7 +100,7 @@ def _watch(
         if live_pid:
             cpu = _cpu_s(live_pid)
             if cpu is not None:
-                out["live_cpu_s"], out["live_wall_s"] = cpu, time.monotonic() - t0
+                samples.append((time.monotonic(), cpu))
         if client is not None:
             try:
                 client.pump(0.3)
@@ -107,6 +108,10 @@ def _watch(
                 client = None
         else:
             time.sleep(0.3)
+    if len(samples) > 10:
+        # steady state: the second half of the samples (start-up imports left out)
+        (t_a, c_a), (t_b, c_b) = samples[len(samples) // 2], samples[-1]
+        out["live_cpu_pct"] = 100 * (c_b - c_a) / (t_b - t_a)
     if client is not None:
         out["viewer_messages"] = len(client.received)
         client.close()
@@ -150,8 +155,8 @@ def main() -> None:
                 row = one_run(v, args.duration, tmp, len(rows))
                 rows.append(row)
                 cpu = (
-                    f", live server CPU {100 * row['live_cpu_s'] / row['live_wall_s']:.1f} %"
-                    if row.get("live_wall_s")
+                    f", live server CPU {row['live_cpu_pct']:.1f} % of a core"
+                    if "live_cpu_pct" in row
                     else ""
                 )
                 seen = (

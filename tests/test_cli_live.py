@@ -74,3 +74,15 @@ def test_without_foxglove_sdk_the_hint_and_exit_2(monkeypatch, argv) -> None:
         monkeypatch.setattr(mod, "live_available", lambda: False)
     rc, _, err = _main(*argv)
     assert rc == EXIT_INVALID and "pip install 'rpbc-dist[live]'" in err
+
+
+def test_run_live_on_a_port_in_use_exits_2_before_starting(tmp_path: Path) -> None:
+    pytest.importorskip("foxglove")
+    import socket
+
+    with socket.create_server(("127.0.0.1", 0)) as s:
+        port = s.getsockname()[1]
+        out = tmp_path / "run"
+        rc, _, err = _main("run", str(PAPER), "--live", str(port), "-o", str(out), "-q")
+    assert rc == EXIT_INVALID and f"127.0.0.1:{port}" in err
+    assert not out.exists()  # nothing was started

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import socket
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,14 @@ from rpbc_dist.cli.common import EXIT_INVALID, load_scenario_or_exit, print_erro
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
 
-__all__ = ["DEFAULT_PORT", "add_commands", "live_available", "missing_live_message"]
+__all__ = [
+    "DEFAULT_PORT",
+    "add_commands",
+    "add_live_port_option",
+    "live_available",
+    "live_port_problem",
+    "missing_live_message",
+]
 
 DEFAULT_PORT = 8765
 """Foxglove's default WebSocket port (``--live`` without a value)."""
@@ -36,6 +44,16 @@ def missing_live_message() -> str:
         "the live view needs the optional package foxglove-sdk: "
         "pip install 'rpbc-dist[live]' (or pip install foxglove-sdk)"
     )
+
+
+def live_port_problem(host: str, port: int) -> str | None:
+    """Why the live view could not listen on ``host:port`` (in use, bad address), or ``None``
+    (checked by binding it once: another process may still take it before the server)."""
+    try:
+        with socket.create_server((host, port)):
+            return None
+    except OSError as exc:
+        return f"cannot listen on {host}:{port} for the live view: {exc.strerror or exc}"
 
 
 def cmd_live(args: argparse.Namespace) -> int:

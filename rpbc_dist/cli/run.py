@@ -17,16 +17,23 @@ from rpbc_dist.cli.common import (
     print_loop_lines,
     print_summary,
 )
-from rpbc_dist.cli.live import add_live_port_option, live_available, missing_live_message
+from rpbc_dist.cli.live import (
+    add_live_port_option,
+    live_available,
+    live_port_problem,
+    missing_live_message,
+)
 from rpbc_dist.runtime.launcher import run_experiment
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run the experiment; exit 0 if the formation converged, else 1."""
     s = load_scenario_or_exit(args.scenario)
-    if args.live is not None and not live_available():
-        print_error("run", missing_live_message())
-        return EXIT_INVALID
+    if args.live is not None:
+        problem = live_port_problem(args.live_host, args.live) if live_available() else None
+        if not live_available() or problem:
+            print_error("run", problem or missing_live_message())
+            return EXIT_INVALID
     out = Path(args.output) if args.output else default_run_dir(s, "run")
     summary, audit = run_experiment(
         Path(args.scenario),

@@ -7,9 +7,11 @@ every control loop:
 * it subscribes to the agents' telemetry (``rpbc/<run>/telemetry/*``, published best effort
   with congestion control *drop*: a slow live server loses telemetry, it never delays an
   agent) and queries the netem's status queryable twice a second;
-* the Zenoh callback only appends the raw bytes to a bounded queue (oldest dropped when the
-  worker falls behind); one worker thread decodes, computes (:class:`LiveModel`) and logs on
-  the Foxglove channels (:mod:`rpbc_dist.runtime.live_channels`);
+* telemetry samples wait in a bounded Zenoh ring buffer (the oldest are dropped when the
+  worker falls behind; no Python callback per sample); one worker thread decodes, computes
+  (:class:`LiveModel`) and logs on the Foxglove channels
+  (:mod:`rpbc_dist.runtime.live_channels`), building only the messages of channels somebody
+  subscribed to;
 * the Foxglove SDK keeps a bounded backlog per client and drops its oldest messages when a
   viewer is slow, so neither a slow nor an absent viewer slows anything upstream;
 * the process lowers its own CPU priority (``nice`` +10) so that on a loaded machine it yields
@@ -53,7 +55,7 @@ DEFAULT_PORT = 8765
 LIVE_PROC = "live"
 """Process name of the live server (its liveliness token, log file)."""
 INBOX_MAX = 2000
-"""Raw messages queued between the Zenoh callback and the worker (oldest dropped beyond)."""
+"""Telemetry samples (and netem snapshots) queued for the worker (oldest dropped beyond)."""
 BACKLOG = 512
 """Messages the Foxglove SDK buffers per client before dropping the oldest."""
 SCENE_EVERY_NS = 100_000_000
@@ -177,8 +179,13 @@ class _ZenohFeed:
         self.stop = threading.Event()
         self.session = open_session(client_config(connect), deadline_s=30.0)
         z = self.session
+        # a ring buffer in Zenoh itself: no Python callback per sample, the oldest samples
+        # are dropped when the worker falls behind
+        self.telemetry = z.declare_subscriber(
+            keys.telemetry_wildcard(run), zenoh.handlers.RingChannel(INBOX_MAX)
+        )
         self.entities = [
-            z.declare_subscriber(keys.telemetry_wildcard(run), self._on_telemetry),
+            self.telemetry,
             z.declare_subscriber(keys.control_key(run), self._on_control),
             z.liveliness().declare_token(keys.alive_key(run, LIVE_PROC)),
         ]
@@ -186,8 +193,11 @@ class _ZenohFeed:
         if self.poller is not None:
             self.poller.start()
 
-    def _on_telemetry(self, sample: zenoh.Sample) -> None:
-        self.inbox.append(("t", time.time_ns(), sample.payload.to_bytes()))
+    def drain(self) -> None:
+        """Move the telemetry samples queued in Zenoh to :attr:`inbox` (stamped now)."""
+        now = time.time_ns()
+        while (sample := self.telemetry.try_recv()) is not None:
+            self.inbox.append(("t", now, sample.payload.to_bytes()))
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         try:
@@ -221,6 +231,7 @@ class _ZenohFeed:
 def _pump(feed: _ZenohFeed, live: LiveServer) -> int:
     """Hand every queued message to the server; returns how many."""
     n = 0
+    feed.drain()
     while feed.inbox:
         kind, t_ns, raw = feed.inbox.popleft()
         try:

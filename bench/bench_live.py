@@ -1,7 +1,7 @@
 """Deadline misses of a real run with and without the Foxglove live view, side by side.
 
 Usage: ``python bench/bench_live.py [--duration S] [--reps N]``.  Each repetition runs
-``rpbc-dist run deploy/scenarios/paper.yaml --duration S`` three ways, in a rotating order so
+``rpbc-dist run paper --duration S`` three ways, in a rotating order so
 that drifting machine load hits every variant alike:
 
 * ``off``: no live view;
@@ -41,7 +41,7 @@ from rpbc_dist.runtime.agent import AgentProcess  # noqa: E402
 from rpbc_dist.runtime.session import free_tcp_port  # noqa: E402
 from rpbc_dist.schemas.scenario import load_scenario  # noqa: E402
 
-PAPER = ROOT / "deploy" / "scenarios" / "paper.yaml"
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 VARIANTS = ("off", "live, no viewer", "live + viewer")
 
 

@@ -13,7 +13,7 @@ from rpbc_dist.cli import build_parser, live
 from rpbc_dist.cli.common import EXIT_INVALID
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "deploy" / "scenarios" / "paper.yaml"
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 
 
 def _main(*argv: str) -> tuple[int, str, str]:
@@ -28,7 +28,9 @@ def test_live_layout_writes_the_shipped_layout(tmp_path: Path) -> None:
     pytest.importorskip("foxglove")
     rc, out, _ = _main("live-layout", str(PAPER), "-o", str(tmp_path / "l.json"))
     assert rc == 0 and "wrote" in out
-    assert (tmp_path / "l.json").read_text() == (ROOT / "deploy/foxglove/paper.json").read_text()
+    assert (tmp_path / "l.json").read_text() == (
+        ROOT / "rpbc_dist/data/foxglove/paper.json"
+    ).read_text()
     rc, out, _ = _main("live-layout", str(PAPER))
     assert rc == 0 and out == (tmp_path / "l.json").read_text()
 

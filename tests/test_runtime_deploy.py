@@ -24,7 +24,7 @@ from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_HOSTS = ROOT / "deploy" / "scenarios" / "paper_hosts.yaml"
+PAPER_HOSTS = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper_hosts.yaml"
 TLS = "transport/link/tls/"
 
 
@@ -71,7 +71,7 @@ def test_acl_is_deny_by_default_and_loads_into_zenoh() -> None:
             zenoh.KeyExpr(k)  # valid key expression
     # agent 1 may publish only its own outgoing channels
     puts = [r for r in acl["rules"] if r["id"] == "agent-1/ingress/put"]
-    assert puts[0]["key_exprs"] == ["rpbc/*/out/1/0", "rpbc/*/out/1/2"]
+    assert puts[0]["key_exprs"] == ["rpbc/*/out/1/0", "rpbc/*/out/1/2", "rpbc/*/telemetry/agent-1"]
     c = zenoh.Config()
     c.insert_json5("access_control", json.dumps(acl))  # Zenoh accepts every key and value
     assert json.loads(c.get_json("access_control"))["default_permission"] == "deny"
@@ -83,7 +83,11 @@ def test_acl_variants() -> None:
     assert "netem" not in {x["id"] for x in acl["subjects"]}
     assert all("usernames" in x for x in acl["subjects"])
     puts = {r["id"]: r["key_exprs"] for r in acl["rules"]}
-    assert puts["agent-1/ingress/put"] == ["rpbc/r7/in/0/1", "rpbc/r7/in/2/1"]
+    assert puts["agent-1/ingress/put"] == [
+        "rpbc/r7/in/0/1",
+        "rpbc/r7/in/2/1",
+        "rpbc/r7/telemetry/agent-1",
+    ]
     zenoh.Config().insert_json5("access_control", json.dumps(acl))
     with pytest.raises(ValueError):
         acl_config(s, subject_key="interfaces")
@@ -93,20 +97,19 @@ def test_acl_variants() -> None:
 
 def test_committed_example_acl_is_up_to_date() -> None:
     s = load_scenario(PAPER_HOSTS)
-    committed = (ROOT / "deploy" / "zenoh" / "paper_hosts.acl.json5").read_text()
+    committed = (ROOT / "rpbc_dist" / "data" / "zenoh" / "paper_hosts.acl.json5").read_text()
     body = committed[committed.index("{") :]
     assert json.loads(body) == {"access_control": acl_config(s)}, (
-        "regenerate: rpbc-dist deploy acl deploy/scenarios/paper_hosts.yaml "
-        "-o deploy/zenoh/paper_hosts.acl.json5"
+        "regenerate: rpbc-dist deploy acl paper_hosts -o rpbc_dist/data/zenoh/paper_hosts.acl.json5"
     )
 
 
-ZENOH_FILES = sorted(p.name for p in (ROOT / "deploy" / "zenoh").glob("*.json5"))
+ZENOH_FILES = sorted(p.name for p in (ROOT / "rpbc_dist" / "data" / "zenoh").glob("*.json5"))
 
 
 @pytest.mark.parametrize("name", ZENOH_FILES)
 def test_deploy_zenoh_files_are_valid_zenoh_configurations(name: str) -> None:
-    c = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh" / name))
+    c = zenoh.Config.from_file(str(ROOT / "rpbc_dist" / "data" / "zenoh" / name))
     if name.startswith("router"):
         assert json.loads(c.get_json("mode")) == "router"
     if "mtls" in name:

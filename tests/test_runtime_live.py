@@ -30,7 +30,7 @@ from rpbc_dist.runtime.session import free_tcp_port  # noqa: E402
 from rpbc_dist.schemas.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "deploy" / "scenarios" / "paper.yaml"
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def paper():
-    s = load_scenario(ROOT / "deploy" / "scenarios" / "paper.yaml")
+    s = load_scenario(ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml")
     # a base that is neither at the origin nor aligned with the world: the placement must count
     base = Placement(xyz=(0.1, -0.2, 0.05), rpy=(0.0, 0.0, 0.7))
     arm = s.agent(0).model_copy(update={"base": base})

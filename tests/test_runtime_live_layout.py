@@ -20,8 +20,8 @@ from rpbc_dist.runtime.live_model import LiveModel  # noqa: E402
 from rpbc_dist.schemas.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "deploy" / "scenarios" / "paper.yaml"
-SHIPPED = ROOT / "deploy" / "foxglove" / "paper.json"
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
+SHIPPED = ROOT / "rpbc_dist" / "data" / "foxglove" / "paper.json"
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from rpbc_dist.runtime.live_model import LiveModel  # noqa: E402
 from rpbc_dist.schemas.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "deploy" / "scenarios" / "paper.yaml"
+PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 
 
 @pytest.fixture(scope="module")

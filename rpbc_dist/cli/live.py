@@ -16,7 +16,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist.cli.common import EXIT_INVALID, load_scenario_or_exit, print_error
+from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, load_scenario_or_exit, print_error
+from rpbc_dist.runtime.credentials import read_credentials
+from rpbc_dist.runtime.deploy import LIVE
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
 
@@ -68,10 +70,16 @@ def cmd_live(args: argparse.Namespace) -> int:
     s = load_scenario_or_exit(args.scenario)
     try:
         run = keys.check_run_id(args.run)
-        return run_live_process(s, run, args.connect, args.port, args.host)
-    except (ValueError, RuntimeError, SessionOpenError) as exc:
+        creds = None
+        if args.credentials is not None or not args.insecure:
+            creds = read_credentials(args.credentials, LIVE, run)
+        return run_live_process(s, run, args.connect, args.port, args.host, credentials=creds)
+    except (ValueError, RuntimeError) as exc:  # CredentialError is a ValueError
         print_error("live", exc)
         return EXIT_INVALID
+    except SessionOpenError as exc:
+        print_error("live", exc)
+        return EXIT_FAIL
 
 
 def cmd_live_layout(args: argparse.Namespace) -> int:
@@ -123,6 +131,17 @@ def add_commands(subparsers: Any) -> None:
     p.add_argument("--connect", required=True, metavar="ENDPOINT", help="Zenoh router endpoint")
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"(default {DEFAULT_PORT})")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument(
+        "--credentials",
+        metavar="FILE",
+        help="the live view's router login and the run's control public key: '-' reads one "
+        "JSON line from standard input (what `run --live` does), else a file of mode 0600",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="without credentials: no router login, accept unsigned stop commands",
+    )
     p.set_defaults(func=cmd_live)
     lay = subparsers.add_parser(
         "live-layout",

@@ -24,13 +24,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, report_scenario_error
+from rpbc_dist.cli.access import add_access_options, resolve_access
+from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, load_scenario_or_exit, print_error
 from rpbc_dist.netem.reconfig import CHANNEL_PATTERN, SetLimits
+from rpbc_dist.runtime.credentials import read_credentials
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.scenario import ScenarioError, load_scenario
 
 VERBS = ("add", "update", "remove", "list", "set")
 
@@ -45,13 +46,10 @@ def cmd_netem(args: argparse.Namespace) -> int:
     )
     try:
         run = keys.check_run_id(args.run)
-        scenario = load_scenario(args.scenario)
     except ValueError as exc:
-        print(f"rpbc-dist netem: {exc}", file=sys.stderr)
+        print_error("netem", exc)
         return EXIT_INVALID
-    except ScenarioError as err:
-        report_scenario_error(args.scenario, err)
-        return EXIT_INVALID
+    scenario = load_scenario_or_exit(args.scenario)
     if not scenario.network.emulate:
         print(
             "rpbc-dist netem: warning: the scenario has network.emulate = false; agents will "
@@ -62,6 +60,9 @@ def cmd_netem(args: argparse.Namespace) -> int:
         sys.setswitchinterval(args.switch_interval_ms * 1e-3)
     out = args.out if args.out is not None else Path("runs") / run
     try:
+        creds = None
+        if args.credentials is not None or not args.insecure:
+            creds = read_credentials(args.credentials, keys.NETEM, run)
         router = NetemRouter(
             scenario,
             run,
@@ -71,14 +72,15 @@ def cmd_netem(args: argparse.Namespace) -> int:
             express=args.express,
             congestion=args.congestion,
             limits=SetLimits(max_delay_s=args.max_delay),
+            credentials=creds,
         )
     except ValueError as exc:  # e.g. a delay trace file that cannot be read
-        print(f"rpbc-dist netem: {args.scenario}: {exc}", file=sys.stderr)
+        print_error("netem", f"{args.scenario}: {exc}")
         return EXIT_INVALID
     try:
         return serve(router)
     except SessionOpenError as exc:
-        print(f"rpbc-dist netem: {exc}", file=sys.stderr)
+        print_error("netem", exc)
         return EXIT_FAIL
 
 
@@ -89,7 +91,7 @@ def _add_netem(sub: Any) -> None:
         description="Forward rpbc/<run>/out/<src>/<dst> to rpbc/<run>/in/<dst>/<src> through "
         "the scenario's impairment stacks (delay, loss, duplication, down windows).",
     )
-    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("scenario", help="scenario YAML file or built-in name")
     p.add_argument(
         "--connect",
         required=True,
@@ -97,6 +99,17 @@ def _add_netem(sub: Any) -> None:
         help="Zenoh endpoint of the router (repeatable)",
     )
     p.add_argument("--run", required=True, help="run id")
+    p.add_argument(
+        "--credentials",
+        metavar="FILE",
+        help="the netem's router login and the run's control public key: '-' reads one JSON "
+        "line from standard input (what the launchers do), else a file of mode 0600",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="without credentials: accept unsigned control and netem/set messages",
+    )
     p.add_argument(
         "-o",
         "--out",
@@ -247,19 +260,21 @@ def build_request(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_netem_set(args: argparse.Namespace) -> int:
     """Reconfigure a running netem (the ``netem-set`` command)."""
     try:
-        keys.check_run_id(args.run)
+        run, connect, creds = resolve_access(args)
         if args.verb != "list" and args.channel is None:
             raise ValueError(f"{args.verb} needs --channel")
         request = None if args.verb == "list" else build_request(args)
     except ValueError as exc:
-        print(f"rpbc-dist netem-set: {exc}", file=sys.stderr)
+        print_error("netem-set", exc)
         return EXIT_INVALID
     try:
         if request is None:
-            return list_stacks(args.run, args.connect, args.channel or "*", timeout_s=args.timeout)
-        return send_request(args.run, args.connect, request, timeout_s=args.timeout)
+            return list_stacks(
+                run, connect, args.channel or "*", timeout_s=args.timeout, credentials=creds
+            )
+        return send_request(run, connect, request, timeout_s=args.timeout, credentials=creds)
     except SessionOpenError as exc:
-        print(f"rpbc-dist netem-set: {exc}", file=sys.stderr)
+        print_error("netem-set", exc)
         return EXIT_FAIL
 
 
@@ -281,13 +296,7 @@ def _add_netem_set(sub: Any) -> None:
         default="set",
         help="what to do (default: set, the shorthand flags)",
     )
-    p.add_argument("--run", required=True, help="run id")
-    p.add_argument(
-        "--connect",
-        required=True,
-        action="append",
-        help="Zenoh endpoint of the router (repeatable)",
-    )
+    add_access_options(p)
     p.add_argument(
         "--channel",
         type=_channel_arg,

@@ -37,6 +37,8 @@ import foxglove
 import zenoh
 from foxglove.websocket import Capability, ServerListener
 
+from rpbc_dist.runtime.commands import CommandCodec, CommandError
+from rpbc_dist.runtime.credentials import ProcessCredentials
 from rpbc_dist.runtime.live_channels import SCENE, LiveChannels, description_topic
 from rpbc_dist.runtime.live_model import LiveModel
 from rpbc_dist.runtime.session import client_config, close_session, open_session
@@ -171,13 +173,18 @@ class LiveServer:
 
 
 class _ZenohFeed:
-    """Zenoh side of :func:`run_live_process`: telemetry subscriber, netem poller, control."""
+    """Zenoh side of :func:`run_live_process`: telemetry subscriber, netem poller, control
+    (stop commands verified against the run's control key when there are credentials)."""
 
-    def __init__(self, run: str, connect: str, netem: bool) -> None:
+    def __init__(
+        self, run: str, connect: str, netem: bool, credentials: ProcessCredentials | None
+    ) -> None:
         self.run = run
         self.inbox: deque[tuple[str, int, bytes]] = deque(maxlen=INBOX_MAX)
         self.stop = threading.Event()
-        self.session = open_session(client_config(connect), deadline_s=30.0)
+        self.commands = CommandCodec(run, credentials.control_public if credentials else None)
+        login = credentials.zenoh_settings() if credentials is not None else {}
+        self.session = open_session(client_config(connect, login), deadline_s=30.0)
         z = self.session
         # a ring buffer in Zenoh itself: no Python callback per sample, the oldest samples
         # are dropped when the worker falls behind
@@ -201,9 +208,9 @@ class _ZenohFeed:
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         try:
-            if json.loads(sample.payload.to_bytes()).get("cmd") == "stop":
+            if self.commands.decode(sample.payload.to_bytes())[1].get("cmd") == "stop":
                 self.stop.set()
-        except Exception:
+        except CommandError:  # forged, replayed, another run: ignored
             pass
 
     def _poll_netem(self) -> None:
@@ -257,9 +264,13 @@ def run_live_process(
     *,
     nice: int = NICE,
     stop: Callable[[], bool] | None = None,
+    credentials: ProcessCredentials | None = None,
 ) -> int:
     """The live server process (``rpbc-dist live``) until the run's stop command, SIGTERM or
     SIGINT; prints ``live ready ws://HOST:PORT run=RUN`` once serving.  Returns 0.
+
+    ``credentials``: its router login and the run's control public key (stop commands must be
+    signed with it); ``None``: no login, unsigned stop commands accepted (``--insecure``).
 
     Raises:
         RuntimeError: the port cannot be bound.
@@ -272,7 +283,7 @@ def run_live_process(
         except OSError:  # pragma: no cover - not allowed to change it
             pass
     live = LiveServer(scenario, port, host, name=f"rpbc-dist {run}")
-    feed = _ZenohFeed(run, connect, scenario.network.emulate)
+    feed = _ZenohFeed(run, connect, scenario.network.emulate, credentials)
 
     def _stop(signum, frame):  # noqa: ARG001
         feed.stop.set()

@@ -58,6 +58,7 @@ def test_acl_is_deny_by_default_and_loads_into_zenoh() -> None:
         "agent-1",
         "agent-2",
         "netem",
+        "live",
         "launcher",
     ]
     assert all(x["cert_common_names"] == [x["id"]] for x in acl["subjects"])

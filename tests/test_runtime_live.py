@@ -214,7 +214,8 @@ def test_run_live_streams_the_paper_experiment(tmp_path: Path, scenario) -> None
     proc = _run(tmp_path / "live", duration, port)
     c = _connect(port, proc)
     agents = [f"agent-{a.id}" for a in scenario.agents]
-    topics = {f"/{a}/{k}" for a in agents for k in ("pose", "energy")} | {"/formation"}
+    topics = {f"/{a}/{k}" for a in agents for k in ("pose", "energy")}
+    topics |= {"/formation", "/network"}
     c.wait_channels(topics, 60)
     c.subscribe(topics)
     while proc.poll() is None:
@@ -247,6 +248,10 @@ def test_run_live_streams_the_paper_experiment(tmp_path: Path, scenario) -> None
         assert [last.get("x", 0.0), last.get("y", 0.0)] == pytest.approx(final[:2], abs=2e-3)
     form = [r.msg for r in c.received if r.topic == "/formation"]
     assert form[-1]["max_error_m"] == pytest.approx(summary["final_formation_error_m"], abs=2e-3)
+    net = [r.msg for r in c.received if r.topic == "/network"]  # the netem's status, 2 Hz
+    assert len(net) >= 2 * (duration - 3), len(net)
+    assert len(net[-1]["channels"]) == 6
+    assert all(0.2 <= ch["delay_mean_s"] <= 0.4 for ch in net[-1]["channels"])
 
     # the same run without --live, right after: deadline misses side by side
     proc = _run(tmp_path / "off", duration, None)

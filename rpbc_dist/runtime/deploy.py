@@ -7,15 +7,19 @@ deny-by-default and grants each process exactly what the runtime uses (``R`` is 
 ``*`` for every run; ``N(i)`` the neighbours of agent i; ``C`` the directed channels)::
 
     agent-i   put ingress         rpbc/R/out/i/j  (j in N(i))    [without netem: rpbc/R/in/j/i]
+                                  rpbc/R/telemetry/agent-i
               put egress          rpbc/R/in/i/j   (j in N(i)), rpbc/R/control
               declare_subscriber  ingress rpbc/R/in/i/*, rpbc/R/control
-                                  egress  rpbc/R/out/*/*  [without netem: rpbc/R/in/j/*]
+                                  egress  rpbc/R/out/*/*  [without netem: rpbc/R/in/j/*],
+                                          rpbc/R/telemetry/* (the live view's subscription)
               liveliness_token    ingress rpbc/R/alive/agent-i
               declare_queryable, reply  ingress rpbc/R/status/agent-i
               query               egress  rpbc/R/status/*
     netem     put ingress rpbc/R/in/d/s, egress rpbc/R/out/s/d ((s, d) in C) + control, netem/set
               declare_subscriber  ingress rpbc/R/out/*/*, control, netem/set; egress rpbc/R/in/*/*
               liveliness_token rpbc/R/alive/netem; queryable/reply rpbc/R/status/netem; query egress
+    live      declare_subscriber ingress rpbc/R/telemetry/*, control; put egress the same;
+              liveliness_token rpbc/R/alive/live; query ingress / reply egress rpbc/R/status/netem
     launcher  put ingress rpbc/R/control, rpbc/R/netem/set; control subscriber (ingress, egress)
               declare_subscriber egress rpbc/R/control, rpbc/R/netem/set (to see the subscribers)
               liveliness_token ingress rpbc/R/alive/launcher-$*; liveliness subscriber / query
@@ -54,6 +58,7 @@ from rpbc_dist.schemas.scenario import Scenario
 __all__ = [
     "ACL_SUBJECT_KEYS",
     "LAUNCHER",
+    "LIVE",
     "acl_config",
     "client_zenoh_config",
     "dump_json5",
@@ -64,6 +69,8 @@ __all__ = [
 
 ACL_SUBJECT_KEYS = ("cert_common_names", "usernames")
 """How the router may identify a client: TLS certificate common name, or Zenoh user name."""
+LIVE = "live"
+"""The live view's process name (``rpbc-dist live``): reads telemetry and the netem status."""
 
 
 # --------------------------------------------------------------------------- access control
@@ -162,7 +169,7 @@ def acl_config(
             me,
             [
                 ("ingress", ["put"], [*tx, f"{r}/telemetry/{me}"]),
-                ("egress", ["declare_subscriber"], tx_subs),
+                ("egress", ["declare_subscriber"], [*tx_subs, f"{r}/telemetry/*"]),
                 ("ingress", ["declare_subscriber"], [f"{r}/in/{i}/*", ctl]),
                 ("egress", ["put"], [*(f"{r}/in/{i}/{j}" for j in nb), ctl]),
                 ("ingress", ["liveliness_token"], [f"{r}/alive/{me}"]),
@@ -184,6 +191,7 @@ def acl_config(
                 ("egress", ["query"], [status_all]),
             ],
         )
+    acl.subject(LIVE, _live_grants(r))
     acl.subject(
         LAUNCHER,
         [
@@ -199,6 +207,19 @@ def acl_config(
         ],
     )
     return acl.config()
+
+
+def _live_grants(r: str) -> list[tuple[str, list[str], list[str]]]:
+    """The live view (``rpbc/<run>`` = ``r``): reads the telemetry, queries the netem's status,
+    obeys stop commands, holds its liveliness token; publishes nothing."""
+    ctl, tel, netem = f"{r}/control", f"{r}/telemetry/*", f"{r}/status/{NETEM}"
+    return [
+        ("ingress", ["declare_subscriber"], [tel, ctl]),
+        ("egress", ["put"], [tel, ctl]),
+        ("ingress", ["liveliness_token"], [f"{r}/alive/{LIVE}"]),
+        ("ingress", ["query"], [netem]),
+        ("egress", ["reply"], [netem]),
+    ]
 
 
 def dump_json5(config: dict[str, Any], header: str = "") -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 from rpbc_dist.analysis.logsummary import summary_from_logs
 from rpbc_dist.runner.summary import write_json
 from rpbc_dist.runtime.launcher import SECRETS_DIR, Launcher, is_agent, new_run_id
+from rpbc_dist.runtime.live_launch import LiveLauncher
 from rpbc_dist.schemas.scenario import Scenario
 
 __all__ = ["run_experiment"]
@@ -27,6 +28,8 @@ def run_experiment(
     restart: int = 0,
     router_login: bool = True,
     rt_priority: int | None = None,
+    live_port: int | None = None,
+    live_host: str = "127.0.0.1",
 ) -> tuple[dict, dict]:
     """Run the distributed experiment; returns (summary, audit).
 
@@ -35,9 +38,12 @@ def run_experiment(
     arguments per agent id (benchmarks); ``restart``: how often a failed agent is restarted
     (``--restart on-failure:N``); ``router_login``: the router admits only the run's processes
     (user/password + access control; False: an open router, every process still authenticates
-    packets and commands); ``rt_priority``: the agents' SCHED_FIFO priority (None: theirs).
+    packets and commands); ``rt_priority``: the agents' SCHED_FIFO priority (None: theirs);
+    ``live_port``: also serve the Foxglove live view there (``rpbc-dist live``, bound to
+    ``live_host``).
     """
-    la = Launcher(
+    extra = {} if live_port is None else {"live_port": live_port, "live_host": live_host}
+    la = (Launcher if live_port is None else LiveLauncher)(
         scenario_path,
         scenario,
         run_dir,
@@ -48,6 +54,7 @@ def run_experiment(
         restart=restart,
         router_login=router_login,
         rt_priority=rt_priority,
+        **extra,
     )
     previous = {}
 
@@ -78,6 +85,13 @@ def run_experiment(
         shutil.rmtree(run_dir / SECRETS_DIR, ignore_errors=True)
         for sig, h in previous.items():
             signal.signal(sig, h)
+    return _summarise(la, scenario, run_dir, interrupted)
+
+
+def _summarise(
+    la: Launcher, scenario: Scenario, run_dir: Path, interrupted: bool
+) -> tuple[dict, dict]:
+    """``summary.json`` (from the MCAP files) and ``timing.json`` of a finished run."""
     procs = la.process_report()
     died = sorted({d["process"] for d in la.deaths if is_agent(d["process"])})
     summary, audit = summary_from_logs(

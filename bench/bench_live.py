@@ -56,7 +56,8 @@ def telemetry_cost_us(n: int = 5000) -> float:
     fake = SimpleNamespace(
         core=core,
         name="agent-0",
-        misses=0,
+        incarnation=1,
+        stats=SimpleNamespace(misses=0),
         telemetry=SimpleNamespace(put=lambda b: sent.append(len(b))),
     )
     t0 = time.perf_counter()

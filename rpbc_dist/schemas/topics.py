@@ -229,7 +229,14 @@ TELEMETRY_EDGE_SCHEMA: dict[str, Any] = {
             "first packet",
         },
         "depth_ns": {"type": "integer", "description": "playout jitter depth [ns]"},
-        "period": _obj("rpbc.TelemetryPeriod", e_send=_N, e_in=_N, port=_N, startup=_N),
+        "period": _obj(
+            "rpbc.TelemetryPeriod",
+            e_send=_N,
+            e_in=_N,
+            port=_N,
+            startup={"type": "boolean", "description": "the period was a start-up period"},
+            partial={"type": "boolean", "description": "cut short by a stall of the loop"},
+        ),
     },
 }
 
@@ -240,6 +247,7 @@ TELEMETRY_SCHEMA: dict[str, Any] = {
     "type": "object",
     "properties": {
         "proc": {"type": "string", "description": "process name (agent-<id>)"},
+        "incarnation": {"type": "integer", "description": "restart count of the agent + 1"},
         "t": {"type": "number", "description": "the agent's run clock [s]"},
         "period": {"type": "integer", "description": "network period index k"},
         "axes": {"type": "array", "items": _S, "description": "task axes of z"},

@@ -237,6 +237,15 @@ TELEMETRY_EDGE_SCHEMA: dict[str, Any] = {
             startup={"type": "boolean", "description": "the period was a start-up period"},
             partial={"type": "boolean", "description": "cut short by a stall of the loop"},
         ),
+        "peer_inc": {"type": "integer", "description": "incarnation of the peer being played"},
+        "first_slot": {
+            "type": "integer",
+            "description": "first slot credited of the peer's current incarnation",
+        },
+        "decoupled": {
+            "type": "integer",
+            "description": "times the side stopped coupling to a silent peer",
+        },
     },
 }
 

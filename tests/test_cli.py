@@ -29,6 +29,8 @@ VERBS = [
     "recover",
     "merge",
     "play",
+    "live",
+    "live-layout",
     "launch",
     "stop",
     "deploy",

@@ -22,6 +22,12 @@ from rpbc_dist.cli.common import (
     print_loop_lines,
     print_summary,
 )
+from rpbc_dist.cli.live import (
+    add_live_port_option,
+    live_available,
+    live_port_problem,
+    missing_live_message,
+)
 from rpbc_dist.cli.rundir import RunDirError, claim_run_dir, default_run_dir, release_run_dir
 from rpbc_dist.runtime.experiment import run_experiment
 from rpbc_dist.runtime.launcher import new_run_id
@@ -64,6 +70,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run the experiment; exit 0 if the formation converged, 1 if not, 2 on invalid input,
     130 when interrupted (Ctrl-C / SIGTERM)."""
     s = load_scenario_or_exit(args.scenario)
+    if args.live is not None:
+        problem = live_port_problem(args.live_host, args.live) if live_available() else None
+        if not live_available() or problem:
+            print_error("run", problem or missing_live_message())
+            return EXIT_INVALID
     try:
         if args.run is not None:
             keys.check_run_id(args.run)
@@ -91,6 +102,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                 restart=restart,
                 router_login=not args.open_router,
                 rt_priority=args.rt_priority,
+                live_port=args.live,
+                live_host=args.live_host,
             )
     except (RuntimeError, SessionOpenError, FileNotFoundError) as exc:
         if seen & {signal.SIGINT, signal.SIGTERM}:
@@ -143,6 +156,7 @@ def add_commands(subparsers: Any) -> None:
         help="let any local process connect to the router (no login, no access control); "
         "packets and commands are still authenticated (tests)",
     )
+    add_live_port_option(run, "the run")
     run.set_defaults(func=cmd_run)
 
 

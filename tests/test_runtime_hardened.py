@@ -15,8 +15,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
+from mcap.reader import make_reader
 from packets import packet
 
 from rpbc_dist.analysis.replay import replay
@@ -118,6 +120,9 @@ def test_killed_arm_restarts_rejoins_and_the_formation_holds(tmp_path: Path) -> 
     rejoined = [e for e in _events(second) if e.get("event") == "rejoined"]
     assert len(rejoined) == 1 and rejoined[0]["incarnation"] == 2
     back_s = rejoined[0]["period"] / 100 - died_at
+    print(
+        f"agent-0 killed at {died_at:.2f} s, back at period {rejoined[0]['period']}: {back_s:.2f} s"
+    )
     assert 0 < back_s < 5.0, f"back after {back_s:.2f} s"
     assert s["loop"]["0"]["incarnations"] == 2
     assert s["agents_missing"] == []
@@ -127,6 +132,7 @@ def test_killed_arm_restarts_rejoins_and_the_formation_holds(tmp_path: Path) -> 
     pos = s["final_positions"]
     for i, j in (("0", "1"), ("0", "2"), ("1", "2")):
         side = math.dist(pos[i][:2], pos[j][:2])
+        print(f"side {i}-{j}: {side * 1e3:.3f} mm")
         assert abs(side - math.sqrt(3) * 0.1) < 2e-3, (i, j, side)
     assert abs(pos["0"][2] - 0.3) < 2e-3
     # both incarnations replay bit-exactly (the second from its logged checkpoint)
@@ -166,17 +172,66 @@ def test_stopped_agent_skips_instead_of_bursting(tmp_path: Path) -> None:
     assert r.stalls == len(stalls) and r.max_abs_diff == 0.0
 
 
-def _flood(endpoint: str, key: str, payloads: list[bytes], n: int, login: dict) -> None:
-    z = open_session(client_config(endpoint, login), deadline_s=10)
-    try:
-        pub = z.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-        for k in range(n):
-            pub.put(payloads[k % len(payloads)])
-            if k % 5000 == 4999:
-                time.sleep(0.05)  # keep the 2-core machine's other processes breathing
+def _hostile(run: str, captured: list[bytes], seed: int = 7) -> list[tuple[str, bytes]]:
+    """(key, payload) pairs of every kind of hostile message aimed at agent 1 (dim 2)."""
+    rng = np.random.default_rng(seed)
+    tag = run_tag(run)
+    key = keys.in_key(run, 1, 0)
+    good = encode(packet(tag, 0, 1, 5, [(0.01, 0.02)] * 3))  # well formed, no channel key
+    version = bytearray(good)
+    version[0] = 9
+    out: list[tuple[str, bytes]] = []
+    for k in range(32):
+        n = int(rng.integers(0, 600))
+        out += [
+            (key, rng.bytes(n)),  # random bytes
+            (key, good[: int(rng.integers(0, len(good)))]),  # truncated
+            (key, bytes(version)),  # wrong version
+            (key, encode(packet(tag, 0, 1, 9 + k, [(math.nan, 0.0), (math.inf, 1.0)]))),
+            (key, encode(packet(run_tag("other"), 0, 1, 9 + k, [(0.0, 0.0)]))),  # wrong run
+            (key, encode(packet(tag, 5, 1, 9 + k, [(0.0, 0.0)]))),  # wrong ids
+            (key, encode(packet(tag, 0, 1, 9 + k, [(0.0, 0.0, 0.0)]))),  # wrong dim
+            (key, encode(packet(tag, 0, 1, 9 + k, [(0.1, 0.1)], e_cum=50.0))),  # energy
+            (key, encode(packet(tag, 0, 1, 10**9 - k, [(0.2, 0.1)] * 17))),  # high seq
+            (key, encode(packet(tag, 0, 1, 40 + k, [(900.0, -900.0)] * 17))),  # large waves
+            (keys.in_key(run, 1, 7), good),  # not a neighbour's key
+            (f"rpbc/{run}/in/1/x{k}", good),  # not a key of the layout
+        ]
+    out += [(key, raw) for raw in captured]  # replays of genuine packets
+    return out
+
+
+def _capture(z, run: str, seconds: float) -> list[bytes]:
+    """Genuine packets of channel 0 → 1 as the attacker sees them on the router."""
+    got: list[bytes] = []
+    subs = [
+        z.declare_subscriber(k, lambda s: got.append(bytes(s.payload)))
+        for k in (keys.in_key(run, 1, 0), keys.out_key(run, 0, 1))
+    ]
+    time.sleep(seconds)
+    for sub in subs:
+        sub.undeclare()
+    return got[:200]
+
+
+def _flood(z, run: str, n: int) -> tuple[int, int]:
+    """Publish ``n`` hostile packets (and forged commands); returns (packets, captured)."""
+    captured = _capture(z, run, 1.0)
+    msgs = _hostile(run, captured)
+    pubs = {
+        k: z.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK)
+        for k in {k for k, _ in msgs}
+    }
+    for k in range(n):
+        key, payload = msgs[k % len(msgs)]
+        pubs[key].put(payload)
+        if k % 5000 == 4999:
+            time.sleep(0.05)  # keep the 2-core machine's other processes breathing
+            z.put(keys.control_key(run), json.dumps({"cmd": "stop", "run": run}).encode())
+            z.put(keys.netem_set_key(run), json.dumps({"set": {"default.loss.p": 1}}).encode())
+    for pub in pubs.values():
         pub.undeclare()
-    finally:
-        close_session(z)
+    return n, len(captured)
 
 
 def _netem_login(run_dir: Path) -> dict:
@@ -188,39 +243,60 @@ def _netem_login(run_dir: Path) -> dict:
     raise AssertionError("no netem user")
 
 
+def _assert_whole_mcaps(run_dir: Path) -> None:
+    """Every file's message count (its summary) equals the messages that can be read."""
+    for f in sorted(run_dir.glob("*.mcap")):
+        with open(f, "rb") as fh:
+            reader = make_reader(fh)
+            stats = reader.get_summary().statistics
+            n = sum(1 for _ in reader.iter_messages())
+        assert stats.message_count == n, (f.name, stats.message_count, n)
+
+
 @pytest.mark.parametrize("who", ["outsider", "insider"])
 def test_flood_is_rejected_counted_and_the_log_stays_small(tmp_path: Path, who: str) -> None:
-    """100 000 hostile packets at agent 1: from an outsider (open router) or from an insider
-    logged in with the netem's router credentials (no channel key).  Every one is rejected
-    and counted, only a sample is logged, and the run converges."""
+    """100 000 hostile messages at agent 1 (random bytes, truncated, NaN/Inf, wrong version,
+    run, ids, dim, inconsistent energy, bad keys, replays of captured genuine packets,
+    well-formed forged packets with a high seq and with large consistent waves, forged stop
+    and netem/set): from an outsider (open router) or from an insider logged in with the
+    netem's router credentials (no channel key).  Every forged one is rejected and counted by
+    reason, only a sample is logged, no process fails or prints a traceback, every MCAP file
+    is whole, the run converges with 0 violations."""
     sc = tmp_path / "ring3.yaml"
-    sc.write_text(RING3.format(duration=25))
+    sc.write_text(RING3.format(duration=30))
     out = tmp_path / "run"
     p = _launch(sc, out, *(["--open-router"] if who == "outsider" else []))
     try:
         info = _wait_file(out / "run.json", 60)
         _wait_period(out, 1, 200)
         run = info["run_id"]
-        tag = run_tag(run)
-        payloads = [
-            encode(packet(tag, 0, 1, 10**6 + k, [(0.5, 0.5)] * 17)) for k in range(64)
-        ]  # well formed, wrong (absent) key
         login = {} if who == "outsider" else _netem_login(out)
-        _flood(info["endpoint"], keys.in_key(run, 1, 0), payloads, 100_000, login)
+        z = open_session(client_config(info["endpoint"], login), deadline_s=10)
+        try:
+            sent, captured = _flood(z, run, 100_000)
+        finally:
+            close_session(z)
         text = _finish(p, 180)
     finally:
         if p.poll() is None:
             p.kill()
     assert p.returncode == 0, text
+    assert captured > 0  # the attacker did see genuine packets to replay
     s = json.loads((out / "summary.json").read_text())
     assert s["converged"] is True and s["passivity"]["violations"] == 0
+    assert s["run_events"]["deaths"] == [] and s["interrupted"] is False
     rej = s["loop"]["1"]["packets_rejected"]
     # the router may drop some on the way to a busy agent (best effort); most arrive, and
-    # every one that arrives is refused
-    assert rej["auth"] >= 50_000, rej
+    # every one that arrives is refused, by reason
+    assert sum(rej.values()) >= 50_000, rej
+    for reason in ("size", "version", "run", "src", "auth"):
+        assert rej[reason] > 0, (reason, rej)
     logged = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
     assert 0 < len(logged) < 5_000  # sampled, not one record per hostile packet
     assert (out / "agent-1.mcap").stat().st_size < 50e6
+    for log in out.glob("*.log"):
+        assert "Traceback" not in log.read_text(errors="replace"), log.name
+    _assert_whole_mcaps(out)
 
 
 def test_non_member_is_refused_at_the_router(tmp_path: Path) -> None:

@@ -129,6 +129,23 @@ def test_analyze_check_passes_and_fails_on_a_missing_receiver_log(sim_run, tmp_p
     assert "no log of receiver 2" in bad.stderr and "0-2" in bad.stderr
 
 
+def test_analyze_check_fails_on_a_run_that_did_not_converge(tmp_path) -> None:
+    out = tmp_path / "short"
+    res = run_sim(parse_scenario({**LOSSY, "duration_s": 0.3}), out, progress=False)
+    assert res.summary["converged"] is False
+    bad = _analyze(out, "--no-figures")
+    assert bad.returncode == 1
+    assert "NOT CONVERGED" in bad.stderr
+    plain = subprocess.run(
+        [sys.executable, "-m", "rpbc_dist.cli", "analyze", str(out), "--no-figures"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert plain.returncode == 0  # without --check the verdict is reported, not an exit code
+
+
 def test_replay_of_a_distributed_run_with_drops_is_bit_exact(tmp_path: Path) -> None:
     import yaml
 

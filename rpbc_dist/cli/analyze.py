@@ -14,7 +14,15 @@ from rpbc_dist.cli.common import EXIT_FAIL, EXIT_INVALID, EXIT_OK, print_error, 
 from rpbc_dist.runner.summary import write_json
 
 #: summary keys only the live run knows (not comparable with the summary from the logs)
-LIVE_ONLY = {"runner", "loop", "agents_missing", "processes", "agents_died", "interrupted"}
+LIVE_ONLY = {
+    "runner",
+    "loop",
+    "agents_missing",
+    "processes",
+    "agents_died",
+    "interrupted",
+    "run_events",
+}
 
 
 def _compare_with_live(run_dir: Path, summary: dict) -> None:
@@ -40,6 +48,22 @@ def _report_problems(summary: dict, audit: dict) -> bool:
             f"E_used > E_sent (min margin {summary['passivity']['min_margin_j']:g} J)",
             file=sys.stderr,
         )
+        failed = True
+    if summary["passivity"].get("credit_exceeded"):
+        print(
+            f"CREDIT EXCEEDED: {summary['passivity']['credit_exceeded']} ticks used more "
+            f"start-up energy than the declared beta",
+            file=sys.stderr,
+        )
+        failed = True
+    if not summary.get("converged"):
+        print(
+            f"NOT CONVERGED: final formation error {summary.get('final_formation_error_m')} m",
+            file=sys.stderr,
+        )
+        failed = True
+    if summary.get("agents_missing"):
+        print(f"agents missing at the end: {summary['agents_missing']}", file=sys.stderr)
         failed = True
     for p in audit["problems"]:
         print(f"audit: {p}", file=sys.stderr)
@@ -79,7 +103,10 @@ def add_commands(subparsers: Any) -> None:
     an.add_argument("run_dir")
     an.add_argument("-o", "--output", help="output folder (default RUN_DIR/analysis)")
     an.add_argument(
-        "--check", action="store_true", help="exit 1 on a passivity violation or on missing data"
+        "--check",
+        action="store_true",
+        help="exit 1 on a passivity violation, beta exceeded, no convergence, an agent missing at "
+        "the end, or missing data",
     )
     an.add_argument("--no-figures", action="store_true")
     an.set_defaults(func=cmd_analyze)

@@ -48,6 +48,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             log_states=not args.no_state_log,
             rt_priority=args.rt_priority,
+            packet_auth=not args.no_packet_auth,
         )
     except ValueError as err:
         print_error("agent", err)
@@ -115,5 +116,11 @@ def add_commands(subparsers: Any) -> None:
         "--no-state-log",
         action="store_true",
         help="do not log the per-control-tick state (benchmarks)",
+    )
+    a.add_argument(
+        "--no-packet-auth",
+        action="store_true",
+        help="send and accept packets without authentication tags; the router login and "
+        "signed commands stay (bench/bench_auth.py; every agent of the run alike)",
     )
     a.set_defaults(func=cmd_agent)

@@ -79,6 +79,9 @@ class AgentOptions:
     rt_priority: int = 0
     credentials: ProcessCredentials | None = None
     rejoin: Checkpoint | None = None
+    #: sign and verify packets with the channel keys (off: benchmarks of the HMAC's cost;
+    #: every agent of the run must agree)
+    packet_auth: bool = True
 
 
 class AgentProcess:
@@ -109,8 +112,9 @@ class AgentProcess:
         self.rate = float(opts.clock_rate_ppm) * 1e-6
         self.period_s = self.core.period_s
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
-        self.tx_keys = self.creds.tx if self.creds else {}
-        self.rx_keys = self.creds.rx if self.creds else {}
+        auth = self.creds is not None and opts.packet_auth
+        self.tx_keys = self.creds.tx if auth else {}
+        self.rx_keys = self.creds.rx if auth else {}
         self.commands = CommandCodec(self.run, self.creds.control_public if self.creds else None)
         self.inbox: deque = deque()
         self.rejects = RejectCounter()

@@ -54,9 +54,13 @@ class ChannelFigures:
 def formation_errors(
     scenario: Scenario, z: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
 ) -> dict[str, np.ndarray]:
-    """|z_j − z_i − z*_ij| over time for every undirected edge, keyed 'i-j'."""
+    """|z_j − z_i − z*_ij| over time for every undirected edge, keyed 'i-j'.
+
+    Edges with an agent that has no trajectory in ``z`` (e.g. a missing log) are left out."""
     out = {}
     for i, j in scenario.edges():
+        if i not in z or j not in z:
+            continue
         ea = scenario.edge_axes(i, j)
         zi = z[i][:, [axes[i].index(a) for a in ea]]
         zj = z[j][:, [axes[j].index(a) for a in ea]]
@@ -67,10 +71,11 @@ def formation_errors(
 def leader_errors(
     scenario: Scenario, z: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
 ) -> dict[int, np.ndarray]:
-    """|z_i − z*_i| on the leader axes of every agent that has some, over time [m]."""
+    """|z_i − z*_i| on the leader axes of every agent that has some (and a trajectory in
+    ``z``), over time [m]."""
     out = {}
     for a in scenario.agents:
-        if a.leader:
+        if a.leader and a.id in z:
             cols = [axes[a.id].index(ax) for ax in a.leader]
             ref = np.array([a.leader[ax].ref for ax in a.leader])
             out[a.id] = np.linalg.norm(z[a.id][:, cols] - ref, axis=1)
@@ -80,9 +85,12 @@ def leader_errors(
 def coop_speeds(
     scenario: Scenario, zdot: dict[int, np.ndarray], axes: dict[int, tuple[str, ...]]
 ) -> dict[int, np.ndarray]:
-    """|ż_i| on every agent's cooperative axes, over time [m/s]."""
+    """|ż_i| on every agent's cooperative axes (agents with a trajectory in ``zdot``), over
+    time [m/s]."""
     out = {}
     for a in scenario.agents:
+        if a.id not in zdot:
+            continue
         cols = [axes[a.id].index(ax) for ax in a.cooperative_axes]
         out[a.id] = np.linalg.norm(zdot[a.id][:, cols], axis=1)
     return out
@@ -107,7 +115,7 @@ def build_summary(
     n = len(t)
     fmax = np.max(np.vstack(list(form.values())), axis=0) if form else np.zeros(n)
     lmax = np.max(np.vstack(list(lead.values())), axis=0) if lead else np.zeros(n)
-    smax = np.max(np.vstack(list(speed.values())), axis=0)
+    smax = np.max(np.vstack(list(speed.values())), axis=0) if speed else np.zeros(n)
     last = t >= t[-1] - 1.0 - 1e-9
     converged = bool(
         np.all(fmax[last] < CONVERGED_POS_M)

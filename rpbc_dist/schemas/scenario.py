@@ -122,6 +122,67 @@ class Network(StrictModel):
     )
 
 
+class _GraphIndex:
+    """Derived lookups of a scenario's agents and graph, built in O(N + E).
+
+    Holds references to the ``agents`` list and the ``graph`` model it was built from, so a
+    reassigned list or model (whose id could otherwise be reused) is always noticed."""
+
+    __slots__ = ("agents", "n_agents", "graph", "topology", "raw", "n_raw", "by_id", "position")
+    __slots__ += ("edges", "adjacency")
+
+    def __init__(self, s: Scenario) -> None:
+        g = s.graph
+        self.agents, self.n_agents = s.agents, len(s.agents)
+        self.graph, self.topology = g, g.topology
+        self.raw, self.n_raw = g.edges, len(g.edges)
+        self.by_id: dict[int, AgentModel] = {}
+        self.position: dict[int, int] = {}
+        for k, a in enumerate(s.agents):  # the first of duplicate ids, as a list scan finds
+            self.by_id.setdefault(a.id, a)
+            self.position.setdefault(a.id, k)
+        self.edges: tuple[tuple[int, int], ...] = ()
+        self.adjacency: dict[int, tuple[int, ...]] = {}
+
+    @classmethod
+    def build(cls, s: Scenario) -> _GraphIndex:
+        """The index of ``s``: edges de-duplicated with a set, adjacency sorted per agent."""
+        ix = cls(s)
+        ids = [a.id for a in s.agents]
+        n = len(ids)
+        if s.graph.topology == "ring":
+            raw = [(ids[k], ids[(k + 1) % n]) for k in range(n)] if n > 1 else []
+        elif s.graph.topology == "complete":
+            raw = [(a, b) for k, a in enumerate(ids) for b in ids[k + 1 :]]
+        else:
+            raw = list(s.graph.edges)
+        out: list[tuple[int, int]] = []
+        seen: set[tuple[int, int]] = set()
+        adj: dict[int, list[int]] = {}
+        for a, b in raw:
+            e = (min(a, b), max(a, b))
+            if a != b and e not in seen:
+                seen.add(e)
+                out.append(e)
+                adj.setdefault(a, []).append(b)
+                adj.setdefault(b, []).append(a)
+        ix.edges = tuple(out)
+        ix.adjacency = {i: tuple(sorted(v)) for i, v in adj.items()}
+        return ix
+
+    def valid(self, s: Scenario) -> bool:
+        """Whether ``s`` still has the agents list and graph this index was built from."""
+        g = s.graph
+        return (
+            s.agents is self.agents
+            and len(s.agents) == self.n_agents
+            and g is self.graph
+            and g.topology == self.topology
+            and g.edges is self.raw
+            and len(g.edges) == self.n_raw
+        )
+
+
 class Scenario(StrictModel):
     """A whole experiment: agents, graph, formation, network, CMM, coupling, seed, duration."""
 
@@ -144,14 +205,27 @@ class Scenario(StrictModel):
     agents: list[Agent] = Field(min_length=1)
     hosts: HostPlan | None = Field(None, description="host plan (multi-host launch)")
     _source: Path | None = PrivateAttr(None)
+    _index: _GraphIndex | None = PrivateAttr(None)
 
     # ------------------------------------------------------------------ derived quantities
+    def _graph_index(self) -> _GraphIndex:
+        """Agents by id, positions, edges and adjacency, built once in O(N + E) and kept
+        while ``agents`` and ``graph`` are the same objects (assign a new list or model to
+        change them — :meth:`_GraphIndex.valid` notices reassignment and length changes)."""
+        ix = self._index
+        if ix is None or not ix.valid(self):
+            ix = self._index = _GraphIndex.build(self)
+        return ix
+
     def agent(self, agent_id: int) -> AgentModel:
         """The agent with id ``agent_id`` (KeyError if none)."""
-        for a in self.agents:
-            if a.id == agent_id:
-                return a
-        raise KeyError(agent_id)
+        a = self._graph_index().by_id.get(agent_id)
+        if a is None or a.id != agent_id:
+            for a in self.agents:  # not indexed (an id changed in place)
+                if a.id == agent_id:
+                    return a
+            raise KeyError(agent_id)
+        return a
 
     @property
     def ids(self) -> list[int]:
@@ -159,21 +233,8 @@ class Scenario(StrictModel):
         return [a.id for a in self.agents]
 
     def edges(self) -> list[tuple[int, int]]:
-        """Undirected edges (i < j), in a stable order."""
-        ids = self.ids
-        if self.graph.topology == "ring":
-            n = len(ids)
-            raw = [(ids[k], ids[(k + 1) % n]) for k in range(n)] if n > 1 else []
-        elif self.graph.topology == "complete":
-            raw = [(a, b) for k, a in enumerate(ids) for b in ids[k + 1 :]]
-        else:
-            raw = list(self.graph.edges)
-        out: list[tuple[int, int]] = []
-        for a, b in raw:
-            e = (min(a, b), max(a, b))
-            if a != b and e not in out:
-                out.append(e)
-        return out
+        """Undirected edges (i < j), in a stable order (O(N + E), cached)."""
+        return list(self._graph_index().edges)
 
     def edge_params(self, i: int, j: int) -> tuple[float, float]:
         """(K_ij, b_ij) for the undirected edge {i, j}."""
@@ -190,8 +251,8 @@ class Scenario(StrictModel):
         return tuple(a for a in AXES if a in ai and a in aj)
 
     def neighbours(self, i: int) -> list[int]:
-        """Ids of agent ``i``'s neighbours, sorted."""
-        return sorted({b if a == i else a for a, b in self.edges() if i in (a, b)})
+        """Ids of agent ``i``'s neighbours, sorted (O(degree), from the cached adjacency)."""
+        return list(self._graph_index().adjacency.get(i, ()))
 
     def directed_channels(self) -> list[tuple[int, int]]:
         """Every directed channel (src, dst): both directions of every edge."""
@@ -210,8 +271,8 @@ class Scenario(StrictModel):
         """Target position c_i per axis (formations defined by positions); {} for offsets."""
         f = self.formation
         if f.kind == "circle":
-            k = self.ids.index(agent_id)
-            ang = f.phase + 2.0 * math.pi * k / len(self.ids)
+            k = self._graph_index().position[agent_id]
+            ang = f.phase + 2.0 * math.pi * k / len(self.agents)
             out = {ax: 0.0 for ax in AXES}
             out[f.axes[0]] = f.radius * math.cos(ang)
             if len(f.axes) > 1:

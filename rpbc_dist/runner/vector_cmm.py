@@ -1,0 +1,277 @@
+"""Every edge side of a run as arrays: the vectorized CMM of the quadratic coupling
+(:class:`rpbc_dist.wvm.cmm.Cmm` fast path and :class:`rpbc_dist.wvm.edge.EdgeSide`,
+docs/design.md §1.3–1.4b, §1.7).
+
+Edge sides are numbered in the runner's order (agents in id order, each agent's neighbours in
+id order); edge side e of agent i with neighbour j owns the outgoing channel i → j (channel
+number e) and the receiving end of j → i (channel ``peer[e]``).  Every float operation is the
+one of the per-agent code, in the same order, element by element:
+
+* sums over a period's control ticks are running sums from 0.0 (what ``ndarray.sum(axis=0)``
+  and ``einsum("ij,ij->j")`` compute for two or three columns);
+* dot products of two waves use :func:`numpy.vecdot`, which calls the BLAS ``ddot`` kernel
+  that :func:`numpy.dot` calls (it fuses multiply-adds, so a plain ``(a * b).sum()`` would
+  differ in the last bit);
+* the per-agent sum over edges (g += G_ij) runs neighbour slot by neighbour slot, in the
+  neighbours' order.
+
+The channel-history energy checks of ``EdgeSide._check`` are not evaluated: every packet here
+is one this engine built, whose E_cum increment equals its waves' energies up to rounding
+(≤ 17 ulp of E_cum against a tolerance of 1e-9·E_cum), so the per-agent code accepts it too.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rpbc_dist.runner.vector_playout import VecPlayout
+from rpbc_dist.schemas.packet import wave_energies
+
+_SAFETY = 1.0 - 1e-12  #: as rpbc_dist.wvm.edge._SAFETY
+ACCEPTED, LATE, DUPLICATE, SEQ = 0, 1, 2, 3
+STATUS = ("accepted", "late", "duplicate", "seq")
+
+
+def _sum_cols(a: np.ndarray) -> np.ndarray:
+    """Row sums of a (n, 2 | 3) array in ``ndarray.sum()``'s order for a short vector."""
+    s = a[:, 0] + a[:, 1]
+    for c in range(2, a.shape[1]):
+        s = s + a[:, c]
+    return s
+
+
+def _col(edges: list, f) -> np.ndarray:
+    return np.array([f(e) for e in edges], dtype=float)
+
+
+class VecEdges:
+    """All edge sides of ``cores`` (the :class:`AgentCore` objects in runner order)."""
+
+    def __init__(self, cores: list, dim: int, max_delay_periods: int) -> None:
+        sides = [(n, j, e) for n, c in enumerate(cores) for j, e in c.edges.items()]
+        self.sides = sides
+        pos = {c.id: n for n, c in enumerate(cores)}
+        idx = {(cores[n].id, j): k for k, (n, j, _e) in enumerate(sides)}
+        E = len(sides)
+        self.E, self.dim = E, dim
+        self.owner = np.array([n for n, _j, _e in sides], dtype=np.int64)
+        self.nbr = np.array([pos[j] for _n, j, _e in sides], dtype=np.int64)
+        self.peer = np.array([idx[(j, cores[n].id)] for n, j, _e in sides], dtype=np.int64)
+        es = [e for _n, _j, e in sides]
+        self.T = es[0].period_s if es else 0.0
+        self.R = es[0].channel.redundancy if es else 0
+        self.policy = es[0]._policy.__name__ if es else "wvm"
+        self.r_hat = np.array([e.r_hat for e in es]).reshape(E, dim)
+        self.credit = _col(es, lambda e: e.ledger.credit_j)
+        self.max_lead = np.array([e.channel.max_lead_ns for e in es], dtype=np.int64)
+        self._coefficients(es)
+        self._slots(cores)
+        z = lambda: np.zeros(E)  # noqa: E731
+        zi = lambda: np.zeros(E, dtype=np.int64)  # noqa: E731
+        # ledger (EdgeLedger fields)
+        self.sent, self.startup, self.port, self.arrived, self.used = z(), z(), z(), z(), z()
+        self.packets_sent, self.received, self.accepted, self.duplicate = zi(), zi(), zi(), zi()
+        self.late, self.rejected, self.played, self.lost, self.gaps = zi(), zi(), zi(), zi(), zi()
+        self.clipped = zi()
+        # incoming channel state
+        self.highest, self.cum_e, self.cum_offset = zi(), z(), np.full(E, np.nan)
+        self.peer_inc = zi()
+        self.h_sent, self.h_startup = z(), z()  # E_cum and start-up energy of packet `highest`
+        self.started = np.zeros(E, dtype=bool)
+        self.s_in, self.s_last = np.zeros((E, dim)), np.zeros((E, dim))
+        self.e_in = z()
+        # outgoing
+        self.seq = 0
+        self.s_send_last = np.zeros((E, dim))
+        self.Lh = 1 << int(self.R + max_delay_periods + 8).bit_length()
+        self.hist = np.zeros((E, self.Lh, dim))
+        self.last = (z(), z(), z(), np.ones(E, dtype=bool))  # e_send, e_in, port, startup
+        self.playout = VecPlayout(
+            [e.playout.cfg for e in es], dim, 2 * (max_delay_periods + self.R + 8)
+        )
+        self.refold()
+
+    def _coefficients(self, es: list) -> None:
+        """Per-edge constants of the affine folding, computed as the per-agent code does."""
+        self.A = _col(es, lambda e: e.K / (e.b + e.K))
+        self.c1 = _col(es, lambda e: -e.sigma * math.sqrt(2.0 * e.b))
+        self.bK = _col(es, lambda e: e.b + e.K)
+        self.Kc = _col(es, lambda e: e.K)
+        self.G_s = _col(es, lambda e: e.K * (e.K / (e.b + e.K) - 1.0))
+        kk = [e.sigma / math.sqrt(2.0 * e.b) for e in es]
+        self.P_s = np.array([k * ((e.b - e.K) * (e.K / (e.b + e.K)) + e.K) for k, e in zip(kk, es)])
+        self.Q_s = np.array([k * (e.b - e.K) for k, e in zip(kk, es)])
+        self.P0 = _col(es, lambda e: e.sigma * np.sqrt(0.5 * e.b))
+
+    def _slots(self, cores: list) -> None:
+        """Edge sides by neighbour slot: slot d holds every agent's d-th edge side."""
+        self.by_slot: list[tuple[np.ndarray, np.ndarray]] = []
+        k, per = 0, []
+        for c in cores:
+            per.append(list(range(k, k + len(c.edges))))
+            k += len(c.edges)
+        deg = max((len(p) for p in per), default=0)
+        for d in range(deg):
+            rows = np.array([p[d] for p in per if len(p) > d], dtype=np.int64)
+            self.by_slot.append((rows, self.owner[rows]))
+
+    # ------------------------------------------------------------------ folding
+    def refold(self) -> None:
+        """The affine coefficients of every edge side for the period (``Cmm._refold``)."""
+        st = self.started
+        C = (self.c1[:, None] * self.s_in) / self.bK[:, None]
+        s2 = st[:, None]
+        A = np.where(st, self.A, 1.0)
+        G = np.where(st, self.G_s, 0.0)
+        P = np.where(st, self.P_s, self.P0)
+        H = np.where(s2, self.Kc[:, None] * C, 0.0)
+        Q = np.where(s2, self.Q_s[:, None] * C, 0.0)
+        C = np.where(s2, C, 0.0)
+        self.B = P[:, None] * self.r_hat + Q
+        self.Hr = G[:, None] * self.r_hat + H
+        Cr = A[:, None] * self.r_hat + C
+        self.P, self.P2, self.C2 = P, P * P, (2.0 * P)[:, None] * self.B
+        self.TA = G * A
+        self.TB = G[:, None] * Cr + self.Hr * A[:, None]
+        self.TC = np.vecdot(self.Hr, Cr)
+        self.G = G
+
+    def fold_agents(self, g: np.ndarray, h: np.ndarray) -> None:
+        """τ_c = g ∘ r + h: add every edge's (G, H') to the leader terms, in neighbour order."""
+        for rows, owners in self.by_slot:
+            g[owners] += self.G[rows][:, None]
+            h[owners] += self.Hr[rows]
+
+    # ------------------------------------------------------------------ network tick
+    def finish(self, S1: np.ndarray, S2: np.ndarray, m: np.ndarray) -> None:
+        """Close the period of every edge side from its agent's Σr, Σr² over m ticks
+        (``Cmm.finish_period`` + ``EdgeSide.finish_period``)."""
+        o = self.owner
+        S1e, S2e, me = S1[o], S2[o], m[o]
+        tau_rs = (self.TA * _sum_cols(S2e) + np.vecdot(self.TB, S1e)) + me * self.TC
+        mf = me[:, None]
+        ssum = 0.0 + (self.P[:, None] * S1e + mf * self.B)
+        ssq = 0.0 + ((self.P2[:, None] * S2e + self.C2 * S1e) + mf * (self.B * self.B))
+        s = np.sign(ssum) * np.sqrt(np.maximum(ssq, 0.0) / mf)
+        e = 0.5 * np.vecdot(s, s) * self.T
+        self.sent += e
+        self.packets_sent += 1
+        startup = ~self.started
+        self.startup += np.where(startup, e, 0.0)
+        port = ((-(0.0 + tau_rs)) * self.T) / me
+        self.port += port
+        self.last = (e, self.e_in.copy(), port, startup)
+        self.s_send_last = s
+        self.seq += 1
+        self.hist[:, self.seq & (self.Lh - 1)] = s
+
+    def carried(self, c: np.ndarray, seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(number of waves, offsets) of packet ``seq`` of channel ``c``: rows are slots
+        seq, seq − 1, …, seq − n + 1 with n = min(seq, R + 1)."""
+        n = np.minimum(seq, self.R + 1)
+        return n, np.arange(self.R + 1)
+
+    def packet_waves(self, c: int, seq: int) -> np.ndarray:
+        """The wave block of packet ``seq`` of channel ``c`` as a decoded packet holds it."""
+        n = min(seq, self.R + 1)
+        slots = seq - np.arange(n)
+        w = self.hist[c, slots & (self.Lh - 1)]
+        return np.frombuffer(w.astype("<f8").tobytes(), dtype="<f8").reshape(n, self.dim)
+
+    def receive(
+        self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray, e_cum: np.ndarray, su: np.ndarray
+    ) -> np.ndarray:
+        """One packet per channel ``c`` (distinct; seq, receive time [ns], E_cum, the sender's
+        start-up energy when it sent it): ``EdgeSide.receive``; returns status codes."""
+        e = self.peer[c]
+        if (self.seq - seq + self.R + 1 >= self.Lh).any():
+            raise RuntimeError("vector engine: packet older than the wave history")
+        self.received[e] += 1
+        pl = self.playout
+        fresh = self.peer_inc[e] == 0
+        highest = np.where(fresh, 0, self.highest[e])
+        T = pl.period[e]
+        status = np.zeros(len(e), dtype=np.int64)
+        bad = (seq < 1) | (seq * T > t_recv + self.max_lead[e])
+        bad |= ~fresh & pl.has_o[e] & (t_recv - seq * T < pl.o[e] - self.max_lead[e])
+        dup = ~bad & (seq == highest)
+        status[bad] = SEQ
+        status[dup] = DUPLICATE
+        self.rejected[e[bad]] += 1
+        self.duplicate[e[dup]] += 1
+        ok = ~bad & ~dup
+        if not ok.any():
+            return status
+        e, c, seq, t_recv, e_cum, su = e[ok], c[ok], seq[ok], t_recv[ok], e_cum[ok], su[ok]
+        self.peer_inc[e] = 1
+        up = seq > self.highest[e]
+        self.highest[e[up]] = seq[up]
+        self.cum_e[e[up]] = e_cum[up]
+        self.h_sent[e[up]] = e_cum[up]
+        self.h_startup[e[up]] = su[up]
+        first = np.isnan(self.cum_offset[e])
+        for q in np.nonzero(first)[0].tolist():
+            carried = float(wave_energies(self.packet_waves(c[q], seq[q]), self.T).sum())
+            self.cum_offset[e[q]] = max(0.0, float(e_cum[q]) - carried)
+        arrived = (0.0 + e_cum) - self.cum_offset[e]
+        self.arrived[e] = np.where(arrived > self.arrived[e], arrived, self.arrived[e])
+        n = np.minimum(seq, self.R + 1)
+        late = pl.arrive(e, seq, t_recv, n, self._hist_of)
+        self.accepted[e] += 1
+        self.late[e[late]] += 1
+        st = np.where(late, LATE, ACCEPTED)
+        status[np.nonzero(ok)[0]] = st
+        return status
+
+    def _hist_of(self, rows: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """Waves of slots ``slots`` of the channels received by edge sides ``rows``."""
+        return self.hist[self.peer[rows], slots & (self.Lh - 1)]
+
+    def consume(self, t_ns: np.ndarray) -> np.ndarray:
+        """Network tick of every edge side at its local time: take the due slot, reconstruct,
+        bound by the reservoir, hold (``EdgeSide.consume``).  Returns the slot played (−1:
+        none) per edge side."""
+        slot, present, wave = self.playout.take(t_ns)
+        st0 = self.started
+        rec = self._reconstruct()
+        s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
+        self.played += present
+        self.s_last = np.where(present[:, None], wave, self.s_last)
+        self.started = st0 | present
+        recon = st0 & ~present
+        self.gaps += recon & (slot < 0)
+        self.lost += recon & (slot >= 0)
+        self._bound(s)
+        self.refold()
+        return np.where(present, slot, -1)
+
+    def _reconstruct(self) -> np.ndarray:
+        sl = self.s_last
+        if self.policy == "zero":
+            return np.zeros_like(sl)
+        if self.policy == "hold":
+            return sl.copy()
+        return np.sign(sl) * np.minimum(np.abs(sl), np.abs(self.s_send_last))
+
+    def _bound(self, s: np.ndarray) -> None:
+        """Reservoir bound E_used ≤ E_arr + β (``EdgeSide._bound``)."""
+        e = 0.5 * np.vecdot(s, s) * self.T
+        avail = (self.arrived + self.credit) - self.used
+        clip = np.nonzero((e > avail) & (e > 0.0))[0]
+        if clip.size:
+            self.clipped[clip] += 1
+            f = np.sqrt(np.maximum(avail[clip], 0.0) / e[clip]) * _SAFETY
+            sc = s[clip] * f[:, None]
+            ec = 0.5 * np.vecdot(sc, sc) * self.T
+            w = (ec > avail[clip]) & (ec > 0.0)
+            while w.any():
+                sc[w] = sc[w] * _SAFETY
+                ec[w] = 0.5 * np.vecdot(sc[w], sc[w]) * self.T
+                w = (ec > avail[clip]) & (ec > 0.0)
+            s[clip] = sc
+            e[clip] = ec
+        self.used += e
+        self.e_in = e
+        self.s_in = s

@@ -1,0 +1,353 @@
+"""The network of the vectorized engine: every directed channel's impairments as arrays.
+
+:class:`VecNet` gives, at every network tick, the fate of the packet each channel sends — the
+same fate :meth:`rpbc_dist.netem.channel.Channel.send` gives, to the bit: the same random
+streams (:func:`rpbc_dist.netem.rng.channel_rng`, drawn in blocks exactly as
+:class:`~rpbc_dist.netem.rng.UniformSource` does), the same float operations in the same
+order, vectorized across the channels that share a stack of kinds.  Stacks of the kinds
+``constant``, ``uniform``, ``random_walk``, ``bernoulli``, ``gilbert_elliott`` (and passive
+ones) are vectorized; a channel with any other active impairment (``duplicate``, ``down``,
+``trace``, a registered kind) keeps its :class:`~rpbc_dist.netem.channel.Channel` object.
+The rare branches of the random walk (a reflection at a bound, the FIFO nudge against
+rounding) run per element through the very functions of :mod:`rpbc_dist.netem.delay`.
+
+:class:`Buckets` replaces the runner's heap of arrival tuples: each copy is put in the bucket
+of the network tick that delivers it (the first tick k with arrival ≤ k·T_N + 1e-12, the
+heap runner's test) and a tick's bucket is ordered by (arrival time, send order), the heap's
+order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rpbc_dist.netem.channel import Channel
+from rpbc_dist.netem.delay import fold_into
+from rpbc_dist.netem.rng import channel_rng
+from rpbc_dist.schemas.scenario import Scenario
+
+#: impairment kinds evaluated as arrays (any other active kind keeps its Channel object)
+VECTOR_KINDS = ("constant", "uniform", "random_walk", "bernoulli", "gilbert_elliott")
+_FAMILY = {
+    "constant": "delay",
+    "uniform": "delay",
+    "random_walk": "delay",
+    "bernoulli": "loss",
+    "gilbert_elliott": "loss",
+}
+_BLOCK = 1024  #: uniforms drawn per refill (the stream does not depend on it)
+_DELIVER_SLACK = 1e-12  #: a copy arriving by t + this is delivered at tick t (as the heap's)
+
+
+def _passive(e) -> bool:
+    """Whether stack entry ``e`` never acts and draws nothing (as ``Impairment.passive``)."""
+    if e.kind == "none":
+        return True
+    if e.kind == "duplicate":
+        return e.p == 0.0
+    if e.kind == "down":
+        return not e.windows
+    return False
+
+
+class _Streams:
+    """The uniform streams of one impairment on many channels, one generator each."""
+
+    def __init__(self, gens: list[np.random.Generator]) -> None:
+        self.gens = gens
+        self.buf = np.empty((len(gens), _BLOCK))
+        self.pos = np.full(len(gens), _BLOCK, dtype=np.int64)
+
+    def draw(self, rows: np.ndarray) -> np.ndarray:
+        """The next uniform of every channel in ``rows`` (row indices, ascending)."""
+        empty = rows[self.pos[rows] >= _BLOCK]
+        for r in empty.tolist():
+            self.buf[r] = self.gens[r].random(_BLOCK)
+            self.pos[r] = 0
+        out = self.buf[rows, self.pos[rows]]
+        self.pos[rows] += 1
+        return out
+
+
+@dataclass
+class _Imp:
+    """One impairment position of a group's stack: kind, name and per-channel parameters."""
+
+    kind: str
+    name: str
+    par: dict[str, np.ndarray]
+    streams: _Streams | None = None
+    state: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class _Group:
+    """Channels whose active stacks have the same (name, kind) sequence."""
+
+    def __init__(self, rows: list[int], entries: list[list], seed: int, ends: list) -> None:
+        self.rows = np.array(rows, dtype=np.int64)
+        n = len(rows)
+        self.all = np.arange(n)
+        self.imps: list[_Imp] = []
+        for pos, first in enumerate(entries[0]):
+            col = [ent[pos] for ent in entries]
+            par = {}
+            for f in ("value_s", "min_s", "max_s", "max_slope", "p", "p_gb", "p_bg"):
+                if hasattr(first, f):
+                    par[f] = np.array([float(getattr(e, f)) for e in col])
+            for f in ("loss_good", "loss_bad"):
+                if hasattr(first, f):
+                    par[f] = np.array([float(getattr(e, f)) for e in col])
+            imp = _Imp(first.kind, first.name, par)
+            if first.kind != "constant":
+                imp.streams = _Streams(
+                    [channel_rng(seed, s, d, first.name) for s, d in (ends[r] for r in rows)]
+                )
+            if first.kind == "random_walk":
+                init = [np.nan if e.initial_s is None else float(e.initial_s) for e in col]
+                lo, hi = par["min_s"], par["max_s"]
+                imp.par["initial"] = np.minimum(np.maximum(np.array(init), lo), hi)
+                imp.par["two_slope"] = 2.0 * par["max_slope"]
+                imp.state = {
+                    "t": np.full(n, np.nan),
+                    "T": np.zeros(n),
+                    "arr": np.full(n, -np.inf),
+                }
+            if first.kind == "gilbert_elliott":
+                imp.state = {"bad": np.zeros(n, dtype=bool), "known": np.zeros(n, dtype=bool)}
+            if first.kind == "uniform":
+                imp.par["width"] = par["max_s"] - par["min_s"]
+            self.imps.append(imp)
+
+    def send(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(delay [s], index of the first dropping impairment or −1) of every channel."""
+        n = len(self.rows)
+        delay = np.zeros(n)
+        cause = np.full(n, -1, dtype=np.int64)
+        for q, imp in enumerate(self.imps):
+            drop, d = _apply(imp, t, self.all)
+            if drop is not None:
+                cause[(cause < 0) & drop] = q
+            if d is not None:
+                delay = delay + d
+        return delay, cause
+
+
+def _apply(imp: _Imp, t: float, rows: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(drop mask, delay) of impairment ``imp`` for the packets sent at ``t`` (all rows)."""
+    k, p = imp.kind, imp.par
+    if k == "constant":
+        return None, p["value_s"]
+    if k == "uniform":
+        return None, p["min_s"] + p["width"] * imp.streams.draw(rows)
+    if k == "random_walk":
+        return None, _random_walk(imp, t, rows)
+    if k == "bernoulli":
+        return imp.streams.draw(rows) < p["p"], None
+    return _gilbert_elliott(imp, rows), None
+
+
+def _random_walk(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
+    """:meth:`RandomWalkDelayProcess.delay` for every channel of the group at send time t."""
+    p, st = imp.par, imp.state
+    lo, hi = p["min_s"], p["max_s"]
+    t_prev = st["t"]
+    first = np.isnan(t_prev)
+    T = np.empty(len(rows))
+    if first.any():
+        init = p["initial"][first]
+        need = np.isnan(init)
+        if need.any():
+            r = np.nonzero(first)[0][need]
+            init[need] = lo[r] + (hi[r] - lo[r]) * imp.streams.draw(r)
+        T[first] = init
+    rest = np.nonzero(~first)[0]
+    if rest.size:
+        dt = np.maximum(t - t_prev[rest], 0.0)
+        u = imp.streams.draw(rest)
+        Tr = st["T"][rest] + p["two_slope"][rest] * dt * (u - 0.5)
+        out = np.nonzero((Tr > hi[rest]) | (Tr < lo[rest]))[0]
+        for i in out.tolist():
+            c = rest[i]
+            Tr[i] = fold_into(float(Tr[i]), float(lo[c]), float(hi[c]))
+        T[rest] = Tr
+    st["t"] = np.full(len(rows), t)
+    st["T"] = T.copy()
+    arr = t + T
+    fix = np.nonzero((arr < st["arr"]) & ~first & (t >= t_prev))[0]
+    for c in fix.tolist():  # only through rounding: keep FIFO order exactly
+        prev = float(st["arr"][c])
+        Tc = prev - t
+        while t + Tc < prev:
+            Tc = math.nextafter(Tc, math.inf)
+        T[c] = Tc
+        arr[c] = t + Tc
+    st["arr"] = arr
+    return T
+
+
+def _gilbert_elliott(imp: _Imp, rows: np.ndarray) -> np.ndarray:
+    """:meth:`GilbertElliottLossProcess.drop` for every channel (draws in the same order)."""
+    p, st = imp.par, imp.state
+    unknown = np.nonzero(~st["known"])[0]
+    if unknown.size:
+        u = imp.streams.draw(unknown)
+        st["bad"][unknown] = u < p["p_gb"][unknown] / (p["p_gb"][unknown] + p["p_bg"][unknown])
+        st["known"][unknown] = True
+    bad = st["bad"].copy()
+    u1 = imp.streams.draw(rows)
+    u2 = imp.streams.draw(rows)
+    lost = np.where(bad, u1 < p["loss_bad"], u1 < p["loss_good"])
+    st["bad"] = np.where(bad, ~(u2 < p["p_bg"]), u2 < p["p_gb"])
+    return lost
+
+
+@dataclass
+class Fates:
+    """The copies sent at one tick: channel, arrival time [s], copy number; and the drops
+    (channel, name and family of the dropping impairment)."""
+
+    chan: np.ndarray
+    arrival: np.ndarray
+    copy: np.ndarray
+    dropped: np.ndarray
+    dropped_by: list[str]
+    reason: list[str]
+
+
+class VecNet:
+    """Every directed channel of ``ends`` (list of (src, dst), the engine's channel order)."""
+
+    def __init__(self, scenario: Scenario, ends: list[tuple[int, int]], base_dir: Path) -> None:
+        self.ends = ends
+        self.objects: dict[int, Channel] = {}  # channels that keep their Channel object
+        groups: dict[tuple, tuple[list[int], list[list]]] = {}
+        stacks: dict[int, list] = {}
+        for c, (s, d) in enumerate(ends):
+            model = scenario.channel_model(s, d)
+            key = id(model)
+            if key not in stacks:
+                stacks[key] = [e for e in model.stack() if not _passive(e)]
+            active = stacks[key]
+            if all(e.kind in VECTOR_KINDS for e in active):
+                sig = tuple((e.name, e.kind) for e in active)
+                rows, ents = groups.setdefault(sig, ([], []))
+                rows.append(c)
+                ents.append(active)
+            else:
+                self.objects[c] = Channel(model, scenario.seed, s, d, base_dir=base_dir)
+        self.groups = [
+            _Group(rows, ents, scenario.seed, ends) for rows, ents in groups.values() if ents[0]
+        ]
+        # channels whose active stack is empty: no delay, never dropped
+        self.trivial = np.array(
+            [r for rows, ents in groups.values() if not ents[0] for r in rows], dtype=np.int64
+        )
+        self.max_delay_s = 0.0
+        for _sig, (_rows, ents) in groups.items():
+            for ent in ents:
+                self.max_delay_s = max(self.max_delay_s, sum(_max_delay(e) for e in ent))
+        for ch in self.objects.values():
+            self.max_delay_s = max(self.max_delay_s, ch.max_delay_s)
+
+    def send(self, t: float) -> Fates:
+        """The fate of the packet every channel sends at ``t`` [s] (channel order)."""
+        chans, arrs, copies, drops, names, reasons = [], [], [], [], [], []
+        if self.trivial.size:
+            chans.append(self.trivial)
+            arrs.append(t + np.zeros(self.trivial.size))
+        for g in self.groups:
+            delay, cause = g.send(t)
+            ok = cause < 0
+            chans.append(g.rows[ok])
+            arrs.append(t + delay[ok])
+            for r, q in zip(g.rows[~ok].tolist(), cause[~ok].tolist()):
+                drops.append(r)
+                names.append(g.imps[q].name)
+                reasons.append(_FAMILY[g.imps[q].kind])
+        extra_c, extra_a, extra_k = [], [], []
+        for c, ch in self.objects.items():
+            fate = ch.send(t)
+            if not fate.arrivals:
+                drops.append(c)
+                names.append(fate.dropped_by)
+                reasons.append(fate.reason)
+            for k, a in enumerate(fate.arrivals):
+                extra_c.append(c)
+                extra_a.append(a)
+                extra_k.append(k)
+        n0 = sum(len(x) for x in chans)
+        chan = np.concatenate([*chans, np.array(extra_c, dtype=np.int64)])
+        arrival = np.concatenate([*arrs, np.array(extra_a, dtype=float)])
+        copy = np.concatenate([np.zeros(n0, dtype=np.int64), np.array(extra_k, dtype=np.int64)])
+        order = np.lexsort((copy, chan))  # channel order, then copy: the runner's send order
+        dropped = np.array(drops, dtype=np.int64)
+        dorder = np.argsort(dropped, kind="stable")
+        return Fates(
+            chan[order],
+            arrival[order],
+            copy[order],
+            dropped[dorder],
+            [names[i] for i in dorder.tolist()],
+            [reasons[i] for i in dorder.tolist()],
+        )
+
+
+def _max_delay(e) -> float:
+    if e.kind == "constant":
+        return float(e.value_s)
+    if e.kind in ("uniform", "random_walk"):
+        return float(e.max_s)
+    return 0.0
+
+
+class Buckets:
+    """In-flight copies, bucketed by the network tick that delivers them."""
+
+    def __init__(self, T_N: float) -> None:
+        self.T_N = T_N
+        self._b: dict[int, list[tuple[np.ndarray, ...]]] = {}
+
+    def tick_of(self, k: int, arrival: np.ndarray) -> np.ndarray:
+        """The first tick ≥ k at which each arrival is delivered: arrival ≤ tick·T_N + 1e-12,
+        evaluated exactly as the heap runner does (``tick * T_N`` in floats)."""
+        T = self.T_N
+        kk = np.maximum(np.ceil((arrival - _DELIVER_SLACK) / T).astype(np.int64), k)
+        late = arrival > kk * T + _DELIVER_SLACK
+        while late.any():
+            kk[late] += 1
+            late = arrival > kk * T + _DELIVER_SLACK
+        early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
+        while early.any():
+            kk[early] -= 1
+            early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
+        return kk
+
+    def put(self, k: int, cols: tuple[np.ndarray, ...]) -> None:
+        """Add copies sent at tick ``k``; ``cols[0]`` is the channel, ``cols[1]`` the arrival
+        time, ``cols[2]`` the send-order key (the heap's tie-break), then any payload."""
+        if cols[0].size == 0:
+            return
+        ticks = self.tick_of(k, cols[1])
+        order = np.argsort(ticks, kind="stable")
+        ticks = ticks[order]
+        cols = tuple(c[order] for c in cols)
+        starts = np.flatnonzero(np.r_[True, ticks[1:] != ticks[:-1]])
+        ends = np.r_[starts[1:], ticks.size]
+        for a, b in zip(starts.tolist(), ends.tolist()):
+            self._b.setdefault(int(ticks[a]), []).append(tuple(c[a:b] for c in cols))
+
+    def pop(self, k: int) -> tuple[np.ndarray, ...] | None:
+        """The copies delivered at tick ``k`` in the heap's order (arrival, send order)."""
+        parts = self._b.pop(k, None)
+        if not parts:
+            return None
+        cols = tuple(np.concatenate(c) for c in zip(*parts))
+        order = np.lexsort((cols[2], cols[1]))
+        return tuple(c[order] for c in cols)
+
+    def __len__(self) -> int:
+        return sum(len(p[0]) for parts in self._b.values() for p in parts)

@@ -1,0 +1,191 @@
+"""The playout buffers of every receiving edge side as arrays (vectorized
+:class:`rpbc_dist.wvm.playout.Playout`, docs/design.md §1.4b).
+
+The same integer-nanosecond arithmetic as :class:`~rpbc_dist.wvm.playout.Playout`, rule for
+rule (ageing minimum o, the schedule's offset o_play on the first packet's lattice, adaptive
+depth, late runs and resync, first due slot, skipped slots, gaps), evaluated for many channels
+at once: :meth:`VecPlayout.arrive` for one accepted packet per channel (the engine calls it
+once per *round*, the k-th packet of every channel delivered at a tick), :meth:`VecPlayout.take`
+at every network tick.
+
+The slot dictionary becomes a ring per channel: slot k lives at position k mod L with its
+number in ``slot_id`` (a stale entry never matches), so the deletions of the dictionary
+(slots below the next due one) are implicit.  A watermark ``cw`` (every slot in
+[next_slot, cw] is present) lets an arrival write only the slots that are new; writing a
+present slot again would store the same wave (a slot's wave is the sender's wave of that
+sequence number, whichever packet carries it).  The ring grows when a channel's buffered span
+would reach L.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rpbc_dist.wvm.playout import PlayoutConfig
+
+
+def _pow2(n: int) -> int:
+    return 1 << max(0, int(n - 1).bit_length())
+
+
+class VecPlayout:
+    """Playout state of ``n`` channels of dimension ``dim`` (configs in channel order)."""
+
+    def __init__(self, cfgs: list[PlayoutConfig], dim: int, span_hint: int) -> None:
+        n = len(cfgs)
+        self.n, self.dim = n, dim
+        col = lambda f: np.array([int(getattr(c, f)) for c in cfgs], dtype=np.int64)  # noqa: E731
+        self.period = col("period_ns")
+        self.depth_cfg = col("depth_ns")
+        self.margin = col("margin_ns")
+        self.max_depth = col("max_depth_ns")
+        self.drift = col("drift_ppm")
+        self.resync_after = col("resync_after")
+        self.window = col("window")
+        self.adaptive = np.array([c.adaptive for c in cfgs], dtype=bool)
+        z = lambda: np.zeros(n, dtype=np.int64)  # noqa: E731
+        self.has_o = np.zeros(n, dtype=bool)
+        self.o, self.o_play, self.depth = z(), z(), self.depth_cfg.copy()
+        self.next_slot = np.ones(n, dtype=np.int64)
+        self.first_slot = np.ones(n, dtype=np.int64)
+        self.t_last, self.late_run, self.late_min = z(), z(), z()
+        self.taken = np.zeros(n, dtype=bool)
+        self.played, self.lost, self.skipped, self.gaps = z(), z(), z(), z()
+        self.late, self.buffered, self.resyncs = z(), z(), z()
+        self.cw = z()  # every slot in [next_slot, cw] is present
+        self.L = _pow2(max(64, span_hint))
+        self.slot_id = np.full((n, self.L), -1, dtype=np.int64)
+        self.slot_wave = np.zeros((n, self.L, dim))
+
+    # ------------------------------------------------------------------ arrivals
+    def arrive(
+        self, e: np.ndarray, seq: np.ndarray, t_recv: np.ndarray, n_waves: np.ndarray, hist
+    ) -> np.ndarray:
+        """Book one accepted packet per channel ``e`` (distinct): sequence number, receive
+        time [ns], waves carried (slots seq − n_waves + 1 … seq); ``hist(rows, slots)`` gives
+        the waves.  Returns the mask of packets that were late (their own slot already
+        due)."""
+        no_o = ~self.has_o[e]
+        if no_o.any():
+            eo = e[no_o]
+            self.next_slot[eo] = self.first_slot[eo] = np.maximum(
+                self.next_slot[eo], seq[no_o] - self.window[eo] + 1
+            )
+        late = seq < self.next_slot[e]
+        sample = self._observe(e, seq, t_recv, late, no_o)
+        if late.any():
+            self._late(e[late], sample[late])
+        if (~late).any():
+            self.late_run[e[~late]] = 0
+        self._store(e, seq, n_waves, hist)
+        return late
+
+    def _observe(self, e, seq, t_recv, late, no_o) -> np.ndarray:
+        """o, o_play (lattice moves) and the adaptive depth (``Playout._observe``)."""
+        T = self.period[e]
+        sample = t_recv - seq * T
+        o, o_play, depth = self.o[e], self.o_play[e], self.depth[e]
+        dt = np.maximum(0, t_recv - self.t_last[e])
+        age = dt * self.drift[e] // 1_000_000
+        o_new = np.minimum(o + age, sample)
+        off = o_new - o_play
+        mv = (off > T // 2) | (off < -T)
+        o_play_new = np.where(mv, o_play + ((off + T // 2) // T) * T, o_play)
+        ad = self.adaptive[e]
+        depth_new = np.where(ad, np.maximum(self.depth_cfg[e], depth - age), depth)
+        o = np.where(no_o, sample, o_new)
+        o_play = np.where(no_o, sample, o_play_new)
+        depth = np.where(no_o, depth, depth_new)
+        need = sample - o + self.margin[e]
+        grow = ad & ~late & (need > depth)
+        depth = np.where(grow, np.minimum(need, self.max_depth[e]), depth)
+        self.o[e], self.o_play[e], self.depth[e] = o, o_play, depth
+        self.has_o[e] = True
+        self.t_last[e] = t_recv
+        return sample
+
+    def _late(self, e: np.ndarray, sample: np.ndarray) -> None:
+        """Late packets: the late run, its minimum transit, and a resync after
+        ``resync_after`` of them."""
+        self.late[e] += 1
+        run = self.late_run[e] + 1
+        self.late_min[e] = np.where(run == 1, sample, np.minimum(self.late_min[e], sample))
+        self.late_run[e] = run
+        rs = run >= self.resync_after[e]
+        if rs.any():
+            er = e[rs]
+            self.late_run[er] = 0
+            lm = self.late_min[er]
+            go = lm > self.o_play[er] + self.margin[er]
+            eg, lm = er[go], lm[go]
+            T = self.period[eg]
+            self.o[eg] = lm
+            self.o_play[eg] += ((lm - self.o_play[eg] + T // 2) // T) * T
+            self.resyncs[eg] += 1
+
+    def _store(self, e, seq, n_waves, hist) -> None:
+        """Put the carried slots not yet due (and inside the window) into the ring."""
+        lo = self.next_slot[e]
+        a = np.maximum(np.maximum(seq - n_waves + 1, lo), self.cw[e] + 1)
+        b = np.minimum(seq, lo + self.window[e] - 1)
+        cnt = np.maximum(b - a + 1, 0)
+        if not cnt.any():
+            return
+        span = int((b - lo)[cnt > 0].max()) + 1
+        if span > self.L:
+            self._grow(span)
+        rows = np.repeat(e, cnt)
+        start = np.repeat(a, cnt)
+        first = np.cumsum(cnt) - cnt
+        slots = start + (np.arange(rows.size) - np.repeat(first, cnt))
+        pos = slots & (self.L - 1)
+        new = self.slot_id[rows, pos] != slots
+        self.slot_id[rows, pos] = slots
+        self.slot_wave[rows, pos] = hist(rows, slots)
+        np.add.at(self.buffered, rows[new], 1)
+        # the watermark: contiguous from next_slot
+        base = np.maximum(self.cw[e], lo - 1)
+        ext = (cnt > 0) & (a <= base + 1) & (b > base)
+        self.cw[e[ext]] = b[ext]
+
+    def _grow(self, span: int) -> None:
+        L = _pow2(span * 2)
+        ids = np.full((self.n, L), -1, dtype=np.int64)
+        waves = np.zeros((self.n, L, self.dim))
+        r, p = np.nonzero(self.slot_id >= 0)
+        s = self.slot_id[r, p]
+        keep = s >= self.next_slot[r]
+        r, p, s = r[keep], p[keep], s[keep]
+        ids[r, s & (L - 1)] = s
+        waves[r, s & (L - 1)] = self.slot_wave[r, p]
+        self.L, self.slot_id, self.slot_wave = L, ids, waves
+
+    # ------------------------------------------------------------------ network tick
+    def take(self, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance every channel at its local time ``t_ns``: (slot due or −1, wave present,
+        wave) — slot −1 is a gap (or before the first slot), a due slot without a wave is
+        lost."""
+        k = np.where(
+            self.has_o, (t_ns - self.o_play - self.depth) // self.period, np.int64(-(1 << 62))
+        )
+        due = self.has_o & (k >= self.next_slot)
+        self.gaps += ~due & self.taken
+        first = due & ~self.taken
+        self.taken |= due
+        self.first_slot = np.where(first, k, self.first_slot)
+        self.next_slot = np.where(first, k, self.next_slot)
+        self.skipped += np.where(due, k - self.next_slot, 0)
+        self.next_slot = np.where(due, k + 1, self.next_slot)
+        slot = np.where(due, k, -1)
+        pos = np.where(due, k, 0) & (self.L - 1)
+        ar = np.arange(self.n)
+        present = due & (self.slot_id[ar, pos] == slot)
+        self.played += present
+        self.lost += due & ~present
+        return slot, present, self.slot_wave[ar, pos]
+
+    @property
+    def delay_ns(self) -> list[int | None]:
+        """o_play + D_play per channel (None before the first packet)."""
+        d = (self.o_play + self.depth).tolist()
+        return [v if h else None for v, h in zip(d, self.has_o.tolist())]

@@ -27,6 +27,7 @@ from rpbc_dist.netem.channel import Channel
 from rpbc_dist.runner.passivity import ChannelAudit, PortAudit, passivity_section
 from rpbc_dist.runner.progress import Progress
 from rpbc_dist.runner.summary import ChannelFigures, build_summary, write_json
+from rpbc_dist.runner.vector import VectorSim, unsupported
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, scenario_dir
@@ -55,6 +56,7 @@ class SimResult:
     margins: dict[str, np.ndarray]
     wall_s: float
     agents: dict[int, AgentCore] = field(repr=False, default_factory=dict)
+    engine: str = "per-agent"  #: the engine that ran (see :func:`choose_engine`)
 
 
 @dataclass(order=True)
@@ -286,6 +288,41 @@ class _Sim:
         )
 
 
+ENGINES = ("auto", "vector", "per-agent")
+"""Engines of :func:`simulate`: ``per-agent`` runs the agents' own objects (the reference);
+``vector`` the array engine (:mod:`rpbc_dist.runner.vector`, bit-identical, point masses with
+the quadratic coupling); ``auto`` the vector engine whenever it takes the run."""
+
+
+def choose_engine(
+    scenario: Scenario, engine: str = "auto", mcap: bool = False, on_tick=None
+) -> tuple[str, str | None]:
+    """(engine that runs, why not the vector engine or None) for ``engine`` =
+    auto | vector | per-agent.  Raises ValueError if ``vector`` is asked for a run it does not
+    take."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    why = unsupported(scenario)
+    if why is None and on_tick is not None:
+        why = "an on_tick callback needs the per-agent objects every tick"
+    if why is None and mcap:
+        why = "MCAP logs are written by the per-agent runner"
+    if engine == "vector" and why is not None:
+        raise ValueError(f"the vector engine does not take this run: {why}")
+    if engine == "per-agent":
+        return "per-agent", why
+    return ("vector", None) if why is None else ("per-agent", why)
+
+
+def _simulate_vector(scenario, duration, progress, clocks) -> SimResult:
+    vs = VectorSim(scenario, duration, clocks)
+    wall = vs.run(progress)
+    summary = vs.summary()
+    return SimResult(
+        summary, vs.t_s, vs.z(), vs.zdot(), vs.margins(), wall, vs.agents(), engine="vector"
+    )
+
+
 def simulate(
     scenario: Scenario,
     duration_s: float | None = None,
@@ -293,15 +330,20 @@ def simulate(
     on_tick=None,
     mcap_dir: Path | None = None,
     clocks: dict[int, AgentClock] | None = None,
+    engine: str = "auto",
 ) -> SimResult:
     """Run ``scenario`` for ``duration_s`` (default: the scenario's) of virtual time.
 
     With ``mcap_dir`` every agent writes ``agent-<id>.mcap`` and the channels ``netem.mcap``,
     with the topics of the distributed runtime (virtual time as log time).  ``clocks`` gives
     agents a clock offset or rate (:class:`AgentClock`); ``on_tick(k, t, agents)`` is called
-    after every network tick.
+    after every network tick.  ``engine``: see :data:`ENGINES` and :func:`choose_engine`;
+    both engines give the same result to the bit.
     """
     duration = scenario.duration_s if duration_s is None else duration_s
+    eng, _why = choose_engine(scenario, engine, mcap_dir is not None, on_tick)
+    if eng == "vector":
+        return _simulate_vector(scenario, duration, progress, clocks)
     sim = _Sim(scenario, duration, mcap_dir, clocks)
     wall = sim.run(progress, on_tick)
     return SimResult(sim.summary(), sim.t_s, sim.z, sim.zdot, sim.margins, wall, sim.agents)
@@ -313,16 +355,24 @@ def run_sim(
     duration_s: float | None = None,
     progress: bool = True,
     mcap: bool = True,
+    engine: str = "auto",
 ) -> SimResult:
     """:func:`simulate` into ``out_dir``: summary.json, timing.json, trajectory.npz and (with
     ``mcap``) the MCAP logs."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    res = simulate(scenario, duration_s, progress=progress, mcap_dir=out_dir if mcap else None)
+    res = simulate(
+        scenario, duration_s, progress=progress, mcap_dir=out_dir if mcap else None, engine=engine
+    )
     write_json(out_dir / "summary.json", res.summary)
     sim_s = res.summary["duration_s"]
     write_json(
         out_dir / "timing.json",
-        {"wall_s": res.wall_s, "sim_s": sim_s, "speed_x_realtime": sim_s / max(res.wall_s, 1e-9)},
+        {
+            "wall_s": res.wall_s,
+            "sim_s": sim_s,
+            "speed_x_realtime": sim_s / max(res.wall_s, 1e-9),
+            "engine": res.engine,
+        },
     )
     np.savez_compressed(
         out_dir / "trajectory.npz",

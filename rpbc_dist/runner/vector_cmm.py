@@ -167,12 +167,6 @@ class VecEdges:
         self.seq += 1
         self.hist[:, self.seq & (self.Lh - 1)] = s
 
-    def carried(self, c: np.ndarray, seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(number of waves, offsets) of packet ``seq`` of channel ``c``: rows are slots
-        seq, seq − 1, …, seq − n + 1 with n = min(seq, R + 1)."""
-        n = np.minimum(seq, self.R + 1)
-        return n, np.arange(self.R + 1)
-
     def packet_waves(self, c: int, seq: int) -> np.ndarray:
         """The wave block of packet ``seq`` of channel ``c`` as a decoded packet holds it."""
         n = min(seq, self.R + 1)

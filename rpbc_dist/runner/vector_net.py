@@ -255,7 +255,7 @@ class VecNet:
 
     def send(self, t: float) -> Fates:
         """The fate of the packet every channel sends at ``t`` [s] (channel order)."""
-        chans, arrs, copies, drops, names, reasons = [], [], [], [], [], []
+        chans, arrs, drops, names, reasons = [], [], [], [], []
         if self.trivial.size:
             chans.append(self.trivial)
             arrs.append(t + np.zeros(self.trivial.size))

@@ -1,0 +1,199 @@
+"""The vector engine (rpbc_dist.runner.vector) against the per-agent runner, the reference:
+every shipped scenario it takes, and variants reaching every branch (clock offsets and rates,
+bursts longer than the redundancy, reordering and late packets, duplicates and link-down
+windows on Channel objects, leaders, formations, 3-D agents, mixed control rates, an origin,
+every reconstruction policy, reservoir clipping, adaptive depth), compared to the bit:
+trajectories, margins, summary.json and the ledgers written back into the agents."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from rpbc_dist.runner.sim import AgentClock, choose_engine, simulate
+from rpbc_dist.runner.vector import unsupported
+from rpbc_dist.schemas.scenario import Scenario, load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = sorted((ROOT / "deploy" / "scenarios").glob("*.yaml"))
+CONSENSUS = ROOT / "deploy/scenarios/point_mass_consensus.yaml"
+CIRCLE = ROOT / "deploy/scenarios/point_mass_circle.yaml"
+
+LEDGER = ("sent_j", "startup_j", "port_j", "arrived_j", "used_j", "packets_sent", "received")
+LEDGER += ("accepted", "duplicate", "late", "rejected", "played", "lost", "gaps")
+LEDGER += ("reservoir_clipped",)
+
+
+def _same(s: Scenario, duration: float, clocks=None) -> tuple:
+    """Run both engines; assert bit-identical results; return them."""
+    ref = simulate(s, duration, clocks=clocks, engine="per-agent")
+    vec = simulate(s, duration, clocks=clocks, engine="vector")
+    assert ref.engine == "per-agent" and vec.engine == "vector"
+    assert np.array_equal(ref.t, vec.t)
+    for i in ref.z:
+        assert np.array_equal(ref.z[i], vec.z[i]), f"z of agent {i}"
+        assert np.array_equal(ref.zdot[i], vec.zdot[i]), f"zdot of agent {i}"
+    assert list(ref.margins) == list(vec.margins)
+    for k in ref.margins:
+        assert np.array_equal(ref.margins[k], vec.margins[k]), k
+    assert ref.summary == vec.summary
+    for i, a in ref.agents.items():
+        b = vec.agents[i]
+        assert np.array_equal(a.plant.z, b.plant.z) and np.array_equal(a.plant.v, b.plant.v)
+        for j, e in a.edges.items():
+            f = b.edges[j]
+            for name in LEDGER:
+                assert getattr(e.ledger, name) == getattr(f.ledger, name), (i, j, name)
+            assert e.highest_seq == f.highest_seq and e.started == f.started
+            assert np.array_equal(e.s_in, f.s_in) and np.array_equal(e.s_send_last, f.s_send_last)
+            p, q = e.playout, f.playout
+            for name in ("o_ns", "o_play_ns", "depth_ns", "next_slot", "skipped", "resyncs"):
+                assert getattr(p, name) == getattr(q, name), (i, j, name)
+    return ref, vec
+
+
+def _doc(path: Path) -> dict:
+    return yaml.safe_load(path.read_text())
+
+
+def _parse(d: dict) -> Scenario:
+    return parse_scenario(d, source=CONSENSUS)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_every_shipped_scenario_runs_the_engine_it_can(path: Path) -> None:
+    s = load_scenario(path)
+    eng, why = choose_engine(s)
+    point_masses = all(a.kind == "point_mass" for a in s.agents)
+    if point_masses and s.coupling.kind == "quadratic":
+        assert (eng, why) == ("vector", None)
+    else:
+        assert eng == "per-agent" and why  # arms, robots, navigation coupling: the reference
+        with pytest.raises(ValueError, match="vector engine does not take"):
+            choose_engine(s, "vector")
+    assert choose_engine(s, mcap=True)[0] == "per-agent"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [CONSENSUS, CIRCLE], ids=["consensus", "circle"])
+def test_shipped_point_mass_scenarios_bit_identical(path: Path) -> None:
+    s = load_scenario(path)
+    ref, _vec = _same(s, s.duration_s)
+    assert ref.summary["converged"] is True
+
+
+def test_consensus_short_run_bit_identical() -> None:
+    _same(load_scenario(CONSENSUS), 3.0)
+
+
+def _variant(path: Path, **changes) -> dict:
+    d = copy.deepcopy(_doc(path))
+    for dotted, v in changes.items():
+        cur = d
+        *head, last = dotted.split("__")
+        for k in head:
+            cur = cur.setdefault(k, {})
+        cur[last] = v
+    return d
+
+
+BURSTS = {
+    "network__default__loss": {
+        "kind": "gilbert_elliott",
+        "p_gb": 0.05,
+        "p_bg": 0.04,
+        "loss_good": 0.0,
+        "loss_bad": 1.0,
+    },
+    "cmm__redundancy": 2,
+}
+VARIANTS = {
+    "bursts_beyond_redundancy": BURSTS,
+    "reordering_uniform_delay": {
+        "network__default__delay": {"kind": "uniform", "min_s": 0.05, "max_s": 0.3},
+        "cmm__playout__depth_s": 0.1,
+    },
+    "duplicates_and_link_down": {
+        "network__default__duplicate": {"p": 0.2, "extra_delay_s": 0.015},
+        "network__default__down": [{"start_s": 1.0, "end_s": 1.6}],
+    },
+    "hold_policy_clipping": {**BURSTS, "cmm__reconstruction": "hold", "cmm__credit_j": 1e-6},
+    "zero_policy_origin": {**BURSTS, "cmm__reconstruction": "zero", "origin": [0.05, -0.02, 0]},
+    "adaptive_depth": {"network__emulate": False, "cmm__playout__margin_s": 0.005},
+    "constant_delay_no_loss": {
+        "network__default__delay": {"kind": "constant", "value_s": 0.123},
+        "network__default__loss": {"kind": "none"},
+    },
+}
+
+
+#: branches each variant must reach (summed over edge sides), so the comparison means something
+REACHES = {
+    "bursts_beyond_redundancy": ("lost", "skipped"),
+    "reordering_uniform_delay": ("late",),
+    "duplicates_and_link_down": ("duplicate", "lost"),
+    "hold_policy_clipping": ("reservoir_clipped", "lost"),
+    "zero_policy_origin": ("lost",),
+    "adaptive_depth": ("gaps", "late", "resyncs"),
+}
+
+
+def _reached(res) -> dict[str, int]:
+    tot: dict[str, int] = {}
+    for a in res.agents.values():
+        for e in a.edges.values():
+            for f in ("late", "duplicate", "lost", "gaps", "reservoir_clipped"):
+                tot[f] = tot.get(f, 0) + getattr(e.ledger, f)
+            for f in ("skipped", "resyncs"):
+                tot[f] = tot.get(f, 0) + getattr(e.playout, f)
+    return tot
+
+
+@pytest.mark.parametrize("name", list(VARIANTS))
+def test_variants_bit_identical(name: str) -> None:
+    s = _parse(_variant(CONSENSUS, **VARIANTS[name]))
+    assert unsupported(s) is None
+    ref, _vec = _same(s, 4.0)
+    tot = _reached(ref)
+    for f in REACHES.get(name, ()):
+        assert tot[f] > 0, (name, f, tot)
+
+
+def test_clock_offsets_and_rates_bit_identical() -> None:
+    s = load_scenario(CONSENSUS)
+    clocks = {0: AgentClock(3.0, 100.0), 2: AgentClock(-1.5, -80.0), 4: AgentClock(0.2, 0.0)}
+    _same(s, 4.0, clocks=clocks)
+
+
+def test_leaders_circle_3d_mixed_rates_and_overrides_bit_identical() -> None:
+    d = _doc(CIRCLE)
+    for k, a in enumerate(d["agents"]):
+        a["dim"] = 3
+        a["z0"] = [*a["z0"], 0.1 * k]
+    d["agents"][1]["control_rate_hz"] = 100
+    d["agents"][2]["leader"] = {"z": {"ref": 0.25, "gain": 0.8}, "x": {"ref": 0.1, "gain": 0.3}}
+    d["graph"]["overrides"] = [{"between": [0, 2], "K": 0.7, "b": 2.0}]
+    fast = {"kind": "random_walk", "min_s": 0.0, "max_s": 0.05}
+    d["network"]["channels"] = {"1-0": {"delay": fast}}
+    s = parse_scenario(d, source=CIRCLE)
+    assert unsupported(s) is None
+    _same(s, 4.0)
+
+
+def test_unsupported_runs_say_why() -> None:
+    d = _doc(CONSENSUS)
+    d["coupling"] = {"kind": "navigation"}
+    assert "navigation" in unsupported(_parse(d))
+    d = _doc(CONSENSUS)
+    d["cmm"]["delay_gain"] = True
+    assert "gain" in unsupported(_parse(d))
+    d = _doc(CONSENSUS)
+    d["agents"][0]["coop_axes"] = ["x"]
+    assert "subset" in unsupported(_parse(d))
+    assert choose_engine(load_scenario(CONSENSUS), on_tick=print)[0] == "per-agent"
+    with pytest.raises(ValueError, match="engine must be"):
+        choose_engine(load_scenario(CONSENSUS), "fast")

@@ -87,7 +87,7 @@ class VectorSim:
         self.pm = PointMasses(self.cores)
         self.net = VecNet(scenario, self._ends(), scenario_dir(scenario))
         self.edges = VecEdges(self.cores, self.pm.dim, int(self.net.max_delay_s / self.T_N) + 2)
-        self.buckets = Buckets(self.T_N)
+        self.buckets = Buckets(self.T_N, int(self.net.max_delay_s / self.T_N) + 2)
         self._clocks(clocks or {})
         self._fold()
         self._stats_init()
@@ -154,13 +154,10 @@ class VectorSim:
         if log is not None:
             log.sent(k, t, fates)
         self.n_dropped[fates.dropped] += 1
-        np.add.at(self.n_dup, fates.chan[fates.copy > 0], 1)
         c = fates.chan
-        key = (k * ed.E + c) * 8 + fates.copy
-        su = ed.startup[c]
-        t_ns = np.full(c.size, int(round(t * 1e9)), dtype=np.int64)
-        seq = np.full(c.size, ed.seq, dtype=np.int64)
-        self.buckets.put(k, (c, fates.arrival, key, seq, ed.sent[c], su, t_ns, fates.copy))
+        if not self.net.sorted and fates.copy.any():
+            np.add.at(self.n_dup, c[fates.copy > 0], 1)
+        self.buckets.put(k, (k * self.edges.E + c) * 8 + fates.copy, fates.arrival)
 
     def deliver(self, k: int, log=None) -> None:
         """Hand every copy that has arrived by tick k to its receiver, in the heap's order,
@@ -168,21 +165,30 @@ class VectorSim:
         got = self.buckets.pop(k)
         if got is None:
             return
-        c, arr, _key, seq, e_cum, su, t_ns, copy = got
-        self.n_delivered += np.bincount(c, minlength=self.edges.E)
+        ed = self.edges
+        key, arr = got
+        copy = key & 7
+        sc = key >> 3
+        c = sc % ed.E
+        seq = sc // ed.E
+        t_ns = np.rint((seq * self.T_N) * 1e9).astype(np.int64)  # netem's stamp of the send
+        self.n_delivered += np.bincount(c, minlength=ed.E)
         self.delay_parts.append((c, arr - t_ns * 1e-9))
-        t_recv = self.agent_ns(arr, self.edges.nbr[c])
-        o = np.argsort(c, kind="stable")
-        cs = c[o]
-        starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
-        rank = np.empty(c.size, dtype=np.int64)
-        rank[o] = np.arange(c.size) - np.repeat(starts, np.diff(np.r_[starts, c.size]))
-        status = np.empty(c.size, dtype=np.int64)
-        for r in range(int(rank.max()) + 1):
-            sel = np.nonzero(rank == r)[0]
-            status[sel] = self.edges.receive(c[sel], seq[sel], t_recv[sel], e_cum[sel], su[sel])
+        t_recv = self.agent_ns(arr, ed.nbr[c])
+        counts = np.bincount(c, minlength=ed.E)
+        if counts.max() <= 1:
+            status = ed.receive(c, seq, t_recv)
+        else:
+            o = np.argsort(c, kind="stable")
+            starts = np.cumsum(counts) - counts
+            rank = np.empty(c.size, dtype=np.int64)
+            rank[o] = np.arange(c.size) - starts[c[o]]
+            status = np.empty(c.size, dtype=np.int64)
+            for r in range(int(rank.max()) + 1):
+                sel = np.nonzero(rank == r)[0]
+                status[sel] = ed.receive(c[sel], seq[sel], t_recv[sel])
         if log is not None:
-            log.delivered(k, got, t_recv, status)
+            log.delivered(k, c, seq, copy, arr, t_ns, t_recv, status)
 
     def consume(self, k: int, t: float, log=None) -> None:
         """Network tick of every agent: playout takes the due slot; the CMMs fold."""

@@ -85,12 +85,17 @@ class VecEdges:
         # outgoing
         self.seq = 0
         self.s_send_last = np.zeros((E, dim))
+        # the sender's history by sequence number q, row (q mod Lh)·E + channel: s_send,
+        # E_cum and the start-up energy sent through q
         self.Lh = 1 << int(self.R + max_delay_periods + 8).bit_length()
-        self.hist = np.zeros((E, self.Lh, dim))
+        self.hist = np.zeros((self.Lh * E, dim))
+        self.ecum_hist = np.zeros(self.Lh * E)
+        self.su_hist = np.zeros(self.Lh * E)
+        self._ar = np.arange(E, dtype=np.int64)
         self.last = (z(), z(), z(), np.ones(E, dtype=bool))  # e_send, e_in, port, startup
-        self.playout = VecPlayout(
-            [e.playout.cfg for e in es], dim, 2 * (max_delay_periods + self.R + 8)
-        )
+        cfgs = [e.playout.cfg for e in es]
+        span = max((c.depth_ns // max(c.period_ns, 1) for c in cfgs), default=0) + 16
+        self.playout = VecPlayout(cfgs, dim, int(span))
         self.refold()
 
     def _coefficients(self, es: list) -> None:
@@ -165,23 +170,49 @@ class VecEdges:
         self.last = (e, self.e_in.copy(), port, startup)
         self.s_send_last = s
         self.seq += 1
-        self.hist[:, self.seq & (self.Lh - 1)] = s
+        need = self.seq - int(self.playout.oldest_needed().min()) + 2
+        if need >= self.Lh:
+            self._grow_history(need)
+        a = (self.seq & (self.Lh - 1)) * self.E
+        self.hist[a : a + self.E] = s
+        self.ecum_hist[a : a + self.E] = self.sent
+        self.su_hist[a : a + self.E] = self.startup
+
+    def _grow_history(self, need: int) -> None:
+        """Double the history ring (keeping every sequence number it holds) until it covers
+        ``need`` sequence numbers."""
+        Lh = self.Lh
+        while Lh <= need:
+            Lh *= 2
+        E = self.E
+        old = (self.hist, self.ecum_hist, self.su_hist)
+        new = [np.zeros((Lh * E, *a.shape[1:])) for a in old]
+        for q in range(max(1, self.seq - self.Lh + 1), self.seq):
+            a, b = (q & (self.Lh - 1)) * E, (q & (Lh - 1)) * E
+            for o, n in zip(old, new):
+                n[b : b + E] = o[a : a + E]
+        self.hist, self.ecum_hist, self.su_hist = new
+        self.Lh = Lh
+
+    def _rows(self, c: np.ndarray, seq: np.ndarray) -> np.ndarray:
+        """History rows of sequence numbers ``seq`` of channels ``c``."""
+        return (seq & (self.Lh - 1)) * self.E + c
 
     def packet_waves(self, c: int, seq: int) -> np.ndarray:
         """The wave block of packet ``seq`` of channel ``c`` as a decoded packet holds it."""
         n = min(seq, self.R + 1)
         slots = seq - np.arange(n)
-        w = self.hist[c, slots & (self.Lh - 1)]
+        w = np.take(self.hist, self._rows(c, slots), axis=0)
         return np.frombuffer(w.astype("<f8").tobytes(), dtype="<f8").reshape(n, self.dim)
 
-    def receive(
-        self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray, e_cum: np.ndarray, su: np.ndarray
-    ) -> np.ndarray:
-        """One packet per channel ``c`` (distinct; seq, receive time [ns], E_cum, the sender's
-        start-up energy when it sent it): ``EdgeSide.receive``; returns status codes."""
+    def receive(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray) -> np.ndarray:
+        """One packet per channel ``c`` (distinct; sequence number, receive time [ns]):
+        ``EdgeSide.receive``; returns status codes."""
         e = self.peer[c]
         if (self.seq - seq + self.R + 1 >= self.Lh).any():
             raise RuntimeError("vector engine: packet older than the wave history")
+        q = self._rows(c, seq)
+        e_cum, su = np.take(self.ecum_hist, q), np.take(self.su_hist, q)
         self.received[e] += 1
         pl = self.playout
         fresh = self.peer_inc[e] == 0
@@ -212,22 +243,19 @@ class VecEdges:
         arrived = (0.0 + e_cum) - self.cum_offset[e]
         self.arrived[e] = np.where(arrived > self.arrived[e], arrived, self.arrived[e])
         n = np.minimum(seq, self.R + 1)
-        late = pl.arrive(e, seq, t_recv, n, self._hist_of)
+        late = pl.arrive(e, seq, t_recv, n)
         self.accepted[e] += 1
         self.late[e[late]] += 1
         st = np.where(late, LATE, ACCEPTED)
         status[np.nonzero(ok)[0]] = st
         return status
 
-    def _hist_of(self, rows: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        """Waves of slots ``slots`` of the channels received by edge sides ``rows``."""
-        return self.hist[self.peer[rows], slots & (self.Lh - 1)]
-
     def consume(self, t_ns: np.ndarray) -> np.ndarray:
         """Network tick of every edge side at its local time: take the due slot, reconstruct,
         bound by the reservoir, hold (``EdgeSide.consume``).  Returns the slot played (−1:
         none) per edge side."""
-        slot, present, wave = self.playout.take(t_ns)
+        slot, present = self.playout.take(t_ns)
+        wave = np.take(self.hist, self._rows(self.peer, np.maximum(slot, 0)), axis=0)
         st0 = self.started
         rec = self._reconstruct()
         s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))

@@ -55,21 +55,46 @@ def _passive(e) -> bool:
 
 
 class _Streams:
-    """The uniform streams of one impairment on many channels, one generator each."""
+    """The uniform streams of one impairment on many channels, one generator each.
+
+    Channels that have drawn equally often share one position (``sync``): a draw for all of
+    them is then one column of the block."""
 
     def __init__(self, gens: list[np.random.Generator]) -> None:
         self.gens = gens
         self.buf = np.empty((len(gens), _BLOCK))
         self.pos = np.full(len(gens), _BLOCK, dtype=np.int64)
+        self.sync = True  # every row at position self.p
+        self.p = _BLOCK
+
+    def _refill(self, rows: list[int]) -> None:
+        for r in rows:
+            self.buf[r] = self.gens[r].random(_BLOCK)
+
+    def draw_all(self) -> np.ndarray:
+        """The next uniform of every channel."""
+        if not self.sync:
+            return self.draw(np.arange(len(self.gens)))
+        if self.p >= _BLOCK:
+            self._refill(range(len(self.gens)))
+            self.p = 0
+        out = self.buf[:, self.p]
+        self.p += 1
+        return out
 
     def draw(self, rows: np.ndarray) -> np.ndarray:
         """The next uniform of every channel in ``rows`` (row indices, ascending)."""
-        empty = rows[self.pos[rows] >= _BLOCK]
-        for r in empty.tolist():
-            self.buf[r] = self.gens[r].random(_BLOCK)
-            self.pos[r] = 0
-        out = self.buf[rows, self.pos[rows]]
-        self.pos[rows] += 1
+        if self.sync:
+            if rows.size == len(self.gens):
+                return self.draw_all()
+            self.pos[:] = self.p
+            self.sync = False
+        pos = self.pos
+        empty = rows[pos[rows] >= _BLOCK]
+        self._refill(empty.tolist())
+        pos[empty] = 0
+        out = self.buf[rows, pos[rows]]
+        pos[rows] += 1
         return out
 
 
@@ -142,11 +167,11 @@ def _apply(imp: _Imp, t: float, rows: np.ndarray) -> tuple[np.ndarray | None, np
     if k == "constant":
         return None, p["value_s"]
     if k == "uniform":
-        return None, p["min_s"] + p["width"] * imp.streams.draw(rows)
+        return None, p["min_s"] + p["width"] * imp.streams.draw_all()
     if k == "random_walk":
         return None, _random_walk(imp, t, rows)
     if k == "bernoulli":
-        return imp.streams.draw(rows) < p["p"], None
+        return imp.streams.draw_all() < p["p"], None
     return _gilbert_elliott(imp, rows), None
 
 
@@ -167,7 +192,7 @@ def _random_walk(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
     rest = np.nonzero(~first)[0]
     if rest.size:
         dt = np.maximum(t - t_prev[rest], 0.0)
-        u = imp.streams.draw(rest)
+        u = imp.streams.draw_all() if rest.size == len(rows) else imp.streams.draw(rest)
         Tr = st["T"][rest] + p["two_slope"][rest] * dt * (u - 0.5)
         out = np.nonzero((Tr > hi[rest]) | (Tr < lo[rest]))[0]
         for i in out.tolist():
@@ -198,8 +223,8 @@ def _gilbert_elliott(imp: _Imp, rows: np.ndarray) -> np.ndarray:
         st["bad"][unknown] = u < p["p_gb"][unknown] / (p["p_gb"][unknown] + p["p_bg"][unknown])
         st["known"][unknown] = True
     bad = st["bad"].copy()
-    u1 = imp.streams.draw(rows)
-    u2 = imp.streams.draw(rows)
+    u1 = imp.streams.draw_all()
+    u2 = imp.streams.draw_all()
     lost = np.where(bad, u1 < p["loss_bad"], u1 < p["loss_good"])
     st["bad"] = np.where(bad, ~(u2 < p["p_bg"]), u2 < p["p_gb"])
     return lost
@@ -207,15 +232,15 @@ def _gilbert_elliott(imp: _Imp, rows: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Fates:
-    """The copies sent at one tick: channel, arrival time [s], copy number; and the drops
-    (channel, name and family of the dropping impairment)."""
+    """The copies sent at one tick, in send order: channel, arrival time [s], copy number;
+    and the drops in channel order: channel, and per drop the (name, family) of the
+    impairment that dropped it (:meth:`VecNet.cause`)."""
 
     chan: np.ndarray
     arrival: np.ndarray
     copy: np.ndarray
     dropped: np.ndarray
-    dropped_by: list[str]
-    reason: list[str]
+    causes: list[tuple[str, str]]
 
 
 class VecNet:
@@ -252,10 +277,11 @@ class VecNet:
                 self.max_delay_s = max(self.max_delay_s, sum(_max_delay(e) for e in ent))
         for ch in self.objects.values():
             self.max_delay_s = max(self.max_delay_s, ch.max_delay_s)
+        self.sorted = not self.objects and len(self.groups) + bool(self.trivial.size) <= 1
 
     def send(self, t: float) -> Fates:
         """The fate of the packet every channel sends at ``t`` [s] (channel order)."""
-        chans, arrs, drops, names, reasons = [], [], [], [], []
+        chans, arrs, drops, causes = [], [], [], []
         if self.trivial.size:
             chans.append(self.trivial)
             arrs.append(t + np.zeros(self.trivial.size))
@@ -264,17 +290,21 @@ class VecNet:
             ok = cause < 0
             chans.append(g.rows[ok])
             arrs.append(t + delay[ok])
-            for r, q in zip(g.rows[~ok].tolist(), cause[~ok].tolist()):
-                drops.append(r)
-                names.append(g.imps[q].name)
-                reasons.append(_FAMILY[g.imps[q].kind])
+            if not ok.all():
+                bad = ~ok
+                drops.append(g.rows[bad])
+                causes += [(g.imps[q].name, _FAMILY[g.imps[q].kind]) for q in cause[bad].tolist()]
+        if self.sorted:
+            chan = chans[0] if chans else np.zeros(0, dtype=np.int64)
+            arrival = arrs[0] if arrs else np.zeros(0)
+            dropped = drops[0] if drops else np.zeros(0, dtype=np.int64)
+            return Fates(chan, arrival, np.zeros(chan.size, dtype=np.int64), dropped, causes)
         extra_c, extra_a, extra_k = [], [], []
         for c, ch in self.objects.items():
             fate = ch.send(t)
             if not fate.arrivals:
-                drops.append(c)
-                names.append(fate.dropped_by)
-                reasons.append(fate.reason)
+                drops.append(np.array([c], dtype=np.int64))
+                causes.append((fate.dropped_by, fate.reason))
             for k, a in enumerate(fate.arrivals):
                 extra_c.append(c)
                 extra_a.append(a)
@@ -284,15 +314,14 @@ class VecNet:
         arrival = np.concatenate([*arrs, np.array(extra_a, dtype=float)])
         copy = np.concatenate([np.zeros(n0, dtype=np.int64), np.array(extra_k, dtype=np.int64)])
         order = np.lexsort((copy, chan))  # channel order, then copy: the runner's send order
-        dropped = np.array(drops, dtype=np.int64)
+        dropped = np.concatenate(drops) if drops else np.zeros(0, dtype=np.int64)
         dorder = np.argsort(dropped, kind="stable")
         return Fates(
             chan[order],
             arrival[order],
             copy[order],
             dropped[dorder],
-            [names[i] for i in dorder.tolist()],
-            [reasons[i] for i in dorder.tolist()],
+            [causes[i] for i in dorder.tolist()],
         )
 
 
@@ -305,11 +334,20 @@ def _max_delay(e) -> float:
 
 
 class Buckets:
-    """In-flight copies, bucketed by the network tick that delivers them."""
+    """In-flight copies, bucketed by the network tick that delivers them.
 
-    def __init__(self, T_N: float) -> None:
+    A copy is an int64 send-order key (the heap's tie-break) and its arrival time [s].  The
+    buckets are the rows of a ring of W future ticks (W > the largest delay in periods), each
+    row filled up to ``fill``; rows and capacity grow when needed."""
+
+    def __init__(self, T_N: float, max_delay_periods: int) -> None:
         self.T_N = T_N
-        self._b: dict[int, list[tuple[np.ndarray, ...]]] = {}
+        self.W = 1 << int(max_delay_periods + 3).bit_length()
+        self.cap = 64
+        self.keys = np.zeros((self.W, self.cap), dtype=np.int64)
+        self.arr = np.zeros((self.W, self.cap))
+        self.fill = np.zeros(self.W, dtype=np.int64)
+        self.n = 0  # copies in flight
 
     def tick_of(self, k: int, arrival: np.ndarray) -> np.ndarray:
         """The first tick ≥ k at which each arrival is delivered: arrival ≤ tick·T_N + 1e-12,
@@ -326,28 +364,51 @@ class Buckets:
             early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
         return kk
 
-    def put(self, k: int, cols: tuple[np.ndarray, ...]) -> None:
-        """Add copies sent at tick ``k``; ``cols[0]`` is the channel, ``cols[1]`` the arrival
-        time, ``cols[2]`` the send-order key (the heap's tie-break), then any payload."""
-        if cols[0].size == 0:
+    def put(self, k: int, keys: np.ndarray, arrival: np.ndarray) -> None:
+        """Add the copies sent at tick ``k`` (send-order keys, arrival times [s])."""
+        if keys.size == 0:
             return
-        ticks = self.tick_of(k, cols[1])
-        order = np.argsort(ticks, kind="stable")
-        ticks = ticks[order]
-        cols = tuple(c[order] for c in cols)
-        starts = np.flatnonzero(np.r_[True, ticks[1:] != ticks[:-1]])
-        ends = np.r_[starts[1:], ticks.size]
-        for a, b in zip(starts.tolist(), ends.tolist()):
-            self._b.setdefault(int(ticks[a]), []).append(tuple(c[a:b] for c in cols))
+        ticks = self.tick_of(k, arrival)
+        if int(ticks.max()) - k >= self.W:
+            self._grow_rows(int(ticks.max()) - k + 1)
+        rows = ticks & (self.W - 1)
+        order = np.argsort(rows, kind="stable")
+        rs = rows[order]
+        counts = np.bincount(rows, minlength=self.W)
+        need = int((self.fill + counts).max())
+        if need > self.cap:
+            self._grow_cap(need)
+        start = np.cumsum(counts) - counts
+        pos = self.fill[rs] + (np.arange(rs.size) - start[rs])
+        self.keys[rs, pos] = keys[order]
+        self.arr[rs, pos] = arrival[order]
+        self.fill += counts
+        self.n += keys.size
 
-    def pop(self, k: int) -> tuple[np.ndarray, ...] | None:
-        """The copies delivered at tick ``k`` in the heap's order (arrival, send order)."""
-        parts = self._b.pop(k, None)
-        if not parts:
+    def _grow_cap(self, need: int) -> None:
+        cap = 1 << int(need).bit_length()
+        for name in ("keys", "arr"):
+            old = getattr(self, name)
+            new = np.zeros((self.W, cap), dtype=old.dtype)
+            new[:, : self.cap] = old
+            setattr(self, name, new)
+        self.cap = cap
+
+    def _grow_rows(self, span: int) -> None:
+        raise RuntimeError(f"vector engine: a copy arrives {span} periods after it was sent")
+
+    def pop(self, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(keys, arrival times) of the copies delivered at tick ``k``, in the heap's order
+        (arrival, then send order)."""
+        row = k & (self.W - 1)
+        n = int(self.fill[row])
+        if n == 0:
             return None
-        cols = tuple(np.concatenate(c) for c in zip(*parts))
-        order = np.lexsort((cols[2], cols[1]))
-        return tuple(c[order] for c in cols)
+        keys, arr = self.keys[row, :n].copy(), self.arr[row, :n].copy()
+        self.fill[row] = 0
+        self.n -= n
+        order = np.lexsort((keys, arr))
+        return keys[order], arr[order]
 
     def __len__(self) -> int:
-        return sum(len(p[0]) for parts in self._b.values() for p in parts)
+        return self.n

@@ -10,11 +10,11 @@ at every network tick.
 
 The slot dictionary becomes a ring per channel: slot k lives at position k mod L with its
 number in ``slot_id`` (a stale entry never matches), so the deletions of the dictionary
-(slots below the next due one) are implicit.  A watermark ``cw`` (every slot in
-[next_slot, cw] is present) lets an arrival write only the slots that are new; writing a
-present slot again would store the same wave (a slot's wave is the sender's wave of that
-sequence number, whichever packet carries it).  The ring grows when a channel's buffered span
-would reach L.
+(slots below the next due one) are implicit.  The ring holds slot numbers only: a slot's wave
+is the sender's wave of that sequence number, whichever packet carried it, and the engine
+reads it from the sender's history when the slot is played.  A watermark ``cw`` (every slot
+in [next_slot, cw] is present) lets an arrival mark only the slots that are new.  The ring
+grows when a channel's buffered span would reach L.
 """
 
 from __future__ import annotations
@@ -53,18 +53,18 @@ class VecPlayout:
         self.played, self.lost, self.skipped, self.gaps = z(), z(), z(), z()
         self.late, self.buffered, self.resyncs = z(), z(), z()
         self.cw = z()  # every slot in [next_slot, cw] is present
-        self.L = _pow2(max(64, span_hint))
-        self.slot_id = np.full((n, self.L), -1, dtype=np.int64)
-        self.slot_wave = np.zeros((n, self.L, dim))
+        self.top = z()  # highest slot ever stored
+        self.L = _pow2(max(16, span_hint))
+        self.base = np.arange(n, dtype=np.int64) * self.L
+        self.slot_id = np.full(n * self.L, -1, dtype=np.int64)
 
     # ------------------------------------------------------------------ arrivals
     def arrive(
-        self, e: np.ndarray, seq: np.ndarray, t_recv: np.ndarray, n_waves: np.ndarray, hist
+        self, e: np.ndarray, seq: np.ndarray, t_recv: np.ndarray, n_waves: np.ndarray
     ) -> np.ndarray:
         """Book one accepted packet per channel ``e`` (distinct): sequence number, receive
-        time [ns], waves carried (slots seq − n_waves + 1 … seq); ``hist(rows, slots)`` gives
-        the waves.  Returns the mask of packets that were late (their own slot already
-        due)."""
+        time [ns], waves carried (slots seq − n_waves + 1 … seq).  Returns the mask of packets
+        that were late (their own slot already due)."""
         no_o = ~self.has_o[e]
         if no_o.any():
             eo = e[no_o]
@@ -77,7 +77,7 @@ class VecPlayout:
             self._late(e[late], sample[late])
         if (~late).any():
             self.late_run[e[~late]] = 0
-        self._store(e, seq, n_waves, hist)
+        self._store(e, seq, n_waves)
         return late
 
     def _observe(self, e, seq, t_recv, late, no_o) -> np.ndarray:
@@ -123,66 +123,75 @@ class VecPlayout:
             self.o_play[eg] += ((lm - self.o_play[eg] + T // 2) // T) * T
             self.resyncs[eg] += 1
 
-    def _store(self, e, seq, n_waves, hist) -> None:
+    def _store(self, e, seq, n_waves) -> None:
         """Put the carried slots not yet due (and inside the window) into the ring."""
         lo = self.next_slot[e]
-        a = np.maximum(np.maximum(seq - n_waves + 1, lo), self.cw[e] + 1)
+        cw = self.cw[e]
+        a = np.maximum(np.maximum(seq - n_waves + 1, lo), cw + 1)
         b = np.minimum(seq, lo + self.window[e] - 1)
-        cnt = np.maximum(b - a + 1, 0)
-        if not cnt.any():
-            return
-        span = int((b - lo)[cnt > 0].max()) + 1
-        if span > self.L:
-            self._grow(span)
-        rows = np.repeat(e, cnt)
-        start = np.repeat(a, cnt)
-        first = np.cumsum(cnt) - cnt
-        slots = start + (np.arange(rows.size) - np.repeat(first, cnt))
-        pos = slots & (self.L - 1)
-        new = self.slot_id[rows, pos] != slots
-        self.slot_id[rows, pos] = slots
-        self.slot_wave[rows, pos] = hist(rows, slots)
-        np.add.at(self.buffered, rows[new], 1)
+        cnt = b - a + 1
+        some = cnt > 0
+        if not some.all():
+            if not some.any():
+                return
+            e, lo, cw, a, b, cnt = e[some], lo[some], cw[some], a[some], b[some], cnt[some]
+        if int((b - lo).max()) >= self.L:
+            self._grow(int((b - lo).max()) + 1)
+        if int(cnt.max()) == 1:  # the common case: one new slot per packet
+            rows, slots = e, a
+        else:
+            rows = np.repeat(e, cnt)
+            first = np.cumsum(cnt) - cnt
+            slots = np.repeat(a - first, cnt) + np.arange(rows.size)
+        flat = self.base[rows] + (slots & (self.L - 1))
+        new = self.slot_id[flat] != slots
+        self.slot_id[flat] = slots
+        self.buffered += np.bincount(rows[new], minlength=self.n)
+        self.top[e] = np.maximum(self.top[e], b)
         # the watermark: contiguous from next_slot
-        base = np.maximum(self.cw[e], lo - 1)
-        ext = (cnt > 0) & (a <= base + 1) & (b > base)
+        ext = a <= np.maximum(cw, lo - 1) + 1
         self.cw[e[ext]] = b[ext]
 
     def _grow(self, span: int) -> None:
         L = _pow2(span * 2)
-        ids = np.full((self.n, L), -1, dtype=np.int64)
-        waves = np.zeros((self.n, L, self.dim))
-        r, p = np.nonzero(self.slot_id >= 0)
-        s = self.slot_id[r, p]
-        keep = s >= self.next_slot[r]
-        r, p, s = r[keep], p[keep], s[keep]
-        ids[r, s & (L - 1)] = s
-        waves[r, s & (L - 1)] = self.slot_wave[r, p]
-        self.L, self.slot_id, self.slot_wave = L, ids, waves
+        ids = np.full(self.n * L, -1, dtype=np.int64)
+        old = self.slot_id.reshape(self.n, self.L)
+        r, p = np.nonzero(old >= self.next_slot[:, None])
+        s = old[r, p]
+        ids[r * L + (s & (L - 1))] = s
+        self.L, self.slot_id = L, ids
+        self.base = np.arange(self.n, dtype=np.int64) * L
 
     # ------------------------------------------------------------------ network tick
-    def take(self, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance every channel at its local time ``t_ns``: (slot due or −1, wave present,
-        wave) — slot −1 is a gap (or before the first slot), a due slot without a wave is
-        lost."""
+    def take(self, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance every channel at its local time ``t_ns``: (slot due or −1, its wave is in
+        the buffer) — slot −1 is a gap (or before the first slot), a due slot without a wave
+        is lost."""
         k = np.where(
             self.has_o, (t_ns - self.o_play - self.depth) // self.period, np.int64(-(1 << 62))
         )
-        due = self.has_o & (k >= self.next_slot)
-        self.gaps += ~due & self.taken
-        first = due & ~self.taken
-        self.taken |= due
-        self.first_slot = np.where(first, k, self.first_slot)
-        self.next_slot = np.where(first, k, self.next_slot)
-        self.skipped += np.where(due, k - self.next_slot, 0)
-        self.next_slot = np.where(due, k + 1, self.next_slot)
+        nxt = self.next_slot
+        due = self.has_o & (k >= nxt)
+        taken = self.taken
+        self.gaps += ~due & taken
+        first = due & ~taken
+        if first.any():
+            self.taken = taken | due
+            self.first_slot = np.where(first, k, self.first_slot)
+            nxt = np.where(first, k, nxt)
+        self.skipped += np.where(due, k - nxt, 0)
+        self.next_slot = np.where(due, k + 1, nxt)
         slot = np.where(due, k, -1)
-        pos = np.where(due, k, 0) & (self.L - 1)
-        ar = np.arange(self.n)
-        present = due & (self.slot_id[ar, pos] == slot)
+        present = self.slot_id[self.base + (slot & (self.L - 1))] == slot
+        present &= due
         self.played += present
-        self.lost += due & ~present
-        return slot, present, self.slot_wave[ar, pos]
+        self.lost += due ^ present
+        return slot, present
+
+    def oldest_needed(self) -> np.ndarray:
+        """Per channel, the lowest slot whose wave may still be played (next_slot when a slot
+        ≥ next_slot was ever stored, else a huge number)."""
+        return np.where(self.top >= self.next_slot, self.next_slot, np.int64(1 << 62))
 
     @property
     def delay_ns(self) -> list[int | None]:

@@ -197,3 +197,30 @@ def test_unsupported_runs_say_why() -> None:
     assert choose_engine(load_scenario(CONSENSUS), on_tick=print)[0] == "per-agent"
     with pytest.raises(ValueError, match="engine must be"):
         choose_engine(load_scenario(CONSENSUS), "fast")
+
+
+def _ring_doc(n: int, topology: str) -> dict:
+    d = _doc(CONSENSUS)
+    base = d["agents"][0]
+    d["agents"] = [
+        {**base, "id": k, "z0": [0.3 * np.cos(2 * np.pi * k / n), 0.3 * np.sin(2 * np.pi * k / n)]}
+        for k in range(n)
+    ]
+    d["graph"]["topology"] = topology
+    return d
+
+
+@pytest.mark.parametrize("n,topology", [(12, "complete"), (9, "ring")])
+def test_larger_graphs_bit_identical(n: int, topology: str) -> None:
+    """Equal degrees take the one-reduction folding over neighbours; both must match."""
+    _same(_parse(_ring_doc(n, topology)), 2.0)
+
+
+def test_irregular_graph_bit_identical() -> None:
+    d = _ring_doc(6, "ring")
+    d["graph"] = {
+        **d["graph"],
+        "topology": "explicit",
+        "edges": [[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [0, 3], [1, 4], [0, 5]],
+    }
+    _same(_parse(d), 2.0)

@@ -85,11 +85,52 @@ class PointMasses:
 
         ``record`` (Mmax, N, 7·dim), if given, receives per tick the logged state row
         q, dq (after the step), z, zdot, r, tau_c, command (before the step)."""
+        if self.uniform and record is None:
+            self._period_fast()
+            return
         self.S1 = np.zeros_like(self.Z)
         self.S2 = np.zeros_like(self.Z)
         for n in range(self.Mmax):
             rows = None if self.uniform else np.nonzero(self.M > n)[0]
             self._tick(rows, None if record is None else record[n])
+
+    def _scalars(self) -> tuple:
+        """The per-agent constants as Python floats when all agents share them (a scalar
+        operand gives the same float operation per element as a column of equal values)."""
+        out = []
+        for a in (self.c_tau, self.c_v, self.dtm, self.dt):
+            out.append(float(a[0, 0]) if (a == a[0, 0]).all() else a)
+        return tuple(out)
+
+    def _period_fast(self) -> None:
+        """:meth:`period` for equal M and no record: the same operations into preallocated
+        buffers; the rows of r are kept and summed at the end (``sum(axis=0)`` over ticks is
+        the running sum from 0.0, and so is the sum of their squares)."""
+        if not hasattr(self, "_bufs"):
+            self._consts = self._scalars()
+            self._rows = np.empty((self.Mmax, *self.Z.shape))
+            self._bufs = tuple(np.empty_like(self.Z) for _ in range(3))
+        c_tau, c_v, dtm, dt = self._consts
+        Z, V, g, h, lam, lzo = self.Z, self.V, self.g, self.h, self.lam, self.lam_z_o
+        t1, t2, t3 = self._bufs
+        mul, add, sub = np.multiply, np.add, np.subtract
+        for r in self._rows:
+            mul(Z, lam, out=t1)
+            add(V, t1, out=r)
+            if lzo is not None:
+                sub(r, lzo, out=r)
+            mul(g, r, out=t1)
+            add(t1, h, out=t1)  # τ_c
+            mul(c_tau, t1, out=t2)
+            mul(c_v, V, out=t3)
+            sub(t2, t3, out=t2)  # u
+            mul(t2, dtm, out=t2)
+            add(V, t2, out=V)
+            mul(V, dt, out=t3)
+            add(Z, t3, out=Z)
+        rows = self._rows
+        self.S1 = rows.sum(axis=0)
+        self.S2 = (rows * rows).sum(axis=0)
 
     def _tick(self, rows: np.ndarray | None, rec: np.ndarray | None) -> None:
         if rows is None:

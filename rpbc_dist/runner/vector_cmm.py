@@ -118,6 +118,8 @@ class VecEdges:
             per.append(list(range(k, k + len(c.edges))))
             k += len(c.edges)
         deg = max((len(p) for p in per), default=0)
+        #: every agent has `deg` edge sides: they are rows n·deg … n·deg + deg − 1
+        self.regular = deg if all(len(p) == deg for p in per) else 0
         for d in range(deg):
             rows = np.array([p[d] for p in per if len(p) > d], dtype=np.int64)
             self.by_slot.append((rows, self.owner[rows]))
@@ -144,7 +146,21 @@ class VecEdges:
         self.G = G
 
     def fold_agents(self, g: np.ndarray, h: np.ndarray) -> None:
-        """τ_c = g ∘ r + h: add every edge's (G, H') to the leader terms, in neighbour order."""
+        """τ_c = g ∘ r + h: add every edge's (G, H') to the leader terms, in neighbour order.
+
+        With equal degrees the running sums over neighbours are one reduction over the
+        neighbour axis of (N, 1 + deg, ·), the leader term first (a reduction over a
+        non-innermost axis adds in order, from 0.0)."""
+        deg = self.regular
+        if deg:
+            N, d = g.shape
+            st = np.empty((N, 1 + deg, 2 * d))
+            st[:, 0, :d], st[:, 0, d:] = g, h
+            st[:, 1:, :d] = self.G.reshape(N, deg, 1)
+            st[:, 1:, d:] = self.Hr.reshape(N, deg, d)
+            tot = st.sum(axis=1)
+            g[:], h[:] = tot[:, :d], tot[:, d:]
+            return
         for rows, owners in self.by_slot:
             g[owners] += self.G[rows][:, None]
             h[owners] += self.Hr[rows]

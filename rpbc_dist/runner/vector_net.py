@@ -136,11 +136,7 @@ class _Group:
                 lo, hi = par["min_s"], par["max_s"]
                 imp.par["initial"] = np.minimum(np.maximum(np.array(init), lo), hi)
                 imp.par["two_slope"] = 2.0 * par["max_slope"]
-                imp.state = {
-                    "t": np.full(n, np.nan),
-                    "T": np.zeros(n),
-                    "arr": np.full(n, -np.inf),
-                }
+                imp.state = {"running": False}  # t, T, arr after the first packet
             if first.kind == "gilbert_elliott":
                 imp.state = {"bad": np.zeros(n, dtype=bool), "known": np.zeros(n, dtype=bool)}
             if first.kind == "uniform":
@@ -179,38 +175,54 @@ def _random_walk(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
     """:meth:`RandomWalkDelayProcess.delay` for every channel of the group at send time t."""
     p, st = imp.par, imp.state
     lo, hi = p["min_s"], p["max_s"]
+    if not st.get("running", False):
+        return _random_walk_first(imp, t, rows)
     t_prev = st["t"]
-    first = np.isnan(t_prev)
-    T = np.empty(len(rows))
-    if first.any():
-        init = p["initial"][first]
-        need = np.isnan(init)
-        if need.any():
-            r = np.nonzero(first)[0][need]
-            init[need] = lo[r] + (hi[r] - lo[r]) * imp.streams.draw(r)
-        T[first] = init
-    rest = np.nonzero(~first)[0]
-    if rest.size:
-        dt = np.maximum(t - t_prev[rest], 0.0)
-        u = imp.streams.draw_all() if rest.size == len(rows) else imp.streams.draw(rest)
-        Tr = st["T"][rest] + p["two_slope"][rest] * dt * (u - 0.5)
-        out = np.nonzero((Tr > hi[rest]) | (Tr < lo[rest]))[0]
-        for i in out.tolist():
-            c = rest[i]
-            Tr[i] = fold_into(float(Tr[i]), float(lo[c]), float(hi[c]))
-        T[rest] = Tr
-    st["t"] = np.full(len(rows), t)
-    st["T"] = T.copy()
+    dt = max(t - t_prev, 0.0)
+    T = st["T"] + (p["two_slope"] * dt) * (imp.streams.draw_all() - 0.5)
+    out = np.flatnonzero((T > hi) | (T < lo))
+    if out.size:
+        T[out] = _fold(T[out], lo[out], hi[out])
+    st["t"] = t
+    st["T"] = T
     arr = t + T
-    fix = np.nonzero((arr < st["arr"]) & ~first & (t >= t_prev))[0]
-    for c in fix.tolist():  # only through rounding: keep FIFO order exactly
-        prev = float(st["arr"][c])
-        Tc = prev - t
-        while t + Tc < prev:
-            Tc = math.nextafter(Tc, math.inf)
-        T[c] = Tc
-        arr[c] = t + Tc
+    if t >= t_prev:
+        fix = np.flatnonzero(arr < st["arr"])
+        if fix.size:
+            T = T.copy()
+            for c in fix.tolist():  # only through rounding: keep FIFO order exactly
+                prev = float(st["arr"][c])
+                Tc = prev - t
+                while t + Tc < prev:
+                    Tc = math.nextafter(Tc, math.inf)
+                T[c] = Tc
+                arr[c] = t + Tc
     st["arr"] = arr
+    return T
+
+
+def _fold(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """:func:`fold_into` of values outside [lo, hi]: one reflection as arrays (the same
+    operations), the rare rest (a step longer than the width, an empty interval) through
+    :func:`fold_into` itself."""
+    y = np.where(x > hi, 2.0 * hi - x, 2.0 * lo - x)
+    ok = (lo <= y) & (y <= hi) & (hi - lo > 0.0)
+    y = np.minimum(np.maximum(y, lo), hi)
+    for i in np.flatnonzero(~ok).tolist():
+        y[i] = fold_into(float(x[i]), float(lo[i]), float(hi[i]))
+    return y
+
+
+def _random_walk_first(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
+    """The first packet of every channel: ``initial_s`` or U[min_s, max_s)."""
+    p, st = imp.par, imp.state
+    lo, hi = p["min_s"], p["max_s"]
+    T = p["initial"].copy()
+    need = np.isnan(T)
+    if need.any():
+        r = np.flatnonzero(need)
+        T[r] = lo[r] + (hi[r] - lo[r]) * imp.streams.draw(r)
+    st["t"], st["T"], st["arr"], st["running"] = t, T.copy(), t + T, True
     return T
 
 
@@ -234,7 +246,7 @@ def _gilbert_elliott(imp: _Imp, rows: np.ndarray) -> np.ndarray:
 class Fates:
     """The copies sent at one tick, in send order: channel, arrival time [s], copy number;
     and the drops in channel order: channel, and per drop the (name, family) of the
-    impairment that dropped it (:meth:`VecNet.cause`)."""
+    impairment that dropped it (only when :attr:`VecNet.want_causes`)."""
 
     chan: np.ndarray
     arrival: np.ndarray
@@ -278,6 +290,7 @@ class VecNet:
         for ch in self.objects.values():
             self.max_delay_s = max(self.max_delay_s, ch.max_delay_s)
         self.sorted = not self.objects and len(self.groups) + bool(self.trivial.size) <= 1
+        self.want_causes = False  #: fill Fates.causes (for the logs)
 
     def send(self, t: float) -> Fates:
         """The fate of the packet every channel sends at ``t`` [s] (channel order)."""
@@ -293,7 +306,9 @@ class VecNet:
             if not ok.all():
                 bad = ~ok
                 drops.append(g.rows[bad])
-                causes += [(g.imps[q].name, _FAMILY[g.imps[q].kind]) for q in cause[bad].tolist()]
+                if self.want_causes:
+                    imps = g.imps
+                    causes += [(imps[q].name, _FAMILY[imps[q].kind]) for q in cause[bad].tolist()]
         if self.sorted:
             chan = chans[0] if chans else np.zeros(0, dtype=np.int64)
             arrival = arrs[0] if arrs else np.zeros(0)

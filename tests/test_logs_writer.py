@@ -370,3 +370,22 @@ def test_a_failing_library_stops_the_writer_without_a_corrupt_file(tmp_path: Pat
     for _ in scan.records():
         pass
     assert not scan.report.corrupt_chunks and scan.report.torn
+
+
+def test_one_writer_thread_serves_every_file(tmp_path: Path) -> None:
+    """Sixty open files share one writer thread (not one thread each); every record of every
+    file is written, in order, and the thread ends when the last file is closed."""
+    logs = [McapLog(tmp_path / f"f{i}.mcap") for i in range(60)]
+    writers = [t for t in threading.enumerate() if t.name.startswith("mcaplog")]
+    assert len(writers) == 1
+    for n in range(300):
+        for i, log in enumerate(logs):
+            log.log("/x", {"i": i, "n": n}, 1_000 + n, sequence=n)
+    assert all(log.close() for log in logs)
+    for i in (0, 31, 59):
+        recs = list(read_records(tmp_path / f"f{i}.mcap"))
+        assert [r[4]["n"] for r in recs] == list(range(300)) and {r[4]["i"] for r in recs} == {i}
+    deadline = time.monotonic() + 5.0
+    while any(t.name == "mcaplog" for t in threading.enumerate()) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not any(t.name == "mcaplog" for t in threading.enumerate())

@@ -3,9 +3,13 @@
 :class:`McapLog` gives a real-time loop an O(1), non-blocking :meth:`McapLog.log`: the call only
 appends a tuple to a :class:`collections.deque` (atomic under the GIL, no lock, no I/O, no JSON),
 so any number of threads may log into one file (e.g. an agent's control thread and its Zenoh
-callback thread).  One daemon writer thread drains the queue into :class:`mcap.writer.Writer` —
+callback thread).  **One daemon writer thread per process**, shared by every open
+:class:`McapLog` (:class:`_WriterPool`), drains the queues into :class:`mcap.writer.Writer` —
 JSON encoding (:mod:`rpbc_dist.logs.encoding`), channel registration, chunk compression and file
 I/O all happen there (docs/design.md §3: the MCAP writer stalls 2–20 ms when it closes a chunk).
+It serves the files in turn, a block of up to :data:`BLOCK` records each, so a process with a
+thousand files (the in-process runner of a large scenario) has one thread, not a thousand
+threads each polling its queue; it sleeps ``poll_interval_s`` only when every queue is empty.
 
 Crash safety: chunks are small (64 KiB by default) *and* the writer flushes (closes the open
 chunk and flushes the file) at least every ``flush_interval_s`` (0.5 s), so a SIGKILLed process
@@ -38,6 +42,7 @@ from __future__ import annotations
 import atexit
 import json
 import logging
+import os
 import threading
 import time
 import weakref
@@ -60,6 +65,8 @@ _CTRL = object()  # topic marker of control items in the queue
 _U64 = (1 << 64) - 1
 _U32_MASK = (1 << 32) - 1
 _MAX_IDS = 0xFFFF  # schema and channel ids are u16
+BLOCK = 2048
+"""Records the writer thread writes from one file before it turns to the next."""
 
 #: chunk compression by name
 COMPRESSION = {
@@ -138,10 +145,9 @@ class McapLog:
         self.max_queue_depth = 0
         self.flushes = 0
 
-        self._thread = threading.Thread(
-            target=self._run, name=f"mcaplog:{self.path.name}", daemon=True
-        )
-        self._thread.start()
+        self._last_flush = time.monotonic()
+        self._dirty = False
+        _pool().add(self)
         self._atexit = _make_atexit(self)
         atexit.register(self._atexit)
 
@@ -222,6 +228,7 @@ class McapLog:
             return self._finished.is_set()
         ev = threading.Event()
         self._q.append((_CTRL, ("flush", ev), 0, None, 0))
+        _pool().wake.set()
         return ev.wait(timeout_s)
 
     def close(self, timeout_s: float = 30.0) -> bool:
@@ -232,12 +239,12 @@ class McapLog:
         if not self._closed:
             self._closed = True
             self._q.append((_CTRL, ("stop",), 0, None, 0))
+            _pool().wake.set()
             try:
                 atexit.unregister(self._atexit)
             except Exception:  # pragma: no cover
                 pass
-        self._thread.join(timeout_s)
-        return self._finished.is_set()
+        return self._finished.wait(timeout_s)
 
     def __enter__(self) -> McapLog:
         return self
@@ -365,53 +372,106 @@ class McapLog:
             self._warned = False
         return depth
 
-    def _drain(self, last_flush: float) -> tuple[bool, bool]:
-        """Write queued records until the queue is empty, a flush is due or a stop item comes;
-        returns (stop, wrote something)."""
+    def _service(self) -> bool:
+        """Called by the writer thread: write up to :data:`BLOCK` queued records (control
+        items included), flush when due; returns True if it did anything.  Finishes the file
+        on a stop item or when the library fails (see the module docstring)."""
+        if self._finished.is_set():
+            return False
         q = self._q
         n = 0
-        dirty = False
-        while q:
-            item = q.popleft()
-            if item[0] is _CTRL:
-                if self._control(item[1]):
-                    return True, dirty
-                continue
-            dirty = self._write(item) or dirty
-            n += 1
-            if n % 128 == 0:
-                self._depth()
-                time.sleep(0)  # let a real-time thread take the GIL
-                if time.monotonic() - last_flush >= self._flush_interval_s:
-                    break
-        return False, dirty
-
-    def _run(self) -> None:
-        last_flush = time.monotonic()
-        dirty = False
-        stop = False
         try:
-            while not stop:
-                if not self._depth():
-                    time.sleep(self._poll_interval_s)
+            self._depth()
+            while q and n < BLOCK:
+                item = q.popleft()
+                n += 1
+                if item[0] is _CTRL:
+                    if self._control(item[1]):
+                        self._finish()
+                        return True
+                    continue
+                self._dirty = self._write(item) or self._dirty
+                if n % 128 == 0:
                     self._depth()
-                stop, wrote = self._drain(last_flush)
-                dirty = dirty or wrote
-                now = time.monotonic()
-                if dirty and now - last_flush >= self._flush_interval_s:
-                    self._flush()
-                    last_flush = now
-                    dirty = False
-            self._writer.finish()
-            self.dropped += len(self._q)  # logged while closing, after the stop item
+                    time.sleep(0)  # let a real-time thread take the GIL
+            now = time.monotonic()
+            if self._dirty and now - self._last_flush >= self._flush_interval_s:
+                self._flush()
+                self._last_flush = now
+                self._dirty = False
         except Exception:
             self._closed = True  # further log() calls are counted as dropped
             _log.exception("%s: MCAP writer thread failed", self.path)
+            self._close_file()
+        return n > 0
+
+    def _finish(self) -> None:
+        try:
+            self._writer.finish()
+            self.dropped += len(self._q)  # logged while closing, after the stop item
+        except Exception:
+            self._closed = True
+            _log.exception("%s: MCAP writer thread failed", self.path)
+        self._close_file()
+
+    def _close_file(self) -> None:
+        try:
+            self._file.close()
         finally:
-            try:
-                self._file.close()
-            finally:
-                self._finished.set()
+            self._finished.set()
+
+    @property
+    def _poll(self) -> float:
+        return self._poll_interval_s
+
+
+class _WriterPool:
+    """The process's one writer thread and the files it serves (created on first use,
+    exits when no file is open, started again by the next one; a forked child gets its
+    own)."""
+
+    def __init__(self) -> None:
+        self.pid = os.getpid()
+        self.lock = threading.Lock()
+        self.logs: list[McapLog] = []
+        self.thread: threading.Thread | None = None
+        self.wake = threading.Event()
+
+    def add(self, log: McapLog) -> None:
+        """Serve ``log`` from now on (starting the thread if needed)."""
+        with self.lock:
+            self.logs.append(log)
+            if self.thread is None or not self.thread.is_alive():
+                self.thread = threading.Thread(target=self._run, name="mcaplog", daemon=True)
+                self.thread.start()
+        self.wake.set()
+
+    def _run(self) -> None:
+        while True:
+            with self.lock:
+                logs = [lg for lg in self.logs if not lg._finished.is_set()]
+                self.logs = logs
+                if not logs:
+                    self.thread = None
+                    return
+            busy = False
+            for lg in logs:
+                busy = lg._service() or busy
+            if not busy:
+                self.wake.wait(min(lg._poll for lg in logs))
+                self.wake.clear()
+
+
+_POOL: _WriterPool | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool() -> _WriterPool:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None or _POOL.pid != os.getpid():
+            _POOL = _WriterPool()
+        return _POOL
 
 
 def _make_atexit(log: McapLog) -> Any:

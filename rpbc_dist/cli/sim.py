@@ -13,14 +13,21 @@ from rpbc_dist.cli.common import (
     load_scenario_or_exit,
     print_summary,
 )
-from rpbc_dist.runner.sim import run_sim
+from rpbc_dist.runner.sim import ENGINES, run_sim
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
     """Run the scenario in-process; exit 0 if the formation converged, else 1."""
     s = load_scenario_or_exit(args.scenario)
     out = Path(args.output) if args.output else default_run_dir(s, "sim")
-    res = run_sim(s, out, duration_s=args.duration, progress=not args.quiet, mcap=not args.no_mcap)
+    res = run_sim(
+        s,
+        out,
+        duration_s=args.duration,
+        progress=not args.quiet,
+        mcap=not args.no_mcap,
+        engine=args.engine,
+    )
     print_summary(res.summary)
     print(f"wrote {out / 'summary.json'} ({res.summary['duration_s'] / res.wall_s:.1f}x real time)")
     return EXIT_OK if res.summary["converged"] else EXIT_FAIL
@@ -37,5 +44,12 @@ def add_commands(subparsers: Any) -> None:
         "--no-mcap",
         action="store_true",
         help="do not write the MCAP logs (faster; summary.json is the same)",
+    )
+    sm.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="auto",
+        help="auto (default): the vector engine when it takes the run (point masses, quadratic "
+        "coupling, no MCAP), else per-agent; both give the same result to the bit",
     )
     sm.set_defaults(func=cmd_sim)

@@ -119,7 +119,7 @@ class VectorSim:
         self.t_s = np.empty(n1)
         self.Zs = np.empty((n1, N, self.pm.dim))
         self.Vs = np.empty((n1, N, self.pm.dim))
-        self.margin = np.empty((n1, E))  # per channel (engine order)
+        self.margin = np.empty((n1, E))  # per receiving edge side
         self.credit_used = np.empty((n1, E))
         self.n_sent = np.zeros(E, dtype=np.int64)
         self.n_dropped = np.zeros(E, dtype=np.int64)
@@ -137,11 +137,11 @@ class VectorSim:
             return
         ed = self.edges
         ed.finish(self.pm.S1, self.pm.S2, self.pm.M)
-        s = ed.s_send_last
-        if not np.isfinite(s).all() or not np.isfinite(ed.sent).all():
-            raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
-        if np.abs(s).max() > MAX_WAVE:
-            raise PacketError("magnitude", f"|s| component {np.abs(s).max():g} > {MAX_WAVE:g}")
+        peak = float(np.abs(ed.s_send_last).max())
+        if not peak <= MAX_WAVE:  # what decode() rejects (a finite wave has a finite E_cum)
+            if not np.isfinite(ed.s_send_last).all():
+                raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
+            raise PacketError("magnitude", f"|s| component {peak:g} > {MAX_WAVE:g}")
         e_send, e_in, port, startup = ed.last
         on = ~startup
         err = np.abs(e_send - e_in - port)
@@ -172,10 +172,13 @@ class VectorSim:
         c = sc % ed.E
         seq = sc // ed.E
         t_ns = np.rint((seq * self.T_N) * 1e9).astype(np.int64)  # netem's stamp of the send
-        self.n_delivered += np.bincount(c, minlength=ed.E)
-        self.delay_parts.append((c, arr - t_ns * 1e-9))
-        t_recv = self.agent_ns(arr, ed.nbr[c])
         counts = np.bincount(c, minlength=ed.E)
+        self.n_delivered += counts
+        self.delay_parts.append((c, arr - t_ns * 1e-9))
+        if self.default_clock:
+            t_recv = np.rint(arr * 1e9).astype(np.int64)  # (t·(1 + 0.0) + 0.0)·1e9 = t·1e9
+        else:
+            t_recv = self.agent_ns(arr, ed.nbr[c])
         if counts.max() <= 1:
             status = ed.receive(c, seq, t_recv)
         else:
@@ -203,14 +206,9 @@ class VectorSim:
         self.t_s[k] = t
         self.Zs[k] = self.pm.Z
         self.Vs[k] = self.pm.V
-        ed = self.edges
-        rx = ed.peer  # receiving edge side of channel c
-        has = ed.highest[rx] >= 1
-        sent = np.where(has, ed.h_sent[rx], 0.0)
-        startup = np.where(has, ed.h_startup[rx], 0.0)
-        used = ed.used[rx]
-        self.margin[k] = sent - used
-        self.credit_used[k] = used - (sent - startup)
+        ed = self.edges  # by receiving edge side e (channel peer[e]); h_* are 0.0 before
+        self.margin[k] = ed.h_sent - ed.used
+        self.credit_used[k] = ed.used - (ed.h_sent - ed.h_startup)
 
     # ------------------------------------------------------------------ the run
     def run(self, progress: bool, log=None) -> float:
@@ -274,7 +272,8 @@ class VectorSim:
         """summary.json of the run (the per-agent runner's, field for field)."""
         audit, ports = {}, {}
         for key, c in self.channel_keys():
-            a = ChannelAudit(list(self.margin[:, c]), list(self.credit_used[:, c]))
+            rx = int(self.edges.peer[c])
+            a = ChannelAudit(list(self.margin[:, rx]), list(self.credit_used[:, rx]))
             a.startup_j = float(self.edges.startup[c])
             audit[key] = a
             s, d = key.split("-")
@@ -304,7 +303,8 @@ class VectorSim:
 
     def margins(self) -> dict[str, np.ndarray]:
         """Passivity margin per channel key, per tick."""
-        return {key: self.margin[:, c].copy() for key, c in self.channel_keys()}
+        peer = self.edges.peer
+        return {key: self.margin[:, peer[c]].copy() for key, c in self.channel_keys()}
 
     def agents(self) -> dict[int, AgentCore]:
         """The agents' objects with the final state written back (:func:`sync_back`)."""

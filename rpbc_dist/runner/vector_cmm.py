@@ -78,6 +78,9 @@ class VecEdges:
         # incoming channel state
         self.highest, self.cum_e, self.cum_offset = zi(), z(), np.full(E, np.nan)
         self.peer_inc = zi()
+        self._warm = False
+        self._all_started = False
+        self._counted: list[np.ndarray] = []  # rows of warm rounds (received, accepted)
         self.h_sent, self.h_startup = z(), z()  # E_cum and start-up energy of packet `highest`
         self.started = np.zeros(E, dtype=bool)
         self.s_in, self.s_last = np.zeros((E, dim)), np.zeros((E, dim))
@@ -129,13 +132,18 @@ class VecEdges:
         """The affine coefficients of every edge side for the period (``Cmm._refold``)."""
         st = self.started
         C = (self.c1[:, None] * self.s_in) / self.bK[:, None]
-        s2 = st[:, None]
-        A = np.where(st, self.A, 1.0)
-        G = np.where(st, self.G_s, 0.0)
-        P = np.where(st, self.P_s, self.P0)
-        H = np.where(s2, self.Kc[:, None] * C, 0.0)
-        Q = np.where(s2, self.Q_s[:, None] * C, 0.0)
-        C = np.where(s2, C, 0.0)
+        if self._all_started or st.all():
+            self._all_started = True
+            A, G, P = self.A, self.G_s, self.P_s
+            H, Q = self.Kc[:, None] * C, self.Q_s[:, None] * C
+        else:
+            s2 = st[:, None]
+            A = np.where(st, self.A, 1.0)
+            G = np.where(st, self.G_s, 0.0)
+            P = np.where(st, self.P_s, self.P0)
+            H = np.where(s2, self.Kc[:, None] * C, 0.0)
+            Q = np.where(s2, self.Q_s[:, None] * C, 0.0)
+            C = np.where(s2, C, 0.0)
         self.B = P[:, None] * self.r_hat + Q
         self.Hr = G[:, None] * self.r_hat + H
         Cr = A[:, None] * self.r_hat + C
@@ -224,6 +232,10 @@ class VecEdges:
     def receive(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray) -> np.ndarray:
         """One packet per channel ``c`` (distinct; sequence number, receive time [ns]):
         ``EdgeSide.receive``; returns status codes."""
+        if self._warm or self._is_warm():
+            status = self._receive_warm(c, seq, t_recv)
+            if status is not None:
+                return status
         e = self.peer[c]
         if (self.seq - seq + self.R + 1 >= self.Lh).any():
             raise RuntimeError("vector engine: packet older than the wave history")
@@ -266,21 +278,95 @@ class VecEdges:
         status[np.nonzero(ok)[0]] = st
         return status
 
+    def _is_warm(self) -> bool:
+        """Every channel has had its first packet and the playout is the plain one (equal
+        period, lead, drift, margin, window, resync limit; no adaptive depth): then
+        :meth:`_receive_warm` may take a round."""
+        pl = self.playout
+        if not (self.peer_inc.all() and pl.has_o.all()) or pl.adaptive.any():
+            return False
+        for a in (pl.period, pl.drift, pl.window, pl.margin, pl.resync_after, self.max_lead):
+            if (a != a[0]).any():
+                return False
+        self._warm = True
+        self._wT, self._wdrift, self._wwin = int(pl.period[0]), int(pl.drift[0]), int(pl.window[0])
+        self._wlead = int(self.max_lead[0])
+        return True
+
+    def _receive_warm(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray):
+        """:meth:`receive` for a round in which every packet is accepted and on time (the
+        steady state); None, with nothing changed, when one is not (the general path then
+        takes the round)."""
+        pl, e = self.playout, self.peer[c]
+        T = self._wT
+        transit = t_recv - seq * T
+        o_e, nxt, hi = pl.o[e], pl.next_slot[e], self.highest[e]
+        bad = transit < np.maximum(o_e, 0) - self._wlead
+        if (bad | (seq == hi) | (seq < nxt)).any() or self.seq - int(
+            seq.min()
+        ) + self.R + 1 >= self.Lh:
+            return None
+        q = self._rows(c, seq)
+        e_cum, su = np.take(self.ecum_hist, q), np.take(self.su_hist, q)
+        self._counted.append(e)
+        up = seq > hi
+        if not up.all():
+            e_cum_h = np.where(up, e_cum, self.cum_e[e])
+            su_h = np.where(up, su, self.h_startup[e])
+            seq_h = np.maximum(seq, hi)
+        else:
+            e_cum_h, su_h, seq_h = e_cum, su, seq
+        self.highest[e], self.cum_e[e], self.h_sent[e], self.h_startup[e] = (
+            seq_h,
+            e_cum_h,
+            e_cum_h,
+            su_h,
+        )
+        arrived = e_cum - self.cum_offset[e]
+        self.arrived[e] = np.maximum(arrived, self.arrived[e])
+        # Playout._observe, established channel, fixed depth
+        age = np.maximum(0, t_recv - pl.t_last[e]) * self._wdrift // 1_000_000
+        o_new = np.minimum(o_e + age, transit)
+        off = o_new - pl.o_play[e]
+        mv = (off > T // 2) | (off < -T)
+        if mv.any():
+            em = e[mv]
+            pl.o_play[em] += ((off[mv] + T // 2) // T) * T
+        pl.o[e] = o_new
+        pl.t_last[e] = t_recv
+        if pl.late_run.any():
+            pl.late_run[e] = 0
+        pl._store(e, seq, np.minimum(seq, self.R + 1), nxt)
+        return np.zeros(len(e), dtype=np.int64)
+
+    def counters(self) -> None:
+        """Add the warm rounds' received/accepted counts (kept as lists of rows)."""
+        if self._counted:
+            n = np.bincount(np.concatenate(self._counted), minlength=self.E)
+            self.received += n
+            self.accepted += n
+            self._counted = []
+
     def consume(self, t_ns: np.ndarray) -> np.ndarray:
         """Network tick of every edge side at its local time: take the due slot, reconstruct,
         bound by the reservoir, hold (``EdgeSide.consume``).  Returns the slot played (−1:
         none) per edge side."""
         slot, present = self.playout.take(t_ns)
         wave = np.take(self.hist, self._rows(self.peer, np.maximum(slot, 0)), axis=0)
-        st0 = self.started
-        rec = self._reconstruct()
-        s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
         self.played += present
-        self.s_last = np.where(present[:, None], wave, self.s_last)
-        self.started = st0 | present
-        recon = st0 & ~present
-        self.gaps += recon & (slot < 0)
-        self.lost += recon & (slot >= 0)
+        if present.all():
+            s = wave
+            self.s_last = wave.copy()
+            self.started = present
+        else:
+            st0 = self.started
+            rec = self._reconstruct()
+            s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
+            self.s_last = np.where(present[:, None], wave, self.s_last)
+            self.started = st0 | present
+            recon = st0 & ~present
+            self.gaps += recon & (slot < 0)
+            self.lost += recon & (slot >= 0)
         self._bound(s)
         self.refold()
         return np.where(present, slot, -1)

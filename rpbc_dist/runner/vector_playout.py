@@ -123,9 +123,11 @@ class VecPlayout:
             self.o_play[eg] += ((lm - self.o_play[eg] + T // 2) // T) * T
             self.resyncs[eg] += 1
 
-    def _store(self, e, seq, n_waves) -> None:
-        """Put the carried slots not yet due (and inside the window) into the ring."""
-        lo = self.next_slot[e]
+    def _store(self, e, seq, n_waves, lo=None) -> None:
+        """Put the carried slots not yet due (and inside the window) into the ring (``lo``:
+        the channels' next slots, if known)."""
+        if lo is None:
+            lo = self.next_slot[e]
         cw = self.cw[e]
         a = np.maximum(np.maximum(seq - n_waves + 1, lo), cw + 1)
         b = np.minimum(seq, lo + self.window[e] - 1)

@@ -55,6 +55,7 @@ _PLAYOUT_INTS = {
 def sync_back(vs) -> None:
     """Copy the final state of ``vs`` (a VectorSim) into its ``cores``."""
     pm, ed = vs.pm, vs.edges
+    ed.counters()
     ticks = vs.n_periods * pm.M
     for n, core in enumerate(vs.cores):
         core.plant.z = pm.Z[n].copy()

@@ -13,7 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import make_reader
 
+from rpbc_dist.analysis.replay import replay
+from rpbc_dist.logs.scan import read_metadata
 from rpbc_dist.runner.sim import AgentClock, choose_engine, simulate
 from rpbc_dist.runner.vector import unsupported
 from rpbc_dist.schemas.scenario import Scenario, load_scenario, parse_scenario
@@ -75,7 +78,6 @@ def test_every_shipped_scenario_runs_the_engine_it_can(path: Path) -> None:
         assert eng == "per-agent" and why  # arms, robots, navigation coupling: the reference
         with pytest.raises(ValueError, match="vector engine does not take"):
             choose_engine(s, "vector")
-    assert choose_engine(s, mcap=True)[0] == "per-agent"
 
 
 @pytest.mark.slow
@@ -224,3 +226,42 @@ def test_irregular_graph_bit_identical() -> None:
         "edges": [[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [0, 3], [1, 4], [0, 5]],
     }
     _same(_parse(d), 2.0)
+
+
+def _records(path: Path) -> list[tuple]:
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        return [
+            (ch.topic, m.log_time, m.publish_time, m.sequence, m.data)
+            for _s, ch, m in reader.iter_messages(log_time_order=False)
+        ]
+
+
+def _same_logs(s: Scenario, duration: float, tmp: Path, clocks=None) -> Path:
+    a, b = tmp / "per-agent", tmp / "vector"
+    simulate(s, duration, mcap_dir=a, clocks=clocks, engine="per-agent")
+    simulate(s, duration, mcap_dir=b, clocks=clocks, engine="vector")
+    files = sorted(p.name for p in a.glob("*.mcap"))
+    assert files == sorted(p.name for p in b.glob("*.mcap")) and "netem.mcap" in files
+    for name in files:
+        ra, rb = _records(a / name), _records(b / name)
+        assert len(ra) > 100
+        assert ra == rb, name  # topic, log time, publish time, sequence, JSON bytes
+        assert read_metadata(a / name)["scenario"] == read_metadata(b / name)["scenario"]
+    return b
+
+
+def test_vector_logs_are_the_per_agent_records_and_replay_exactly(tmp_path: Path) -> None:
+    s = load_scenario(CONSENSUS)
+    run = _same_logs(s, 2.0, tmp_path)
+    for i in (0, 3):
+        r = replay(run, i)
+        assert r.ticks == 2000 and r.max_abs_diff == 0.0 and r.first_mismatch_tick is None
+
+
+@pytest.mark.slow
+def test_vector_logs_with_duplicates_drops_and_clocks(tmp_path: Path) -> None:
+    s = _parse(_variant(CONSENSUS, **VARIANTS["duplicates_and_link_down"], **BURSTS))
+    clocks = {1: AgentClock(2.0, 50.0)}
+    run = _same_logs(s, 3.0, tmp_path, clocks)
+    assert replay(run, 1).max_abs_diff == 0.0

@@ -50,6 +50,6 @@ def add_commands(subparsers: Any) -> None:
         choices=ENGINES,
         default="auto",
         help="auto (default): the vector engine when it takes the run (point masses, quadratic "
-        "coupling, no MCAP), else per-agent; both give the same result to the bit",
+        "coupling), else per-agent; both give the same results and logs to the bit",
     )
     sm.set_defaults(func=cmd_sim)

@@ -28,6 +28,7 @@ from rpbc_dist.runner.passivity import ChannelAudit, PortAudit, passivity_sectio
 from rpbc_dist.runner.progress import Progress
 from rpbc_dist.runner.summary import ChannelFigures, build_summary, write_json
 from rpbc_dist.runner.vector import VectorSim, unsupported
+from rpbc_dist.runner.vector_logs import VecLogs
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, scenario_dir
@@ -294,9 +295,7 @@ ENGINES = ("auto", "vector", "per-agent")
 the quadratic coupling); ``auto`` the vector engine whenever it takes the run."""
 
 
-def choose_engine(
-    scenario: Scenario, engine: str = "auto", mcap: bool = False, on_tick=None
-) -> tuple[str, str | None]:
+def choose_engine(scenario: Scenario, engine: str = "auto", on_tick=None) -> tuple[str, str | None]:
     """(engine that runs, why not the vector engine or None) for ``engine`` =
     auto | vector | per-agent.  Raises ValueError if ``vector`` is asked for a run it does not
     take."""
@@ -305,8 +304,6 @@ def choose_engine(
     why = unsupported(scenario)
     if why is None and on_tick is not None:
         why = "an on_tick callback needs the per-agent objects every tick"
-    if why is None and mcap:
-        why = "MCAP logs are written by the per-agent runner"
     if engine == "vector" and why is not None:
         raise ValueError(f"the vector engine does not take this run: {why}")
     if engine == "per-agent":
@@ -314,9 +311,10 @@ def choose_engine(
     return ("vector", None) if why is None else ("per-agent", why)
 
 
-def _simulate_vector(scenario, duration, progress, clocks) -> SimResult:
+def _simulate_vector(scenario, duration, progress, clocks, mcap_dir) -> SimResult:
     vs = VectorSim(scenario, duration, clocks)
-    wall = vs.run(progress)
+    log = VecLogs(vs, Path(mcap_dir)) if mcap_dir is not None else None
+    wall = vs.run(progress, log)
     summary = vs.summary()
     return SimResult(
         summary, vs.t_s, vs.z(), vs.zdot(), vs.margins(), wall, vs.agents(), engine="vector"
@@ -341,9 +339,9 @@ def simulate(
     both engines give the same result to the bit.
     """
     duration = scenario.duration_s if duration_s is None else duration_s
-    eng, _why = choose_engine(scenario, engine, mcap_dir is not None, on_tick)
+    eng, _why = choose_engine(scenario, engine, on_tick)
     if eng == "vector":
-        return _simulate_vector(scenario, duration, progress, clocks)
+        return _simulate_vector(scenario, duration, progress, clocks, mcap_dir)
     sim = _Sim(scenario, duration, mcap_dir, clocks)
     wall = sim.run(progress, on_tick)
     return SimResult(sim.summary(), sim.t_s, sim.z, sim.zdot, sim.margins, wall, sim.agents)

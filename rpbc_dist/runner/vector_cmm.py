@@ -80,6 +80,7 @@ class VecEdges:
         self.peer_inc = zi()
         self._warm = False
         self._all_started = False
+        self._m_scalar: int | None = None
         self._counted: list[np.ndarray] = []  # rows of warm rounds (received, accepted)
         self.h_sent, self.h_startup = z(), z()  # E_cum and start-up energy of packet `highest`
         self.started = np.zeros(E, dtype=bool)
@@ -178,9 +179,15 @@ class VecEdges:
         """Close the period of every edge side from its agent's Σr, Σr² over m ticks
         (``Cmm.finish_period`` + ``EdgeSide.finish_period``)."""
         o = self.owner
-        S1e, S2e, me = S1[o], S2[o], m[o]
+        S1e, S2e = np.take(S1, o, axis=0), np.take(S2, o, axis=0)
+        if self._m_scalar is None:
+            self._m_scalar = int(m[0]) if (m == m[0]).all() else 0
+        if self._m_scalar:
+            me = mf = self._m_scalar  # an int, as the per-agent code's m
+        else:
+            me = m[o]
+            mf = me[:, None]
         tau_rs = (self.TA * _sum_cols(S2e) + np.vecdot(self.TB, S1e)) + me * self.TC
-        mf = me[:, None]
         ssum = 0.0 + (self.P[:, None] * S1e + mf * self.B)
         ssq = 0.0 + ((self.P2[:, None] * S2e + self.C2 * S1e) + mf * (self.B * self.B))
         s = np.sign(ssum) * np.sqrt(np.maximum(ssq, 0.0) / mf)
@@ -188,10 +195,11 @@ class VecEdges:
         self.sent += e
         self.packets_sent += 1
         startup = ~self.started
-        self.startup += np.where(startup, e, 0.0)
+        if not self._all_started:
+            self.startup += np.where(startup, e, 0.0)
         port = ((-(0.0 + tau_rs)) * self.T) / me
         self.port += port
-        self.last = (e, self.e_in.copy(), port, startup)
+        self.last = (e, self.e_in, port, startup)  # e_in is rebound, never changed in place
         self.s_send_last = s
         self.seq += 1
         need = self.seq - int(self.playout.oldest_needed().min()) + 2

@@ -62,14 +62,14 @@ class _Streams:
 
     def __init__(self, gens: list[np.random.Generator]) -> None:
         self.gens = gens
-        self.buf = np.empty((len(gens), _BLOCK))
+        self.buf = np.empty((_BLOCK, len(gens)))  # column r: channel r's next uniforms
         self.pos = np.full(len(gens), _BLOCK, dtype=np.int64)
         self.sync = True  # every row at position self.p
         self.p = _BLOCK
 
     def _refill(self, rows: list[int]) -> None:
         for r in rows:
-            self.buf[r] = self.gens[r].random(_BLOCK)
+            self.buf[:, r] = self.gens[r].random(_BLOCK)
 
     def draw_all(self) -> np.ndarray:
         """The next uniform of every channel."""
@@ -78,7 +78,7 @@ class _Streams:
         if self.p >= _BLOCK:
             self._refill(range(len(self.gens)))
             self.p = 0
-        out = self.buf[:, self.p]
+        out = self.buf[self.p]
         self.p += 1
         return out
 
@@ -93,7 +93,7 @@ class _Streams:
         empty = rows[pos[rows] >= _BLOCK]
         self._refill(empty.tolist())
         pos[empty] = 0
-        out = self.buf[rows, pos[rows]]
+        out = self.buf[pos[rows], rows]
         pos[rows] += 1
         return out
 
@@ -380,7 +380,8 @@ class Buckets:
         return kk
 
     def put(self, k: int, keys: np.ndarray, arrival: np.ndarray) -> None:
-        """Add the copies sent at tick ``k`` (send-order keys, arrival times [s])."""
+        """Add the copies sent at tick ``k`` (send-order keys, increasing; arrival times [s]).
+        Keys must exceed those of every earlier call."""
         if keys.size == 0:
             return
         ticks = self.tick_of(k, arrival)
@@ -394,9 +395,9 @@ class Buckets:
         if need > self.cap:
             self._grow_cap(need)
         start = np.cumsum(counts) - counts
-        pos = self.fill[rs] + (np.arange(rs.size) - start[rs])
-        self.keys[rs, pos] = keys[order]
-        self.arr[rs, pos] = arrival[order]
+        flat = rs * self.cap + self.fill[rs] + (np.arange(rs.size) - start[rs])
+        self.keys.reshape(-1)[flat] = keys[order]
+        self.arr.reshape(-1)[flat] = arrival[order]
         self.fill += counts
         self.n += keys.size
 
@@ -419,10 +420,12 @@ class Buckets:
         n = int(self.fill[row])
         if n == 0:
             return None
-        keys, arr = self.keys[row, :n].copy(), self.arr[row, :n].copy()
+        keys, arr = self.keys[row, :n], self.arr[row, :n]
         self.fill[row] = 0
         self.n -= n
-        order = np.lexsort((keys, arr))
+        # a row is filled in key order (send tick, then channel and copy): a stable sort by
+        # arrival time gives the heap's (arrival, key) order
+        order = np.argsort(arr, kind="stable")
         return keys[order], arr[order]
 
     def __len__(self) -> int:

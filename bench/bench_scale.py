@@ -10,8 +10,8 @@ bare array loop of the same point-mass wave coupling (all agents in one (N, 2) a
 index arrays, a constant delay line, the reservoir bound, no loss, no playout, no ledgers, no
 statistics) — what any engine with per-tick numpy calls costs at least.  Also: set-up time of
 the 1000-ring (scenario validation, engine construction), and the per-agent runner at N = 5
-and 64 for comparison.  ``--logs``: the 1000-ring with MCAP logs (runs the per-agent runner,
-which writes the logs; long) against the same without logs.
+and 64 for comparison.  ``--logs``: N = 5, 64 and 1000 with MCAP logs (the vector engine writes
+the per-agent runner's records) against the same runs without logs.
 
 Targets (issue 10): N = 1000 ≥ 5× real time without logs, ≥ 2.5× with logs; N = 64 ≥ 30×;
 N = 5 consensus ≥ 50×; complete graph of 64 ≥ 1×; set-up of the 1000-ring < 1 s.
@@ -171,14 +171,20 @@ def main() -> None:
         f"(scenario validation {statistics.median(parses):.3f} s)  target < 1 s"
     )
     if args.logs:
-        short = 0.3
-        s = scenario(1000)
-        plain = run(s, short, "per-agent")
-        logged = run(s, short, "per-agent", mcap=True)
-        print(
-            f"{'N=1000 ring, MCAP logs':28s} {'per-agent':9s} {logged:31.3f}  "
-            f"no logs {plain:.3f}x: logs at {100 * logged / plain:.0f} % of the no-log speed"
-        )
+        for name, s, _n, dur in (
+            ("N=5 consensus, MCAP logs", consensus, 5, 5.0),
+            ("N=64 ring, MCAP logs", scenario(64), 64, 2.0),
+            ("N=1000 ring, MCAP logs", scenario(1000), 1000, 0.3),
+        ):
+            plain = [run(s, dur, "vector") for _ in range(args.repeats)]
+            logged = [run(s, dur, "vector", mcap=True) for _ in range(args.repeats)]
+            ratio = statistics.median(logged) / statistics.median(plain)
+            print(
+                f"{name:28s} {'vector':9s} {stats(logged):>31s}  "
+                f"logs at {100 * ratio:.0f} % of the no-log speed"
+            )
+        ref = run(consensus, 5.0, "per-agent", mcap=True)
+        print(f"{'N=5 consensus, MCAP logs':28s} {'per-agent':9s} {ref:31.2f}")
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ import numpy as np
 
 from rpbc_dist.runner.sim import simulate
 from rpbc_dist.runner.vector import VectorSim
+from rpbc_dist.runner.vector_logs import VecLogs
 from rpbc_dist.schemas.scenario import Scenario, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,11 +116,24 @@ def lower_bound_us(n: int, topology: str, periods: int = 200) -> float:
     return (time.perf_counter() - t0) / (periods * M * n) * 1e6
 
 
+CPU: list[float] = []  #: simulated seconds per CPU second of the runs, in order
+
+
 def run(s: Scenario, duration: float, engine: str, mcap: bool = False) -> float:
-    """Simulated seconds per wall second of one run."""
+    """Simulated seconds per wall second of one run (the run loop, as ``SimResult.wall_s``);
+    appends the same per CPU second of the process to :data:`CPU` (the machine may be shared:
+    CPU time leaves out the waits for other processes)."""
     with tempfile.TemporaryDirectory() as tmp:
-        res = simulate(s, duration, mcap_dir=Path(tmp) if mcap else None, engine=engine)
-    return duration / res.wall_s
+        if engine == "vector":
+            vs = VectorSim(s, duration)
+            log = VecLogs(vs, Path(tmp)) if mcap else None
+            c0 = time.process_time()
+            wall = vs.run(False, log)
+        else:
+            c0 = time.process_time()
+            wall = simulate(s, duration, mcap_dir=Path(tmp) if mcap else None, engine=engine).wall_s
+        CPU.append(duration / (time.process_time() - c0))
+    return duration / wall
 
 
 def stats(xs: list[float]) -> str:
@@ -156,8 +170,12 @@ def main() -> None:
         )
         if n <= 64 and topo == "ring":
             ref = [run(s, min(dur, 5.0), "per-agent") for _ in range(max(1, args.repeats // 2))]
+            cpu = CPU[-len(ref) :]
             per_tick = 1e6 / (statistics.median(ref) * n * 1000)
-            print(f"{name:28s} {'per-agent':9s} {stats(ref):>31s}  {per_tick:13.3f}")
+            print(
+                f"{name:28s} {'per-agent':9s} {stats(ref):>31s}  {per_tick:13.3f} "
+                f"{'':7s}            (CPU time: {stats(cpu)})"
+            )
     setups, parses = [], []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
@@ -178,10 +196,11 @@ def main() -> None:
         ):
             plain = [run(s, dur, "vector") for _ in range(args.repeats)]
             logged = [run(s, dur, "vector", mcap=True) for _ in range(args.repeats)]
+            cpu = CPU[-len(logged) :]
             ratio = statistics.median(logged) / statistics.median(plain)
             print(
                 f"{name:28s} {'vector':9s} {stats(logged):>31s}  "
-                f"logs at {100 * ratio:.0f} % of the no-log speed"
+                f"logs at {100 * ratio:.0f} % of the no-log speed   (CPU time: {stats(cpu)})"
             )
         ref = run(consensus, 5.0, "per-agent", mcap=True)
         print(f"{'N=5 consensus, MCAP logs':28s} {'per-agent':9s} {ref:31.2f}")

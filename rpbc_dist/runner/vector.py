@@ -35,9 +35,12 @@ from rpbc_dist.runner.summary import ChannelFigures, build_summary
 from rpbc_dist.runner.vector_agents import PointMasses, dynamics_contract
 from rpbc_dist.runner.vector_cmm import VecEdges
 from rpbc_dist.runner.vector_net import Buckets, VecNet
+from rpbc_dist.runner.vector_ops import _any
 from rpbc_dist.runner.vector_sync import sync_back
 from rpbc_dist.schemas.packet import PacketError, run_tag
 from rpbc_dist.schemas.scenario import PointMassAgent, Scenario, scenario_dir
+
+_PORT_CHUNK = 64  #: periods of port energies audited at once
 
 
 def unsupported(scenario: Scenario) -> str | None:
@@ -99,7 +102,7 @@ class VectorSim:
         cl = [clocks.get(i) for i in self.order]
         self.off = np.array([0.0 if c is None else c.offset_s for c in cl])
         self.ppm = np.array([0.0 if c is None else c.rate_ppm for c in cl])
-        self.default_clock = not (self.off.any() or self.ppm.any())
+        self.default_clock = not (_any(self.off) or _any(self.ppm))
 
     def agent_ns(self, t: float | np.ndarray, who: np.ndarray | None = None) -> np.ndarray:
         """Clock readings [ns] of the agents ``who`` (default all) at virtual time(s) ``t``
@@ -126,6 +129,7 @@ class VectorSim:
         self.n_dup = np.zeros(E, dtype=np.int64)
         self.n_delivered = np.zeros(E, dtype=np.int64)
         self.delay_parts: list[tuple[np.ndarray, np.ndarray]] = []
+        self._port_rows: list[tuple[np.ndarray, ...]] = []  # (e_send, e_in, port, startup)
         self.port_periods = np.zeros(E, dtype=np.int64)
         self.port_mismatch = np.zeros(E, dtype=np.int64)
         self.port_max = np.zeros(E)
@@ -142,22 +146,31 @@ class VectorSim:
             if not np.isfinite(ed.s_send_last).all():
                 raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
             raise PacketError("magnitude", f"|s| component {peak:g} > {MAX_WAVE:g}")
-        e_send, e_in, port, startup = ed.last
-        on = ~startup
-        err = np.abs(e_send - e_in - port)
-        tol = PORT_REL_TOL * np.maximum(np.maximum(e_send, e_in), np.abs(port)) + PORT_ABS_TOL_J
-        self.port_periods += on
-        self.port_max = np.where(on, np.maximum(self.port_max, err), self.port_max)
-        self.port_mismatch += on & (err > tol)
+        self._port_rows.append(ed.last)
+        if len(self._port_rows) == _PORT_CHUNK:
+            self._port_audit()
         self.n_sent += 1
         fates = self.net.send(t)
         if log is not None:
             log.sent(k, t, fates)
         self.n_dropped[fates.dropped] += 1
         c = fates.chan
-        if not self.net.sorted and fates.copy.any():
+        if not self.net.sorted and _any(fates.copy):
             np.add.at(self.n_dup, c[fates.copy > 0], 1)
         self.buckets.put(k, (k * self.edges.E + c) * 8 + fates.copy, fates.arrival)
+
+    def _port_audit(self) -> None:
+        """:meth:`PortAudit.period` for the buffered periods of every port, as arrays."""
+        if not self._port_rows:
+            return
+        e_send, e_in, port, startup = (np.array(x) for x in zip(*self._port_rows))
+        self._port_rows = []
+        on = ~startup
+        err = np.abs(e_send - e_in - port)
+        tol = PORT_REL_TOL * np.maximum(np.maximum(e_send, e_in), np.abs(port)) + PORT_ABS_TOL_J
+        self.port_periods += on.sum(axis=0)
+        self.port_max = np.maximum(self.port_max, np.where(on, err, 0.0).max(axis=0))
+        self.port_mismatch += (on & (err > tol)).sum(axis=0)
 
     def deliver(self, k: int, log=None) -> None:
         """Hand every copy that has arrived by tick k to its receiver, in the heap's order,
@@ -195,7 +208,10 @@ class VectorSim:
 
     def consume(self, k: int, t: float, log=None) -> None:
         """Network tick of every agent: playout takes the due slot; the CMMs fold."""
-        t_ns = self.agent_ns(t)
+        if self.default_clock:
+            t_ns = np.full(self.pm.N, int(round(t * 1e9)), dtype=np.int64)
+        else:
+            t_ns = self.agent_ns(t)
         played = self.edges.consume(t_ns[self.edges.owner])
         self._fold()
         if log is not None:
@@ -270,6 +286,7 @@ class VectorSim:
 
     def summary(self) -> dict:
         """summary.json of the run (the per-agent runner's, field for field)."""
+        self._port_audit()
         audit, ports = {}, {}
         for key, c in self.channel_keys():
             rx = int(self.edges.peer[c])

@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from rpbc_dist.runner.vector_ops import _all, _any
 from rpbc_dist.runner.vector_playout import VecPlayout
 from rpbc_dist.schemas.packet import wave_energies
 
@@ -133,7 +134,7 @@ class VecEdges:
         """The affine coefficients of every edge side for the period (``Cmm._refold``)."""
         st = self.started
         C = (self.c1[:, None] * self.s_in) / self.bK[:, None]
-        if self._all_started or st.all():
+        if self._all_started or _all(st):
             self._all_started = True
             A, G, P = self.A, self.G_s, self.P_s
             H, Q = self.Kc[:, None] * C, self.Q_s[:, None] * C
@@ -179,7 +180,7 @@ class VecEdges:
         """Close the period of every edge side from its agent's Σr, Σr² over m ticks
         (``Cmm.finish_period`` + ``EdgeSide.finish_period``)."""
         o = self.owner
-        S1e, S2e = np.take(S1, o, axis=0), np.take(S2, o, axis=0)
+        S1e, S2e = S1.take(o, axis=0), S2.take(o, axis=0)
         if self._m_scalar is None:
             self._m_scalar = int(m[0]) if (m == m[0]).all() else 0
         if self._m_scalar:
@@ -234,7 +235,7 @@ class VecEdges:
         """The wave block of packet ``seq`` of channel ``c`` as a decoded packet holds it."""
         n = min(seq, self.R + 1)
         slots = seq - np.arange(n)
-        w = np.take(self.hist, self._rows(c, slots), axis=0)
+        w = self.hist.take(self._rows(c, slots), axis=0)
         return np.frombuffer(w.astype("<f8").tobytes(), dtype="<f8").reshape(n, self.dim)
 
     def receive(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray) -> np.ndarray:
@@ -248,7 +249,7 @@ class VecEdges:
         if (self.seq - seq + self.R + 1 >= self.Lh).any():
             raise RuntimeError("vector engine: packet older than the wave history")
         q = self._rows(c, seq)
-        e_cum, su = np.take(self.ecum_hist, q), np.take(self.su_hist, q)
+        e_cum, su = self.ecum_hist.take(q), self.su_hist.take(q)
         self.received[e] += 1
         pl = self.playout
         fresh = self.peer_inc[e] == 0
@@ -263,7 +264,7 @@ class VecEdges:
         self.rejected[e[bad]] += 1
         self.duplicate[e[dup]] += 1
         ok = ~bad & ~dup
-        if not ok.any():
+        if not _any(ok):
             return status
         e, c, seq, t_recv, e_cum, su = e[ok], c[ok], seq[ok], t_recv[ok], e_cum[ok], su[ok]
         self.peer_inc[e] = 1
@@ -291,7 +292,7 @@ class VecEdges:
         period, lead, drift, margin, window, resync limit; no adaptive depth): then
         :meth:`_receive_warm` may take a round."""
         pl = self.playout
-        if not (self.peer_inc.all() and pl.has_o.all()) or pl.adaptive.any():
+        if not (_all(self.peer_inc) and _all(pl.has_o)) or _any(pl.adaptive):
             return False
         for a in (pl.period, pl.drift, pl.window, pl.margin, pl.resync_after, self.max_lead):
             if (a != a[0]).any():
@@ -315,10 +316,10 @@ class VecEdges:
         ) + self.R + 1 >= self.Lh:
             return None
         q = self._rows(c, seq)
-        e_cum, su = np.take(self.ecum_hist, q), np.take(self.su_hist, q)
+        e_cum, su = self.ecum_hist.take(q), self.su_hist.take(q)
         self._counted.append(e)
         up = seq > hi
-        if not up.all():
+        if not _all(up):
             e_cum_h = np.where(up, e_cum, self.cum_e[e])
             su_h = np.where(up, su, self.h_startup[e])
             seq_h = np.maximum(seq, hi)
@@ -337,12 +338,12 @@ class VecEdges:
         o_new = np.minimum(o_e + age, transit)
         off = o_new - pl.o_play[e]
         mv = (off > T // 2) | (off < -T)
-        if mv.any():
+        if _any(mv):
             em = e[mv]
             pl.o_play[em] += ((off[mv] + T // 2) // T) * T
         pl.o[e] = o_new
         pl.t_last[e] = t_recv
-        if pl.late_run.any():
+        if _any(pl.late_run):
             pl.late_run[e] = 0
         pl._store(e, seq, np.minimum(seq, self.R + 1), nxt)
         return np.zeros(len(e), dtype=np.int64)
@@ -360,9 +361,9 @@ class VecEdges:
         bound by the reservoir, hold (``EdgeSide.consume``).  Returns the slot played (−1:
         none) per edge side."""
         slot, present = self.playout.take(t_ns)
-        wave = np.take(self.hist, self._rows(self.peer, np.maximum(slot, 0)), axis=0)
+        wave = self.hist.take(self._rows(self.peer, np.maximum(slot, 0)), axis=0)
         self.played += present
-        if present.all():
+        if _all(present):
             s = wave
             self.s_last = wave.copy()
             self.started = present
@@ -398,7 +399,7 @@ class VecEdges:
             sc = s[clip] * f[:, None]
             ec = 0.5 * np.vecdot(sc, sc) * self.T
             w = (ec > avail[clip]) & (ec > 0.0)
-            while w.any():
+            while _any(w):
                 sc[w] = sc[w] * _SAFETY
                 ec[w] = 0.5 * np.vecdot(sc[w], sc[w]) * self.T
                 w = (ec > avail[clip]) & (ec > 0.0)

@@ -28,6 +28,7 @@ import numpy as np
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.netem.delay import fold_into
 from rpbc_dist.netem.rng import channel_rng
+from rpbc_dist.runner.vector_ops import _all, _any, _nz
 from rpbc_dist.schemas.scenario import Scenario
 
 #: impairment kinds evaluated as arrays (any other active kind keeps its Channel object)
@@ -180,14 +181,14 @@ def _random_walk(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
     t_prev = st["t"]
     dt = max(t - t_prev, 0.0)
     T = st["T"] + (p["two_slope"] * dt) * (imp.streams.draw_all() - 0.5)
-    out = np.flatnonzero((T > hi) | (T < lo))
+    out = _nz((T > hi) | (T < lo))
     if out.size:
         T[out] = _fold(T[out], lo[out], hi[out])
     st["t"] = t
     st["T"] = T
     arr = t + T
     if t >= t_prev:
-        fix = np.flatnonzero(arr < st["arr"])
+        fix = _nz(arr < st["arr"])
         if fix.size:
             T = T.copy()
             for c in fix.tolist():  # only through rounding: keep FIFO order exactly
@@ -208,7 +209,7 @@ def _fold(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     y = np.where(x > hi, 2.0 * hi - x, 2.0 * lo - x)
     ok = (lo <= y) & (y <= hi) & (hi - lo > 0.0)
     y = np.minimum(np.maximum(y, lo), hi)
-    for i in np.flatnonzero(~ok).tolist():
+    for i in _nz(~ok).tolist():
         y[i] = fold_into(float(x[i]), float(lo[i]), float(hi[i]))
     return y
 
@@ -219,8 +220,8 @@ def _random_walk_first(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
     lo, hi = p["min_s"], p["max_s"]
     T = p["initial"].copy()
     need = np.isnan(T)
-    if need.any():
-        r = np.flatnonzero(need)
+    if _any(need):
+        r = _nz(need)
         T[r] = lo[r] + (hi[r] - lo[r]) * imp.streams.draw(r)
     st["t"], st["T"], st["arr"], st["running"] = t, T.copy(), t + T, True
     return T
@@ -303,7 +304,7 @@ class VecNet:
             ok = cause < 0
             chans.append(g.rows[ok])
             arrs.append(t + delay[ok])
-            if not ok.all():
+            if not _all(ok):
                 bad = ~ok
                 drops.append(g.rows[bad])
                 if self.want_causes:
@@ -370,11 +371,11 @@ class Buckets:
         T = self.T_N
         kk = np.maximum(np.ceil((arrival - _DELIVER_SLACK) / T).astype(np.int64), k)
         late = arrival > kk * T + _DELIVER_SLACK
-        while late.any():
+        while _any(late):
             kk[late] += 1
             late = arrival > kk * T + _DELIVER_SLACK
         early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
-        while early.any():
+        while _any(early):
             kk[early] -= 1
             early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
         return kk

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rpbc_dist.runner.vector_ops import _all, _any
 from rpbc_dist.wvm.playout import PlayoutConfig
 
 
@@ -66,14 +67,14 @@ class VecPlayout:
         time [ns], waves carried (slots seq − n_waves + 1 … seq).  Returns the mask of packets
         that were late (their own slot already due)."""
         no_o = ~self.has_o[e]
-        if no_o.any():
+        if _any(no_o):
             eo = e[no_o]
             self.next_slot[eo] = self.first_slot[eo] = np.maximum(
                 self.next_slot[eo], seq[no_o] - self.window[eo] + 1
             )
         late = seq < self.next_slot[e]
         sample = self._observe(e, seq, t_recv, late, no_o)
-        if late.any():
+        if _any(late):
             self._late(e[late], sample[late])
         if (~late).any():
             self.late_run[e[~late]] = 0
@@ -112,7 +113,7 @@ class VecPlayout:
         self.late_min[e] = np.where(run == 1, sample, np.minimum(self.late_min[e], sample))
         self.late_run[e] = run
         rs = run >= self.resync_after[e]
-        if rs.any():
+        if _any(rs):
             er = e[rs]
             self.late_run[er] = 0
             lm = self.late_min[er]
@@ -133,8 +134,8 @@ class VecPlayout:
         b = np.minimum(seq, lo + self.window[e] - 1)
         cnt = b - a + 1
         some = cnt > 0
-        if not some.all():
-            if not some.any():
+        if not _all(some):
+            if not _any(some):
                 return
             e, lo, cw, a, b, cnt = e[some], lo[some], cw[some], a[some], b[some], cnt[some]
         if int((b - lo).max()) >= self.L:
@@ -177,7 +178,7 @@ class VecPlayout:
         taken = self.taken
         self.gaps += ~due & taken
         first = due & ~taken
-        if first.any():
+        if _any(first):
             self.taken = taken | due
             self.first_slot = np.where(first, k, self.first_slot)
             nxt = np.where(first, k, nxt)

@@ -159,14 +159,15 @@ def main() -> None:
         f"{'us/agent-tick':>13s} {'bound':>7s}  target"
     )
     for name, s, n, topo, dur, target in cases:
-        speeds, bounds = [], []
+        speeds, bounds, cpu = [], [], []
         for _ in range(args.repeats):
             speeds.append(run(s, dur, "vector"))
+            cpu.append(CPU[-1])
             bounds.append(lower_bound_us(n, topo))
         per_tick = 1e6 / (statistics.median(speeds) * n * 1000)
         print(
             f"{name:28s} {'vector':9s} {stats(speeds):>31s}  {per_tick:13.3f} "
-            f"{statistics.median(bounds):7.3f}  >= {target:g}x"
+            f"{statistics.median(bounds):7.3f}  >= {target:g}x  (CPU time: {stats(cpu)})"
         )
         if n <= 64 and topo == "ring":
             ref = [run(s, min(dur, 5.0), "per-agent") for _ in range(max(1, args.repeats // 2))]

@@ -35,7 +35,7 @@ from rpbc_dist.runner.summary import ChannelFigures, build_summary
 from rpbc_dist.runner.vector_agents import PointMasses, dynamics_contract
 from rpbc_dist.runner.vector_cmm import VecEdges
 from rpbc_dist.runner.vector_net import Buckets, VecNet
-from rpbc_dist.runner.vector_ops import _any
+from rpbc_dist.runner.vector_ops import _any, _max
 from rpbc_dist.runner.vector_sync import sync_back
 from rpbc_dist.schemas.packet import PacketError, run_tag
 from rpbc_dist.schemas.scenario import PointMassAgent, Scenario, scenario_dir
@@ -90,6 +90,9 @@ class VectorSim:
         self.pm = PointMasses(self.cores)
         self.net = VecNet(scenario, self._ends(), scenario_dir(scenario))
         self.edges = VecEdges(self.cores, self.pm.dim, int(self.net.max_delay_s / self.T_N) + 2)
+        # send-order key of a copy: (tick, channel, copy) packed as bits
+        self._cbits = max(1, int(self.edges.E - 1).bit_length())
+        self._cmask = (1 << self._cbits) - 1
         self.buckets = Buckets(self.T_N, int(self.net.max_delay_s / self.T_N) + 2)
         self._clocks(clocks or {})
         self._fold()
@@ -141,7 +144,7 @@ class VectorSim:
             return
         ed = self.edges
         ed.finish(self.pm.S1, self.pm.S2, self.pm.M)
-        peak = float(np.abs(ed.s_send_last).max())
+        peak = float(_max(np.abs(ed.s_send_last)))
         if not peak <= MAX_WAVE:  # what decode() rejects (a finite wave has a finite E_cum)
             if not np.isfinite(ed.s_send_last).all():
                 raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
@@ -157,7 +160,7 @@ class VectorSim:
         c = fates.chan
         if not self.net.sorted and _any(fates.copy):
             np.add.at(self.n_dup, c[fates.copy > 0], 1)
-        self.buckets.put(k, (k * self.edges.E + c) * 8 + fates.copy, fates.arrival)
+        self.buckets.put(k, ((k << self._cbits | c) << 3) | fates.copy, fates.arrival)
 
     def _port_audit(self) -> None:
         """:meth:`PortAudit.period` for the buffered periods of every port, as arrays."""
@@ -182,8 +185,8 @@ class VectorSim:
         key, arr = got
         copy = key & 7
         sc = key >> 3
-        c = sc % ed.E
-        seq = sc // ed.E
+        c = sc & self._cmask
+        seq = sc >> self._cbits
         t_ns = np.rint((seq * self.T_N) * 1e9).astype(np.int64)  # netem's stamp of the send
         counts = np.bincount(c, minlength=ed.E)
         self.n_delivered += counts
@@ -192,7 +195,7 @@ class VectorSim:
             t_recv = np.rint(arr * 1e9).astype(np.int64)  # (t·(1 + 0.0) + 0.0)·1e9 = t·1e9
         else:
             t_recv = self.agent_ns(arr, ed.nbr[c])
-        if counts.max() <= 1:
+        if _max(counts) <= 1:
             status = ed.receive(c, seq, t_recv)
         else:
             o = np.argsort(c, kind="stable")
@@ -200,7 +203,7 @@ class VectorSim:
             rank = np.empty(c.size, dtype=np.int64)
             rank[o] = np.arange(c.size) - starts[c[o]]
             status = np.empty(c.size, dtype=np.int64)
-            for r in range(int(rank.max()) + 1):
+            for r in range(int(_max(rank)) + 1):
                 sel = np.nonzero(rank == r)[0]
                 status[sel] = ed.receive(c[sel], seq[sel], t_recv[sel])
         if log is not None:

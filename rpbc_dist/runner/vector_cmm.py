@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any
+from rpbc_dist.runner.vector_ops import _all, _any, _min
 from rpbc_dist.runner.vector_playout import VecPlayout
 from rpbc_dist.schemas.packet import wave_energies
 
@@ -203,7 +203,7 @@ class VecEdges:
         self.last = (e, self.e_in, port, startup)  # e_in is rebound, never changed in place
         self.s_send_last = s
         self.seq += 1
-        need = self.seq - int(self.playout.oldest_needed().min()) + 2
+        need = self.seq - int(_min(self.playout.oldest_needed())) + 2
         if need >= self.Lh:
             self._grow_history(need)
         a = (self.seq & (self.Lh - 1)) * self.E
@@ -312,7 +312,7 @@ class VecEdges:
         o_e, nxt, hi = pl.o[e], pl.next_slot[e], self.highest[e]
         bad = transit < np.maximum(o_e, 0) - self._wlead
         if (bad | (seq == hi) | (seq < nxt)).any() or self.seq - int(
-            seq.min()
+            _min(seq)
         ) + self.R + 1 >= self.Lh:
             return None
         q = self._rows(c, seq)

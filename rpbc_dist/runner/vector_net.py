@@ -28,7 +28,7 @@ import numpy as np
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.netem.delay import fold_into
 from rpbc_dist.netem.rng import channel_rng
-from rpbc_dist.runner.vector_ops import _all, _any, _nz
+from rpbc_dist.runner.vector_ops import _all, _any, _max, _nz
 from rpbc_dist.schemas.scenario import Scenario
 
 #: impairment kinds evaluated as arrays (any other active kind keeps its Channel object)
@@ -386,13 +386,13 @@ class Buckets:
         if keys.size == 0:
             return
         ticks = self.tick_of(k, arrival)
-        if int(ticks.max()) - k >= self.W:
-            self._grow_rows(int(ticks.max()) - k + 1)
+        if int(_max(ticks)) - k >= self.W:
+            self._grow_rows(int(_max(ticks)) - k + 1)
         rows = ticks & (self.W - 1)
         order = np.argsort(rows, kind="stable")
         rs = rows[order]
         counts = np.bincount(rows, minlength=self.W)
-        need = int((self.fill + counts).max())
+        need = int(_max(self.fill + counts))
         if need > self.cap:
             self._grow_cap(need)
         start = np.cumsum(counts) - counts

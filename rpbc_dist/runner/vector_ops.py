@@ -23,3 +23,17 @@ def _all(a: np.ndarray) -> bool:
 def _nz(a: np.ndarray) -> np.ndarray:
     """Indices of the true elements of the 1-D array ``a``."""
     return a.nonzero()[0]
+
+
+_maximum = np.maximum.reduce
+_minimum = np.minimum.reduce
+
+
+def _max(a: np.ndarray):
+    """The largest element of ``a`` (any shape, not empty)."""
+    return _maximum(a, axis=None)
+
+
+def _min(a: np.ndarray):
+    """The smallest element of ``a`` (any shape, not empty)."""
+    return _minimum(a, axis=None)

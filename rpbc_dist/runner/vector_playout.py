@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any
+from rpbc_dist.runner.vector_ops import _all, _any, _max
 from rpbc_dist.wvm.playout import PlayoutConfig
 
 
@@ -138,9 +138,9 @@ class VecPlayout:
             if not _any(some):
                 return
             e, lo, cw, a, b, cnt = e[some], lo[some], cw[some], a[some], b[some], cnt[some]
-        if int((b - lo).max()) >= self.L:
-            self._grow(int((b - lo).max()) + 1)
-        if int(cnt.max()) == 1:  # the common case: one new slot per packet
+        if int(_max(b - lo)) >= self.L:
+            self._grow(int(_max(b - lo)) + 1)
+        if int(_max(cnt)) == 1:  # the common case: one new slot per packet
             rows, slots = e, a
         else:
             rows = np.repeat(e, cnt)

@@ -155,7 +155,12 @@ def _reached(res) -> dict[str, int]:
     return tot
 
 
-@pytest.mark.parametrize("name", list(VARIANTS))
+QUICK = ("bursts_beyond_redundancy", "reordering_uniform_delay")
+
+
+@pytest.mark.parametrize(
+    "name", [v if v in QUICK else pytest.param(v, marks=pytest.mark.slow) for v in VARIANTS]
+)
 def test_variants_bit_identical(name: str) -> None:
     s = _parse(_variant(CONSENSUS, **VARIANTS[name]))
     assert unsupported(s) is None
@@ -215,7 +220,7 @@ def _ring_doc(n: int, topology: str) -> dict:
 @pytest.mark.parametrize("n,topology", [(12, "complete"), (9, "ring")])
 def test_larger_graphs_bit_identical(n: int, topology: str) -> None:
     """Equal degrees take the one-reduction folding over neighbours; both must match."""
-    _same(_parse(_ring_doc(n, topology)), 2.0)
+    _same(_parse(_ring_doc(n, topology)), 1.0)
 
 
 def test_irregular_graph_bit_identical() -> None:

@@ -270,3 +270,11 @@ def test_vector_logs_with_duplicates_drops_and_clocks(tmp_path: Path) -> None:
     clocks = {1: AgentClock(2.0, 50.0)}
     run = _same_logs(s, 3.0, tmp_path, clocks)
     assert replay(run, 1).max_abs_diff == 0.0
+
+
+def test_other_gains_bit_identical() -> None:
+    """λ ≠ 1 and m/η ≠ 1 take the general multiplications of the control tick."""
+    d = _variant(CONSENSUS, **{"lambda": 0.7})
+    for a in d["agents"]:
+        a["eta"], a["mass"], a["gamma"] = 0.5, 1.7, 0.3
+    _same(_parse(d), 2.0)

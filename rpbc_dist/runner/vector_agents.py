@@ -114,16 +114,24 @@ class PointMasses:
         Z, V, g, h, lam, lzo = self.Z, self.V, self.g, self.h, self.lam, self.lam_z_o
         t1, t2, t3 = self._bufs
         mul, add, sub = np.multiply, np.add, np.subtract
+        one_lam = type(lam) is float and lam == 1.0  # x·1.0 is x, bit for bit
+        one_tau = type(c_tau) is float and c_tau == 1.0
         for r in self._rows:
-            mul(Z, lam, out=t1)
-            add(V, t1, out=r)
+            if one_lam:
+                add(V, Z, out=r)
+            else:
+                mul(Z, lam, out=t1)
+                add(V, t1, out=r)
             if lzo is not None:
                 sub(r, lzo, out=r)
             mul(g, r, out=t1)
             add(t1, h, out=t1)  # τ_c
-            mul(c_tau, t1, out=t2)
             mul(c_v, V, out=t3)
-            sub(t2, t3, out=t2)  # u
+            if one_tau:
+                sub(t1, t3, out=t2)  # u
+            else:
+                mul(c_tau, t1, out=t2)
+                sub(t2, t3, out=t2)  # u
             mul(t2, dtm, out=t2)
             add(V, t2, out=V)
             mul(V, dt, out=t3)

@@ -18,7 +18,7 @@ from rpbc_dist.cli.common import (
     print_summary,
 )
 from rpbc_dist.cli.rundir import RunDirError, claim_run_dir, default_run_dir, release_run_dir
-from rpbc_dist.runner.sim import run_sim
+from rpbc_dist.runner.sim import ENGINES, run_sim
 
 
 def interrupted_sim_time(tb: TracebackType | None) -> float | None:
@@ -48,7 +48,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
     duration = s.duration_s if args.duration is None else args.duration
     try:
         res = run_sim(
-            s, out, duration_s=args.duration, progress=not args.quiet, mcap=not args.no_mcap
+            s,
+            out,
+            duration_s=args.duration,
+            progress=not args.quiet,
+            mcap=not args.no_mcap,
+            engine=args.engine,
         )
     except KeyboardInterrupt as exc:
         t = interrupted_sim_time(exc.__traceback__)
@@ -79,5 +84,12 @@ def add_commands(subparsers: Any) -> None:
         "--no-mcap",
         action="store_true",
         help="do not write the MCAP logs (faster; summary.json is the same)",
+    )
+    sm.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="auto",
+        help="auto (default): the vector engine when it takes the run (point masses, quadratic "
+        "coupling), else per-agent; both give the same results and logs to the bit",
     )
     sm.set_defaults(func=cmd_sim)

@@ -30,6 +30,7 @@ from rpbc_dist.schemas.agents import (
 )
 from rpbc_dist.schemas.base import AXES, Axis, StrictModel
 from rpbc_dist.schemas.cmm import Cmm, Playout
+from rpbc_dist.schemas.graph_index import GraphIndex
 from rpbc_dist.schemas.hosts import HostPlan
 from rpbc_dist.schemas.network import ChannelModel, ChannelOverride
 from rpbc_dist.schemas.problems import Loc, unaffected, validate_all
@@ -159,14 +160,27 @@ class Scenario(StrictModel):
     agents: list[Agent] = Field(min_length=1)
     hosts: HostPlan | None = Field(None, description="host plan (multi-host launch)")
     _source: Path | None = PrivateAttr(None)
+    _index: GraphIndex | None = PrivateAttr(None)
 
     # ------------------------------------------------------------------ derived quantities
+    def _graph_index(self) -> GraphIndex:
+        """Agents by id, positions, edges and adjacency, built once in O(N + E) and kept
+        while ``agents`` and ``graph`` are the same objects (assign a new list or model to
+        change them — :meth:`GraphIndex.valid` notices reassignment and length changes)."""
+        ix = self._index
+        if ix is None or not ix.valid(self):
+            ix = self._index = GraphIndex.build(self)
+        return ix
+
     def agent(self, agent_id: int) -> AgentModel:
         """The agent with id ``agent_id`` (KeyError if none)."""
-        for a in self.agents:
-            if a.id == agent_id:
-                return a
-        raise KeyError(agent_id)
+        a = self._graph_index().by_id.get(agent_id)
+        if a is None or a.id != agent_id:
+            for a in self.agents:  # not indexed (an id changed in place)
+                if a.id == agent_id:
+                    return a
+            raise KeyError(agent_id)
+        return a
 
     @property
     def ids(self) -> list[int]:
@@ -174,21 +188,8 @@ class Scenario(StrictModel):
         return [a.id for a in self.agents]
 
     def edges(self) -> list[tuple[int, int]]:
-        """Undirected edges (i < j), in a stable order."""
-        ids = self.ids
-        if self.graph.topology == "ring":
-            n = len(ids)
-            raw = [(ids[k], ids[(k + 1) % n]) for k in range(n)] if n > 1 else []
-        elif self.graph.topology == "complete":
-            raw = [(a, b) for k, a in enumerate(ids) for b in ids[k + 1 :]]
-        else:
-            raw = list(self.graph.edges)
-        out: list[tuple[int, int]] = []
-        for a, b in raw:
-            e = (min(a, b), max(a, b))
-            if a != b and e not in out:
-                out.append(e)
-        return out
+        """Undirected edges (i < j), in a stable order (O(N + E), cached)."""
+        return list(self._graph_index().edges)
 
     def edge_params(self, i: int, j: int) -> tuple[float, float]:
         """(K_ij, b_ij) for the undirected edge {i, j}."""
@@ -205,8 +206,8 @@ class Scenario(StrictModel):
         return tuple(a for a in AXES if a in ai and a in aj)
 
     def neighbours(self, i: int) -> list[int]:
-        """Ids of agent ``i``'s neighbours, sorted."""
-        return sorted({b if a == i else a for a, b in self.edges() if i in (a, b)})
+        """Ids of agent ``i``'s neighbours, sorted (O(degree), from the cached adjacency)."""
+        return list(self._graph_index().adjacency.get(i, ()))
 
     def directed_channels(self) -> list[tuple[int, int]]:
         """Every directed channel (src, dst): both directions of every edge."""
@@ -225,8 +226,8 @@ class Scenario(StrictModel):
         """Target position c_i per axis (formations defined by positions); {} for offsets."""
         f = self.formation
         if f.kind == "circle":
-            k = self.ids.index(agent_id)
-            ang = f.phase + 2.0 * math.pi * k / len(self.ids)
+            k = self._graph_index().position[agent_id]
+            ang = f.phase + 2.0 * math.pi * k / len(self.agents)
             out = {ax: 0.0 for ax in AXES}
             out[f.axes[0]] = f.radius * math.cos(ang)
             if len(f.axes) > 1:

@@ -147,7 +147,9 @@ def main() -> None:
     ap.add_argument("--logs", action="store_true", help="also the 1000-ring with MCAP logs")
     args = ap.parse_args()
     d = args.duration
-    consensus = load_scenario(ROOT / "deploy" / "scenarios" / "point_mass_consensus.yaml")
+    consensus = load_scenario(
+        ROOT / "rpbc_dist" / "data" / "scenarios" / "point_mass_consensus.yaml"
+    )
     cases = [
         ("N=5 consensus (shipped)", consensus, 5, "ring", 4 * d, 50.0),
         ("N=64 ring", scenario(64), 64, "ring", 2 * d, 30.0),

@@ -22,9 +22,9 @@ from rpbc_dist.runner.vector import unsupported
 from rpbc_dist.schemas.scenario import Scenario, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = sorted((ROOT / "deploy" / "scenarios").glob("*.yaml"))
-CONSENSUS = ROOT / "deploy/scenarios/point_mass_consensus.yaml"
-CIRCLE = ROOT / "deploy/scenarios/point_mass_circle.yaml"
+SHIPPED = sorted((ROOT / "rpbc_dist" / "data" / "scenarios").glob("*.yaml"))
+CONSENSUS = ROOT / "rpbc_dist/data/scenarios/point_mass_consensus.yaml"
+CIRCLE = ROOT / "rpbc_dist/data/scenarios/point_mass_circle.yaml"
 
 LEDGER = ("sent_j", "startup_j", "port_j", "arrived_j", "used_j", "packets_sent", "received")
 LEDGER += ("accepted", "duplicate", "late", "rejected", "played", "lost", "gaps")

@@ -361,3 +361,35 @@ def test_forged_stop_and_netem_set_are_rejected(tmp_path: Path) -> None:
     assert sum(r["kind"] == "set" for r in netem_rej) >= 3, netem_rej
     # the loss was not applied: packets still flowed to the end
     assert s["network"]["0-1"]["dropped"] == 0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def test_a_killed_launcher_leaves_no_process_behind(tmp_path: Path) -> None:
+    """SIGKILL the launcher itself: its router stops at once (it watches its parent), the
+    agents and the netem finish the run on their own and close their logs."""
+    sc = tmp_path / "ring3.yaml"
+    sc.write_text(RING3.format(duration=8))
+    out = tmp_path / "run"
+    p = _launch(sc, out)
+    info = _wait_file(out / "run.json", 60)
+    _wait_period(out, 0, 100)
+    p.kill()
+    p.wait(timeout=10)
+    t_end = time.monotonic() + 5.0
+    while _alive(info["pids"]["router"]) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    assert not _alive(info["pids"]["router"]), "the router outlived its launcher"
+    t_end = time.monotonic() + 60.0
+    while any(_alive(pid) for pid in info["pids"].values()) and time.monotonic() < t_end:
+        time.sleep(0.5)
+    left = [name for name, pid in info["pids"].items() if _alive(pid)]
+    for name in left:
+        os.kill(info["pids"][name], signal.SIGKILL)
+    assert not left, f"left behind: {left}"

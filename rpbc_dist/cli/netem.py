@@ -30,6 +30,7 @@ from rpbc_dist.netem.reconfig import CHANNEL_PATTERN, SetLimits
 from rpbc_dist.runtime.credentials import read_credentials
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
+from rpbc_dist.runtime.parentwatch import watch_parent
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
 
@@ -77,6 +78,7 @@ def cmd_netem(args: argparse.Namespace) -> int:
     except ValueError as exc:  # e.g. a delay trace file that cannot be read
         print_error("netem", f"{args.scenario}: {exc}")
         return EXIT_INVALID
+    watch_parent(args.parent_pid, lambda: router.request_stop("launcher gone"))
     try:
         return serve(router)
     except SessionOpenError as exc:
@@ -116,6 +118,11 @@ def _add_netem(sub: Any) -> None:
         type=Path,
         default=None,
         help="output folder for netem.mcap (default runs/<run>)",
+    )
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        help="stop when this process (the launcher that started the netem) is gone",
     )
     p.add_argument(
         "--open-deadline",

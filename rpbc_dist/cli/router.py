@@ -14,7 +14,13 @@ from rpbc_dist.runtime.session import DEFAULT_LEASE_MS
 def cmd_router(args: argparse.Namespace) -> int:
     """Serve until SIGINT / SIGTERM; exit 2 if the router cannot start (e.g. port in use)."""
     try:
-        return serve_router(args.listen, args.out, lease_ms=args.lease_ms, verbose=args.verbose)
+        return serve_router(
+            args.listen,
+            args.out,
+            lease_ms=args.lease_ms,
+            verbose=args.verbose,
+            parent_pid=args.parent_pid,
+        )
     except RuntimeError as exc:
         print_error("router", exc)
         return EXIT_INVALID
@@ -43,4 +49,9 @@ def add_commands(subparsers: Any) -> None:
         help=f"announced lease in ms (default {DEFAULT_LEASE_MS})",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log presence events to stderr")
+    p.add_argument(
+        "--parent-pid",
+        type=int,
+        help="stop when this process (the launcher that started the router) is gone",
+    )
     p.set_defaults(func=cmd_router)

@@ -197,11 +197,8 @@ class Launcher:
         self.creds = RunCredentials.new(self._processes())
         router_env = self._write_secrets()
         self.endpoint = tcp_endpoint(free_tcp_port())
-        router = Child(
-            keys.ROUTER,
-            cli_command("router", "--listen", self.endpoint, "-o", str(self.dir)),
-            env=router_env,
-        )
+        args = ["--listen", self.endpoint, "-o", str(self.dir), "--parent-pid", str(os.getpid())]
+        router = Child(keys.ROUTER, cli_command("router", *args), env=router_env)
         self._spawn(router)
         line = self._read_line(router, timeout_s=20.0)
         if not line:
@@ -261,7 +258,15 @@ class Launcher:
         return {ZENOH_CONFIG_ENV: str(d / "router.json5")}
 
     def _netem_child(self) -> Child:
-        argv = cli_command("netem", str(self.path), *self._common(), "--credentials", "-")
+        argv = cli_command(
+            "netem",
+            str(self.path),
+            *self._common(),
+            "--credentials",
+            "-",
+            "--parent-pid",
+            str(os.getpid()),
+        )
         return Child(
             keys.NETEM,
             argv,

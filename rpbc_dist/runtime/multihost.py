@@ -82,6 +82,11 @@ REMOTE_GRACE_S = 20.0
 """How long the coordinator waits for the other hosts to finish after the stop command."""
 
 
+def _parent() -> list[str]:
+    """The router's and netem's ``--parent-pid``: they stop if this launcher dies."""
+    return ["--parent-pid", str(os.getpid())]
+
+
 class HostLauncher(Launcher):
     """The processes of one host of a multi-host run (see the module docstring).
 
@@ -197,11 +202,8 @@ class HostLauncher(Launcher):
         """Router (coordinator), own session, run id, then this host's processes."""
         if self.coordinator:
             self.dir.mkdir(parents=True, exist_ok=True)
-            router = Child(
-                ROUTER,
-                cli_command("router", "--listen", self.plan.router_listen, "-o", str(self.dir)),
-                env=self._env(ROUTER),
-            )
+            args = ["--listen", self.plan.router_listen, "-o", str(self.dir), *_parent()]
+            router = Child(ROUTER, cli_command("router", *args), env=self._env(ROUTER))
             self._spawn(router)
             line = self._read_line(router, timeout_s=20.0)
             if not line:
@@ -284,9 +286,8 @@ class HostLauncher(Launcher):
         common = ["--run", self.run, "-o", str(self.dir)]
         auth = ["--credentials", "-"] if self.plan_secrets is not None else ["--insecure"]
         if name == NETEM:
-            return cli_command(
-                "netem", str(self.path), "--connect", ep, *common, "--open-deadline", "30", *auth
-            )
+            args = ["--connect", ep, *common, "--open-deadline", "30", *_parent(), *auth]
+            return cli_command("netem", str(self.path), *args)
         aid = keys.parse_agent_name(name)
         assert aid is not None  # the plan's process names are checked
         return cli_command(

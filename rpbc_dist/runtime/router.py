@@ -31,6 +31,7 @@ from typing import Any
 import zenoh
 
 from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.runtime.parentwatch import watch_parent
 from rpbc_dist.runtime.session import (
     DEFAULT_LEASE_MS,
     close_session,
@@ -184,8 +185,11 @@ def serve_router(
     *,
     lease_ms: int = DEFAULT_LEASE_MS,
     verbose: bool = False,
+    parent_pid: int | None = None,
 ) -> int:
-    """The router process (``rpbc-dist router``): serve until SIGINT / SIGTERM.
+    """The router process (``rpbc-dist router``): serve until SIGINT / SIGTERM, or until
+    process ``parent_pid`` (the launcher that started it) is gone — a SIGKILLed launcher
+    must not leave its router behind.
 
     Configures logging to stderr (presence lines with ``verbose``), writes the endpoint actually
     listened on as the only line of stdout, logs presence events to ``out_dir/router.mcap`` if
@@ -207,6 +211,7 @@ def serve_router(
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
+    watch_parent(parent_pid, stop.set)
 
     def _ready(endpoint: str) -> None:
         sys.stdout.write(endpoint + "\n")

@@ -2,8 +2,9 @@
 every shipped scenario it takes, and variants reaching every branch (clock offsets and rates,
 bursts longer than the redundancy, reordering and late packets, duplicates and link-down
 windows on Channel objects, leaders, formations, 3-D agents, mixed control rates, an origin,
-every reconstruction policy, reservoir clipping, adaptive depth), compared to the bit:
-trajectories, margins, summary.json and the ledgers written back into the agents."""
+every reconstruction policy, reservoir clipping, adaptive depth, peer decoupling, a first
+packet after slot 1), compared to the bit: trajectories, margins, summary.json and the
+ledgers written back into the agents."""
 
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ CIRCLE = ROOT / "rpbc_dist/data/scenarios/point_mass_circle.yaml"
 
 LEDGER = ("sent_j", "startup_j", "port_j", "arrived_j", "used_j", "packets_sent", "received")
 LEDGER += ("accepted", "duplicate", "late", "rejected", "played", "lost", "gaps")
-LEDGER += ("reservoir_clipped",)
+LEDGER += ("reservoir_clipped", "decoupled")
 
 
 def _same(s: Scenario, duration: float, clocks=None) -> tuple:
@@ -52,6 +53,8 @@ def _same(s: Scenario, duration: float, clocks=None) -> tuple:
             for name in LEDGER:
                 assert getattr(e.ledger, name) == getattr(f.ledger, name), (i, j, name)
             assert e.highest_seq == f.highest_seq and e.started == f.started
+            assert (e.first_slot, e._peer_inc, e._silent) == (f.first_slot, f._peer_inc, f._silent)
+            assert e.last_period == f.last_period
             assert np.array_equal(e.s_in, f.s_in) and np.array_equal(e.s_send_last, f.s_send_last)
             p, q = e.playout, f.playout
             for name in ("o_ns", "o_play_ns", "depth_ns", "next_slot", "skipped", "resyncs"):
@@ -126,6 +129,10 @@ VARIANTS = {
     "hold_policy_clipping": {**BURSTS, "cmm__reconstruction": "hold", "cmm__credit_j": 1e-6},
     "zero_policy_origin": {**BURSTS, "cmm__reconstruction": "zero", "origin": [0.05, -0.02, 0]},
     "adaptive_depth": {"network__emulate": False, "cmm__playout__margin_s": 0.005},
+    "decoupling_late_start": {
+        "network__default__down": [{"start_s": 0.0, "end_s": 0.3}, {"start_s": 1.0, "end_s": 2.0}],
+        "cmm__peer_timeout_s": 0.4,
+    },
     "constant_delay_no_loss": {
         "network__default__delay": {"kind": "constant", "value_s": 0.123},
         "network__default__loss": {"kind": "none"},
@@ -135,12 +142,13 @@ VARIANTS = {
 
 #: branches each variant must reach (summed over edge sides), so the comparison means something
 REACHES = {
-    "bursts_beyond_redundancy": ("lost", "skipped"),
+    "bursts_beyond_redundancy": ("lost", "skipped", "decoupled", "late_first_slot"),
     "reordering_uniform_delay": ("late",),
     "duplicates_and_link_down": ("duplicate", "lost"),
     "hold_policy_clipping": ("reservoir_clipped", "lost"),
     "zero_policy_origin": ("lost",),
     "adaptive_depth": ("gaps", "late", "resyncs"),
+    "decoupling_late_start": ("decoupled", "late_first_slot"),
 }
 
 
@@ -148,8 +156,10 @@ def _reached(res) -> dict[str, int]:
     tot: dict[str, int] = {}
     for a in res.agents.values():
         for e in a.edges.values():
-            for f in ("late", "duplicate", "lost", "gaps", "reservoir_clipped"):
+            for f in ("late", "duplicate", "lost", "gaps", "reservoir_clipped", "decoupled"):
                 tot[f] = tot.get(f, 0) + getattr(e.ledger, f)
+            # the audit credits the sender from a first slot after 1
+            tot["late_first_slot"] = tot.get("late_first_slot", 0) + (e.first_slot >= 2)
             for f in ("skipped", "resyncs"):
                 tot[f] = tot.get(f, 0) + getattr(e.playout, f)
     return tot

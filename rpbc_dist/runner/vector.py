@@ -18,6 +18,7 @@ the scheduled playout.  Everything else runs through the per-agent runner (``eng
 
 from __future__ import annotations
 
+import hashlib
 import time
 
 import numpy as np
@@ -77,6 +78,8 @@ class VectorSim:
         self.n_periods = int(round(duration / self.T_N))
         self.run_id = f"sim-{scenario.name}"
         self.tag = run_tag(self.run_id)
+        #: the per-agent runner's per-run secret: the logs' packets carry its channel tags
+        self.secret = hashlib.sha256(f"rpbc-sim/{self.run_id}/{scenario.seed}".encode()).digest()
         order = sorted(a.id for a in scenario.agents)
         self.order = order
         self.cores = [AgentCore(scenario, i, run_tag=self.tag) for i in order]
@@ -226,8 +229,11 @@ class VectorSim:
         self.Zs[k] = self.pm.Z
         self.Vs[k] = self.pm.V
         ed = self.edges  # by receiving edge side e (channel peer[e]); h_* are 0.0 before
-        self.margin[k] = ed.h_sent - ed.used
-        self.credit_used[k] = ed.used - (ed.h_sent - ed.h_startup)
+        # credited from the first slot the receiver booked (x − 0.0 is x: no base, no change)
+        sent = ed.h_sent - ed.base_sent
+        startup = ed.h_startup - ed.base_startup
+        self.margin[k] = sent - ed.used
+        self.credit_used[k] = ed.used - (sent - startup)
 
     # ------------------------------------------------------------------ the run
     def run(self, progress: bool, log=None) -> float:

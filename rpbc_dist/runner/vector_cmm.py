@@ -75,7 +75,12 @@ class VecEdges:
         self.sent, self.startup, self.port, self.arrived, self.used = z(), z(), z(), z(), z()
         self.packets_sent, self.received, self.accepted, self.duplicate = zi(), zi(), zi(), zi()
         self.late, self.rejected, self.played, self.lost, self.gaps = zi(), zi(), zi(), zi(), zi()
-        self.clipped = zi()
+        self.clipped, self.decoupled = zi(), zi()
+        # peer decoupling: consecutive ticks without a played slot, and the limit
+        self.silent = zi()
+        to = np.array([e.channel.peer_timeout_periods for e in es], dtype=np.int64)
+        self.timeout = int(to[0]) if E and (to == to[0]).all() else to  # a scalar if common
+        self._silent_any = False
         # incoming channel state
         self.highest, self.cum_e, self.cum_offset = zi(), z(), np.full(E, np.nan)
         self.peer_inc = zi()
@@ -84,6 +89,9 @@ class VecEdges:
         self._m_scalar: int | None = None
         self._counted: list[np.ndarray] = []  # rows of warm rounds (received, accepted)
         self.h_sent, self.h_startup = z(), z()  # E_cum and start-up energy of packet `highest`
+        #: EdgeSide.first_slot (first slot carried by the first packet booked), and the
+        #: sender's E_cum and start-up energy through the slot before it (the audit's base)
+        self.first_slot, self.base_sent, self.base_startup = zi(), z(), z()
         self.started = np.zeros(E, dtype=bool)
         self.s_in, self.s_last = np.zeros((E, dim)), np.zeros((E, dim))
         self.e_in = z()
@@ -275,8 +283,7 @@ class VecEdges:
         self.h_startup[e[up]] = su[up]
         first = np.isnan(self.cum_offset[e])
         for q in np.nonzero(first)[0].tolist():
-            carried = float(wave_energies(self.packet_waves(c[q], seq[q]), self.T).sum())
-            self.cum_offset[e[q]] = max(0.0, float(e_cum[q]) - carried)
+            self._first_packet(int(e[q]), int(c[q]), int(seq[q]), float(e_cum[q]))
         arrived = (0.0 + e_cum) - self.cum_offset[e]
         self.arrived[e] = np.where(arrived > self.arrived[e], arrived, self.arrived[e])
         n = np.minimum(seq, self.R + 1)
@@ -286,6 +293,19 @@ class VecEdges:
         st = np.where(late, LATE, ACCEPTED)
         status[np.nonzero(ok)[0]] = st
         return status
+
+    def _first_packet(self, e: int, c: int, seq: int, e_cum: float) -> None:
+        """The first packet booked on edge side ``e`` (channel ``c``): the E_cum offset, the
+        first slot it carries (``EdgeSide.first_slot`` = seq − n_prev) and the audit's base,
+        what the sender had sent before that slot."""
+        carried = float(wave_energies(self.packet_waves(c, seq), self.T).sum())
+        self.cum_offset[e] = max(0.0, e_cum - carried)
+        f = seq - min(seq, self.R + 1) + 1
+        self.first_slot[e] = f
+        if f >= 2:
+            row = ((f - 1) & (self.Lh - 1)) * self.E + c  # self._rows of seq f − 1
+            self.base_sent[e] = self.ecum_hist[row]
+            self.base_startup[e] = self.su_hist[row]
 
     def _is_warm(self) -> bool:
         """Every channel has had its first packet and the playout is the plain one (equal
@@ -357,9 +377,9 @@ class VecEdges:
             self._counted = []
 
     def consume(self, t_ns: np.ndarray) -> np.ndarray:
-        """Network tick of every edge side at its local time: take the due slot, reconstruct,
-        bound by the reservoir, hold (``EdgeSide.consume``).  Returns the slot played (−1:
-        none) per edge side."""
+        """Network tick of every edge side at its local time: take the due slot, reconstruct
+        (or decouple from a silent peer), bound by the reservoir, hold (``EdgeSide.consume``).
+        Returns the slot played (−1: none) per edge side."""
         slot, present = self.playout.take(t_ns)
         wave = self.hist.take(self._rows(self.peer, np.maximum(slot, 0)), axis=0)
         self.played += present
@@ -367,18 +387,39 @@ class VecEdges:
             s = wave
             self.s_last = wave.copy()
             self.started = present
+            if self._silent_any:
+                self.silent.fill(0)
+                self._silent_any = False
         else:
             st0 = self.started
             rec = self._reconstruct()
             s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
             self.s_last = np.where(present[:, None], wave, self.s_last)
-            self.started = st0 | present
             recon = st0 & ~present
             self.gaps += recon & (slot < 0)
             self.lost += recon & (slot >= 0)
+            self.started = self._decouple(s, st0 | present, present, recon)
         self._bound(s)
         self.refold()
         return np.where(present, slot, -1)
+
+    def _decouple(
+        self, s: np.ndarray, started: np.ndarray, present: np.ndarray, recon: np.ndarray
+    ) -> np.ndarray:
+        """Peer decoupling (``EdgeSide.consume``): a played slot resets the silence count, a
+        reconstruction adds one; a side silent for ``peer_timeout_periods`` ticks stops
+        coupling (zero wave, start-up rule).  Returns the new started flags (``s`` changed in
+        place)."""
+        silent = np.where(present, 0, self.silent + recon)
+        self.silent = silent
+        self._silent_any = True
+        dec = recon & (silent >= self.timeout)
+        if _any(dec):
+            s[dec] = 0.0
+            self.decoupled += dec
+            started = started & ~dec
+            self._all_started = False
+        return started
 
     def _reconstruct(self) -> np.ndarray:
         sl = self.s_last

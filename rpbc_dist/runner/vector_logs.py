@@ -12,13 +12,16 @@ record contents and the same order within each file, built from the engine's arr
   ``/netem/out`` per copy delivered.
 
 The wire bytes of every packet of a tick are built at once as a packed numpy record array with
-the layout of :func:`rpbc_dist.schemas.packet.encode` (header, waves, zero tag).  ``rpbc-dist
-replay`` of these logs re-executes the per-agent :class:`AgentCore` and finds every state
-equal, since the engine's states are the per-agent code's own.
+the layout of :func:`rpbc_dist.schemas.packet.encode` (header, waves); each packet then gets
+its tag, HMAC-SHA256 under its channel's key (:func:`~rpbc_dist.schemas.packet.channel_key` of
+the per-agent runner's per-run secret), as ``encode(pkt, key)`` signs it.  ``rpbc-dist replay``
+of these logs re-executes the per-agent :class:`AgentCore` and finds every state equal, since
+the engine's states are the per-agent code's own.
 """
 
 from __future__ import annotations
 
+import hmac
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +31,7 @@ from rpbc_dist.logs.netem_layout import NetemLayout
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runner.vector_cmm import STATUS
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import VERSION
+from rpbc_dist.schemas.packet import TAG_SIZE, VERSION, channel_key
 from rpbc_dist.schemas.topics import (
     AGENT_POSE,
     AGENT_STATE,
@@ -85,6 +88,8 @@ class VecLogs:
         vs.net.want_causes = True
         self.src = [self.ids[o] for o in ed.owner.tolist()]  # sender id of channel c
         self.dst = [self.ids[o] for o in ed.nbr.tolist()]
+        #: channel keys (:func:`channel_key`, as the per-agent runner signs with)
+        self.keys = [channel_key(vs.secret, vs.run_id, a, b) for a, b in zip(self.src, self.dst)]
         self.raw: dict[int, list[bytes]] = {}  # seq → wire bytes per channel
         self.t_send: dict[int, list[int]] = {}  # seq → sender clock stamp per channel
         self.drained: list[list[dict]] = [[] for _ in self.ids]
@@ -118,8 +123,13 @@ class VecLogs:
             np.take(ed.hist, ed._rows(ed._ar, np.full(ed.E, seq - m)), axis=0) for m in range(n)
         ]
         a["waves"] = np.stack(rows, axis=1).reshape(ed.E, -1)
-        buf, size = a.tobytes(), a.dtype.itemsize
-        return [buf[i * size : (i + 1) * size] for i in range(ed.E)]
+        buf, size = memoryview(a.tobytes()), a.dtype.itemsize
+        body, keys_, digest = size - TAG_SIZE, self.keys, hmac.digest
+        out = []
+        for i in range(ed.E):  # the tag: HMAC-SHA256 of the body, first 16 bytes (encode)
+            b = buf[i * size : i * size + body]
+            out.append(b.tobytes() + digest(keys_[i], b, "sha256")[:TAG_SIZE])
+        return out
 
     def sent(self, k: int, t: float, fates) -> None:
         """Tick k's packets: ``/net/tx`` per agent, ``/netem/in`` (+ drop, dup) per channel."""
@@ -194,7 +204,8 @@ class VecLogs:
             for name, a in (("sent", "sent"), ("startup", "startup"), ("arrived", "arrived"))
             + (("used", "used"), ("highest_seq", "highest"), ("played", "played"))
             + (("lost", "lost"), ("gaps", "gaps"), ("late", "late"), ("duplicate", "duplicate"))
-            + (("rejected", "rejected"), ("clipped", "clipped"))
+            + (("rejected", "rejected"), ("clipped", "clipped"), ("decoupled", "decoupled"))
+            + (("peer_inc", "peer_inc"), ("first_slot", "first_slot"))
         }
         skipped, depth, delay = pl.skipped.tolist(), pl.depth.tolist(), pl.delay_ns
         e_send, e_in, port, startup = (a.tolist() for a in ed.last)
@@ -221,7 +232,11 @@ class VecLogs:
                         "e_in": e_in[e],
                         "port": port[e],
                         "startup": startup[e],
+                        "partial": False,  # no stalls in a sim
                     },
+                    "peer_inc": L["peer_inc"][e],
+                    "first_slot": L["first_slot"][e],
+                    "decoupled": L["decoupled"][e],
                 }
                 e += 1
             rec = {

@@ -2,10 +2,11 @@
 
 After a run of :class:`rpbc_dist.runner.vector.VectorSim`, every :class:`AgentCore` gets the
 state the per-agent runner would have left in it: plant state, folded CMM, tick counters, and
-per edge side the ledger, the channel history (highest sequence number, E_cum, offsets), the
-held and last waves, the sender's sequence number and last period, and the playout's schedule
-and counters.  Not written back: the playout's slot buffer and the sender's redundancy ring
-(the objects cannot continue the run; they are for inspection).
+per edge side the ledger, the channel history (highest sequence number, E_cum, offsets, first
+slot), the silence count, the held and last waves, the sender's sequence number and last
+period, and the playout's schedule and counters.  Not written back: the playout's slot
+buffer and the sender's redundancy ring (the objects cannot continue the run; they are for
+inspection).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ _LEDGER_INTS = {
     "lost": "lost",
     "gaps": "gaps",
     "reservoir_clipped": "clipped",
+    "decoupled": "decoupled",
 }
 _PLAYOUT_INTS = {
     "o_ns": "o",
@@ -76,6 +78,8 @@ def sync_back(vs) -> None:
         e.highest_seq = int(ed.highest[k])
         e._cum_e = float(ed.cum_e[k])
         e._peer_inc = int(ed.peer_inc[k])
+        e.first_slot = int(ed.first_slot[k])
+        e._silent = int(ed.silent[k])
         off = float(ed.cum_offset[k])
         e._cum_offset = None if math.isnan(off) else off
         e.started = bool(ed.started[k])

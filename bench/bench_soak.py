@@ -5,9 +5,9 @@ Usage: ``python bench/bench_soak.py [--minutes M] [--scenario NAME] [--every S]`
 Launches ``rpbc-dist run SCENARIO --duration 60·M`` (real router, netem and agent processes)
 and samples every process (``/proc/<pid>/status`` VmRSS and Threads, ``/proc/<pid>/fd``)
 every ``--every`` seconds.  Prints per process: RSS at the first minute and at the end, the
-least-squares RSS slope after the first minute [MB/h], and the ranges of file descriptors and
-threads after the first minute; the target is a slope < 5 MB/h and constant descriptors and
-threads.  The default (60 min) is the full soak; ``--minutes 10`` is the documented shorter
+least-squares RSS slope from the first minute to shortly before the end [MB/h], and the
+ranges of file descriptors and threads over the same window; the target is a slope
+< 5 MB/h and constant descriptors and threads.  The default (60 min) is the full soak; ``--minutes 10`` is the documented shorter
 proxy (the slope is extrapolated from 9 minutes of samples).
 """
 
@@ -75,15 +75,16 @@ def soak(scenario: str, minutes: float, every: float, out: Path) -> dict[str, li
     return series
 
 
-def report(series: dict[str, list[tuple]]) -> bool:
-    """Print the table; whether every process met the target."""
+def report(series: dict[str, list[tuple]], run_s: float) -> bool:
+    """Print the table (samples from the first minute to 10 s before the run's end: the
+    launcher's end-of-run summary is not a leak); whether every process met the target."""
     print(
         f"{'process':>10} {'RSS@1min MB':>12} {'RSS end MB':>11} {'slope MB/h':>11} "
         f"{'fds':>9} {'threads':>9}  verdict"
     )
     ok_all = True
     for name, rows in series.items():
-        a = np.array([r for r in rows if r[0] >= 60.0], dtype=float)
+        a = np.array([r for r in rows if 60.0 <= r[0] <= run_s - 10.0], dtype=float)
         if len(a) < 3:
             print(f"{name:>10}  too few samples after the first minute")
             continue
@@ -112,7 +113,7 @@ def main() -> None:
     print(f"soak: {a.scenario}, {a.minutes:g} min, a sample every {a.every:g} s")
     with tempfile.TemporaryDirectory() as tmp:
         series = soak(a.scenario, a.minutes, a.every, Path(tmp) / "run")
-    ok = report(series)
+    ok = report(series, 60 * a.minutes)
     print(
         f"target: RSS slope < {TARGET_MB_PER_H:g} MB/h, fds and threads constant: "
         + ("met" if ok else "NOT met")

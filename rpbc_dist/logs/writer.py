@@ -66,6 +66,9 @@ _U64 = (1 << 64) - 1
 _U32_MASK = (1 << 32) - 1
 _MAX_IDS = 0xFFFF  # schema and channel ids are u16
 BLOCK = 2048
+#: queue bound of the long-running processes' logs (agents, netem): a writer that cannot keep
+#: up (a stalled disk) drops and counts records instead of growing without bound (~250 MB)
+PROCESS_MAX_QUEUE = 500_000
 """Records the writer thread writes from one file before it turns to the next."""
 
 #: chunk compression by name
@@ -83,7 +86,10 @@ class McapLog:
         path: output file (created/truncated; parent directories are created).
         metadata: MCAP metadata records, ``{name: {key: value}}`` (values are ``str()``-ed),
             written at the start of the file (so they survive a crash).
-        chunk_size: target chunk size in bytes (uncompressed).
+        chunk_size: target chunk size in bytes (uncompressed).  1 MiB: the mcap library keeps
+            one chunk index (~500 B) per chunk in memory until the file is closed, so a
+            long-running process grows by that per chunk; with 1 MiB chunks and the 0.5 s flush
+            a process writes ≤ 2–3 chunks per second (≈ 4 MB/h, ``bench/bench_soak.py``).
         flush_interval_s: the writer closes the open chunk and flushes the file at least this
             often [s] while records arrive (bounds what a SIGKILL loses).
         compression: ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
@@ -104,7 +110,7 @@ class McapLog:
         path: str | Path,
         metadata: Mapping[str, Mapping[str, Any]] | None = None,
         *,
-        chunk_size: int = 64 * 1024,
+        chunk_size: int = 1024 * 1024,
         flush_interval_s: float = 0.5,
         compression: str = "zstd",
         max_queue: int | None = None,

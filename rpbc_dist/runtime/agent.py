@@ -40,7 +40,7 @@ import zenoh
 
 from rpbc_dist.agent_proc.core import MAX_WAVE, AgentCore
 from rpbc_dist.logs.agent_layout import AgentLogger, edge_record, scenario_metadata
-from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.logs.writer import PROCESS_MAX_QUEUE, McapLog
 from rpbc_dist.runtime.checkpoint import Checkpoint, CheckpointWriter, checkpoint_path
 from rpbc_dist.runtime.commands import CommandCodec, CommandError
 from rpbc_dist.runtime.credentials import ProcessCredentials
@@ -128,6 +128,7 @@ class AgentProcess:
         self.stats = LoopStats()
         self.log = McapLog(
             self.dir / keys.agent_file(agent_id, self.incarnation),
+            max_queue=PROCESS_MAX_QUEUE,
             metadata=scenario_metadata(
                 scenario,
                 run,

@@ -35,7 +35,7 @@ from typing import Any
 import zenoh
 
 from rpbc_dist.logs.netem_layout import NetemLayout
-from rpbc_dist.logs.writer import McapLog
+from rpbc_dist.logs.writer import PROCESS_MAX_QUEUE, McapLog
 from rpbc_dist.netem.channel import ChannelSet, Fate
 from rpbc_dist.netem.reconfig import DEFAULT_LIMITS, SetLimits, clip
 from rpbc_dist.runtime.commands import CommandCodec, CommandError
@@ -172,6 +172,7 @@ class NetemRouter:
         sc = self.scenario
         self.mlog = McapLog(
             Path(self.out_dir) / "netem.mcap",
+            max_queue=PROCESS_MAX_QUEUE,
             metadata={
                 "scenario": {
                     "name": sc.name,

@@ -7,8 +7,9 @@ and samples every process (``/proc/<pid>/status`` VmRSS and Threads, ``/proc/<pi
 every ``--every`` seconds.  Prints per process: RSS at the first minute and at the end, the
 least-squares RSS slope from the first minute to shortly before the end [MB/h], and the
 ranges of file descriptors and threads over the same window; the target is a slope
-< 5 MB/h and constant descriptors and threads.  The default (60 min) is the full soak; ``--minutes 10`` is the documented shorter
-proxy (the slope is extrapolated from 9 minutes of samples).
+< 5 MB/h and constant descriptors and threads.  The default (60 min) is the full soak;
+``--minutes 10`` is the documented shorter proxy (the slope is extrapolated from 9 minutes
+of samples).
 """
 
 from __future__ import annotations

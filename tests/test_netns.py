@@ -28,6 +28,7 @@ from pathlib import Path
 import pytest
 import yaml
 from mcap.reader import make_reader
+from runs import RING3
 
 from rpbc_dist.logs.encoding import b64_field
 from rpbc_dist.logs.scan import read_records
@@ -457,26 +458,15 @@ def test_paper_across_three_hosts_mtls_acl_clock_offset_and_intruder(
 
 
 def _ring3(duration: float) -> str:
-    return f"""
-name: ring3_hosts
-seed: 2
-duration_s: {duration}
-network:
-  rate_hz: 100
-  default:
-    delay: {{kind: constant, value_s: 0.05}}
-graph: {{topology: ring, K: 1.5, b: 1.0}}
-agents:
-  - {{id: 0, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.1, 0.0]}}
-  - {{id: 1, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [-0.1, 0.05]}}
-  - {{id: 2, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.0, -0.1]}}
-hosts:
+    return RING3.format(duration=duration).replace("name: ring3", "name: ring3_hosts") + (
+        f"""hosts:
   router:  {{host: hub, endpoint: "tcp/{HUB_IP}:7447", listen: "tcp/0.0.0.0:7447"}}
   netem:   hub
   agent-0: panda-pc
   agent-1: robots-pc
   agent-2: robots-pc
 """
+    )
 
 
 def test_plain_tcp_run_across_hosts_is_stopped_from_another_host(

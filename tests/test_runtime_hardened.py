@@ -11,7 +11,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 from packets import packet
+from runs import RING3, alive, launch, wait_file
 
 from rpbc_dist.analysis.replay import replay
 from rpbc_dist.logs.scan import read_records
@@ -31,42 +31,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 
 pytestmark = pytest.mark.slow
-
-RING3 = """
-name: ring3
-seed: 2
-duration_s: {duration}
-network:
-  rate_hz: 100
-  default:
-    delay: {{kind: constant, value_s: 0.05}}
-graph: {{topology: ring, K: 1.5, b: 1.0}}
-agents:
-  - {{id: 0, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.1, 0.0]}}
-  - {{id: 1, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [-0.1, 0.05]}}
-  - {{id: 2, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.0, -0.1]}}
-"""
-
-
-def _launch(scenario: Path | str, out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.cli", "run", str(scenario), "-o", str(out), "-q", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        cwd=ROOT,
-    )
-
-
-def _wait_file(path: Path, timeout: float) -> dict:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if path.exists():
-            try:
-                return json.loads(path.read_text())
-            except ValueError:
-                pass
-        time.sleep(0.1)
-    raise AssertionError(f"{path} did not appear within {timeout} s")
 
 
 def _last_period(run_dir: Path, agent: int) -> int:
@@ -104,8 +68,8 @@ def test_killed_arm_restarts_rejoins_and_the_formation_holds(tmp_path: Path) -> 
     on-failure`` it is back within 5 s from its checkpoint, the triangle holds within 2 mm of
     the paper's, both incarnations are audited and the summary records death and restart."""
     out = tmp_path / "run"
-    p = _launch(PAPER, out, "--duration", "60", "--restart", "on-failure")
-    info = _wait_file(out / "run.json", 60)
+    p = launch(PAPER, out, "--duration", "60", "--restart", "on-failure")
+    info = wait_file(out / "run.json", 60)
     _wait_period(out, 0, 20 * 100)
     os.kill(info["pids"]["agent-0"], signal.SIGKILL)
     text = _finish(p, 300)
@@ -147,8 +111,8 @@ def test_stopped_agent_skips_instead_of_bursting(tmp_path: Path) -> None:
     sc = tmp_path / "ring3.yaml"
     sc.write_text(RING3.format(duration=20))
     out = tmp_path / "run"
-    p = _launch(sc, out)
-    info = _wait_file(out / "run.json", 60)
+    p = launch(sc, out)
+    info = wait_file(out / "run.json", 60)
     _wait_period(out, 1, 300)
     pid = info["pids"]["agent-1"]
     os.kill(pid, signal.SIGSTOP)
@@ -265,9 +229,9 @@ def test_flood_is_rejected_counted_and_the_log_stays_small(tmp_path: Path, who: 
     sc = tmp_path / "ring3.yaml"
     sc.write_text(RING3.format(duration=30))
     out = tmp_path / "run"
-    p = _launch(sc, out, *(["--open-router"] if who == "outsider" else []))
+    p = launch(sc, out, *(["--open-router"] if who == "outsider" else []))
     try:
-        info = _wait_file(out / "run.json", 60)
+        info = wait_file(out / "run.json", 60)
         _wait_period(out, 1, 200)
         run = info["run_id"]
         login = {} if who == "outsider" else _netem_login(out)
@@ -305,9 +269,9 @@ def test_non_member_is_refused_at_the_router(tmp_path: Path) -> None:
     sc = tmp_path / "ring3.yaml"
     sc.write_text(RING3.format(duration=10))
     out = tmp_path / "run"
-    p = _launch(sc, out)
+    p = launch(sc, out)
     try:
-        info = _wait_file(out / "run.json", 60)
+        info = wait_file(out / "run.json", 60)
         for login in (
             {},
             {"transport/auth/usrpwd/user": "netem", "transport/auth/usrpwd/password": "wrong"},
@@ -329,9 +293,9 @@ def test_forged_stop_and_netem_set_are_rejected(tmp_path: Path) -> None:
     sc = tmp_path / "ring3.yaml"
     sc.write_text(RING3.format(duration=14))
     out = tmp_path / "run"
-    p = _launch(sc, out, "--open-router")
+    p = launch(sc, out, "--open-router")
     try:
-        info = _wait_file(out / "run.json", 60)
+        info = wait_file(out / "run.json", 60)
         _wait_period(out, 0, 200)
         run = info["run_id"]
         z = open_session(client_config(info["endpoint"]), deadline_s=10)
@@ -363,33 +327,25 @@ def test_forged_stop_and_netem_set_are_rejected(tmp_path: Path) -> None:
     assert s["network"]["0-1"]["dropped"] == 0
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split()[2] != "Z"
-    except OSError:
-        return False
-
-
 def test_a_killed_launcher_leaves_no_process_behind(tmp_path: Path) -> None:
     """SIGKILL the launcher itself: its router stops at once (it watches its parent), the
     agents and the netem finish the run on their own and close their logs."""
     sc = tmp_path / "ring3.yaml"
     sc.write_text(RING3.format(duration=8))
     out = tmp_path / "run"
-    p = _launch(sc, out)
-    info = _wait_file(out / "run.json", 60)
+    p = launch(sc, out)
+    info = wait_file(out / "run.json", 60)
     _wait_period(out, 0, 100)
     p.kill()
     p.wait(timeout=10)
     t_end = time.monotonic() + 5.0
-    while _alive(info["pids"]["router"]) and time.monotonic() < t_end:
+    while alive(info["pids"]["router"]) and time.monotonic() < t_end:
         time.sleep(0.1)
-    assert not _alive(info["pids"]["router"]), "the router outlived its launcher"
+    assert not alive(info["pids"]["router"]), "the router outlived its launcher"
     t_end = time.monotonic() + 60.0
-    while any(_alive(pid) for pid in info["pids"].values()) and time.monotonic() < t_end:
+    while any(alive(pid) for pid in info["pids"].values()) and time.monotonic() < t_end:
         time.sleep(0.5)
-    left = [name for name, pid in info["pids"].items() if _alive(pid)]
+    left = [name for name, pid in info["pids"].items() if alive(pid)]
     for name in left:
         os.kill(info["pids"][name], signal.SIGKILL)
     assert not left, f"left behind: {left}"

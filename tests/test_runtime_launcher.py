@@ -6,14 +6,13 @@ import json
 import math
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 from packets import packet
+from runs import RING3, alive, launch, wait_file
 
 from rpbc_dist.logs.scan import read_records
 from rpbc_dist.runtime.session import client_config, close_session, open_session
@@ -40,47 +39,11 @@ agents:
   - {{id: 1, kind: point_mass, control_rate_hz: 200, eta: 1.0, gamma: 1.0, z0: [-0.1, 0.05]}}
 """
 
-RING3 = """
-name: ring3
-seed: 2
-duration_s: {duration}
-network:
-  rate_hz: 100
-  default:
-    delay: {{kind: constant, value_s: 0.05}}
-graph: {{topology: ring, K: 1.5, b: 1.0}}
-agents:
-  - {{id: 0, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.1, 0.0]}}
-  - {{id: 1, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [-0.1, 0.05]}}
-  - {{id: 2, kind: point_mass, control_rate_hz: 100, eta: 1.0, gamma: 1.0, z0: [0.0, -0.1]}}
-"""
-
 
 def _write(tmp: Path, text: str, **kw) -> Path:
     p = tmp / "scenario.yaml"
     p.write_text(text.format(**kw))
     return p
-
-
-def _launch(scenario: Path, out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "rpbc_dist.cli", "run", str(scenario), "-o", str(out), "-q", *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        cwd=ROOT,
-    )
-
-
-def _wait_file(path: Path, timeout: float) -> dict:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if path.exists():
-            try:
-                return json.loads(path.read_text())
-            except ValueError:
-                pass
-        time.sleep(0.1)
-    raise AssertionError(f"{path} did not appear within {timeout} s")
 
 
 def _wait_started(run_dir: Path, agent: int, timeout: float = 60.0) -> None:
@@ -96,18 +59,6 @@ def _wait_started(run_dir: Path, agent: int, timeout: float = 60.0) -> None:
     raise AssertionError(f"agent {agent} did not start within {timeout} s")
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:  # a zombie is not alive
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split()[2] != "Z"
-    except OSError:
-        return False
-
-
 def _assert_finished_mcaps(run_dir: Path) -> None:
     files = sorted(run_dir.glob("*.mcap"))
     assert files, "no MCAP files"
@@ -120,7 +71,7 @@ def _assert_finished_mcaps(run_dir: Path) -> None:
 def test_two_agent_run_converges_through_netem(tmp_path: Path) -> None:
     sc = _write(tmp_path, TWO, duration=15, emulate="true")
     out = tmp_path / "run"
-    p = _launch(sc, out)
+    p = launch(sc, out)
     stdout, _ = p.communicate(timeout=150)
     text = stdout.decode(errors="replace")
     assert p.returncode == 0, text
@@ -144,9 +95,9 @@ def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: 
     reason (forged, well-formed ones by their authentication tag) and the run converges."""
     sc = _write(tmp_path, TWO, duration=14, emulate="false")
     out = tmp_path / "run"
-    p = _launch(sc, out, "--open-router")
+    p = launch(sc, out, "--open-router")
     try:
-        info = _wait_file(out / "run.json", 60)
+        info = wait_file(out / "run.json", 60)
         _wait_started(out, 1)
         run = info["run_id"]
         z = open_session(client_config(info["endpoint"]), deadline_s=10)
@@ -191,8 +142,8 @@ def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: 
 def test_sigterm_to_launcher_leaves_no_process_and_finished_logs(tmp_path: Path) -> None:
     sc = _write(tmp_path, RING3, duration=120)
     out = tmp_path / "run"
-    p = _launch(sc, out)
-    info = _wait_file(out / "run.json", 60)
+    p = launch(sc, out)
+    info = wait_file(out / "run.json", 60)
     _wait_started(out, 0)
     time.sleep(1.0)
     t0 = time.monotonic()
@@ -200,7 +151,7 @@ def test_sigterm_to_launcher_leaves_no_process_and_finished_logs(tmp_path: Path)
     p.communicate(timeout=30)
     elapsed = time.monotonic() - t0
     assert elapsed < 15, f"launcher took {elapsed:.1f} s to stop"
-    left = [name for name, pid in info["pids"].items() if _alive(pid)]
+    left = [name for name, pid in info["pids"].items() if alive(pid)]
     assert not left, f"processes left behind: {left}"
     _assert_finished_mcaps(out)
     s = json.loads((out / "summary.json").read_text())
@@ -210,8 +161,8 @@ def test_sigterm_to_launcher_leaves_no_process_and_finished_logs(tmp_path: Path)
 def test_sigkill_of_one_agent_leaves_the_others_running(tmp_path: Path) -> None:
     sc = _write(tmp_path, RING3, duration=12)
     out = tmp_path / "run"
-    p = _launch(sc, out)
-    info = _wait_file(out / "run.json", 60)
+    p = launch(sc, out)
+    info = wait_file(out / "run.json", 60)
     _wait_started(out, 2)
     time.sleep(2.0)
     os.kill(info["pids"]["agent-2"], signal.SIGKILL)
@@ -240,7 +191,7 @@ def test_paper_scenario_distributed_matches_sim(tmp_path: Path) -> None:
 
     path = ROOT / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
     out = tmp_path / "run"
-    p = _launch(path, out, "--duration", "40")
+    p = launch(path, out, "--duration", "40")
     stdout, _ = p.communicate(timeout=400)
     text = stdout.decode(errors="replace")
     assert p.returncode == 0, text

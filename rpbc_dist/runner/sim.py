@@ -12,7 +12,6 @@ offset or a rate difference between hosts can be emulated; ticks stay in lock-st
 
 from __future__ import annotations
 
-import hashlib
 import heapq
 import time
 from dataclasses import dataclass, field
@@ -31,7 +30,7 @@ from rpbc_dist.runner.summary import ChannelFigures, build_summary, write_json
 from rpbc_dist.runner.vector import VectorSim, unsupported
 from rpbc_dist.runner.vector_logs import VecLogs
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import channel_key, decode, encode, run_tag
+from rpbc_dist.schemas.packet import channel_key, decode, encode, run_tag, sim_run_secret
 from rpbc_dist.schemas.scenario import Scenario, scenario_dir
 
 
@@ -90,7 +89,7 @@ class _Sim:
         self.tag = run_tag(self.run_id)
         #: channel keys as in the runtime (a per-run secret derived from the run id and seed,
         #: so that the sim's bytes are reproducible): every packet is signed and verified
-        self.secret = hashlib.sha256(f"rpbc-sim/{self.run_id}/{scenario.seed}".encode()).digest()
+        self.secret = sim_run_secret(self.run_id, scenario.seed)
         self.agents = {a.id: AgentCore(scenario, a.id, run_tag=self.tag) for a in scenario.agents}
         self.order = sorted(self.agents)
         self.clocks = {i: (clocks or {}).get(i, AgentClock()) for i in self.order}
@@ -100,6 +99,7 @@ class _Sim:
             for s, d in scenario.directed_channels()
         }
         self.stats = {f"{s}-{d}": ChannelFigures() for s, d in self.channels}
+        self.keys = {c: channel_key(self.secret, self.run_id, *c) for c in self.channels}
         self.heap: list[_Arrival] = []
         self.n_pkt = 0
         self._order = 0  # insertion counter: ties in arrival time keep send order
@@ -149,7 +149,7 @@ class _Sim:
         for i in self.order:
             t_ns = self.clocks[i].ns(t)
             for j, pkt in self.agents[i].finish_period(t_ns).items():
-                raw = encode(pkt, channel_key(self.secret, self.run_id, i, j))
+                raw = encode(pkt, self.keys[(i, j)])
                 self.n_pkt += 1
                 self.stats[f"{i}-{j}"].sent += 1
                 edge = self.agents[i].edges[j]
@@ -196,7 +196,7 @@ class _Sim:
                 dim=rcv.edges[a.src].dim,
                 max_abs=MAX_WAVE,
                 period_s=self.T_N,
-                key=channel_key(self.secret, self.run_id, a.src, a.dst),
+                key=self.keys[(a.src, a.dst)],
             )
             status = rcv.receive(a.src, pkt, t_recv_ns)
             drained[a.dst].append({"src": a.src, "seq": pkt.seq})

@@ -18,7 +18,6 @@ the scheduled playout.  Everything else runs through the per-agent runner (``eng
 
 from __future__ import annotations
 
-import hashlib
 import time
 
 import numpy as np
@@ -38,7 +37,7 @@ from rpbc_dist.runner.vector_cmm import VecEdges
 from rpbc_dist.runner.vector_net import Buckets, VecNet
 from rpbc_dist.runner.vector_ops import _any, _max
 from rpbc_dist.runner.vector_sync import sync_back
-from rpbc_dist.schemas.packet import PacketError, run_tag
+from rpbc_dist.schemas.packet import PacketError, run_tag, sim_run_secret
 from rpbc_dist.schemas.scenario import PointMassAgent, Scenario, scenario_dir
 
 _PORT_CHUNK = 64  #: periods of port energies audited at once
@@ -79,7 +78,7 @@ class VectorSim:
         self.run_id = f"sim-{scenario.name}"
         self.tag = run_tag(self.run_id)
         #: the per-agent runner's per-run secret: the logs' packets carry its channel tags
-        self.secret = hashlib.sha256(f"rpbc-sim/{self.run_id}/{scenario.seed}".encode()).digest()
+        self.secret = sim_run_secret(self.run_id, scenario.seed)
         order = sorted(a.id for a in scenario.agents)
         self.order = order
         self.cores = [AgentCore(scenario, i, run_tag=self.tag) for i in order]

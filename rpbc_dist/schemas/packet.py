@@ -128,6 +128,12 @@ def channel_key(secret: bytes, run: str, src: int, dst: int) -> bytes:
     return hmac.digest(secret, msg, hashlib.sha256)
 
 
+def sim_run_secret(run_id: str, seed: int) -> bytes:
+    """The per-run secret of an in-process run (``sim``): derived from the run id and the
+    scenario's seed, so that the sim's packet bytes (their tags) are reproducible."""
+    return hashlib.sha256(f"rpbc-sim/{run_id}/{seed}".encode()).digest()
+
+
 def packet_energy(wave: np.ndarray, period_s: float) -> float:
     """Energy carried by one wave over one network period: e = ½ |s|² · T_N [J]."""
     w = np.asarray(wave, dtype=float)

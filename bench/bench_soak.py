@@ -37,6 +37,8 @@ def sample(pid: int) -> tuple[float, int, int] | None:
     except OSError:
         return None
     fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+    if "VmRSS" not in fields:  # a zombie: exited, not yet reaped
+        return None
     rss_kb = float(fields["VmRSS"].split()[0])
     return rss_kb / 1024.0, int(fields["Threads"]), fds
 

@@ -14,7 +14,13 @@ that ḧ = u.  The mass m and yaw inertia J_z cancel between the linearising inp
 dynamics, so with speed-controlled motors (the Elisa-3 takes wheel-speed set-points) neither is
 needed: the controller integrates the virtual acceleration u to a desired hand velocity,
 ḣ_des ← ḣ_des + u Δt, and commands (v, ω) = A(θ)⁻¹ ḣ_des.  The plant is kinematic (ideal speed
-loops, no motor lag); ``cfg.mass`` and ``cfg.yaw_inertia`` are deliberately unused.
+loops by default); ``cfg.mass`` and ``cfg.yaw_inertia`` are deliberately unused.
+
+Plant mismatch (``cfg.plant``, docs/design.md §1.5a; off by default): each wheel's speed loop
+may lag its set-point with a first-order time constant T [s] (integrated exactly over a tick),
+and each wheel may slip, the ground moving at (1 − s) times the wheel's speed.  The wheel
+encoders measure the wheels, not the ground: ``read()`` reports the odometry velocity (the
+lagged wheel speeds, blind to slip); the pose stays the camera's.
 
 r-passive law on the hand point (docs/design.md §1.5, Theorem 4 with M_z⁻¹ = η⁻¹ I, eq. 36)::
 
@@ -63,6 +69,8 @@ class DiffDrivePlant(Plant):
         wheel_speed_limit: float,
         position_noise_std: float = 0.0,
         rng: np.random.Generator | None = None,
+        wheel_lag_s: float = 0.0,
+        slip: tuple[float, float] = (0.0, 0.0),
     ) -> None:
         if not dt > 0.0:
             raise ValueError(f"dt must be > 0, got {dt}")
@@ -73,8 +81,13 @@ class DiffDrivePlant(Plant):
         self.noise_std = float(position_noise_std)
         self.rng = rng if rng is not None else np.random.default_rng(0)
         self.wheels = np.zeros(2)  #: applied (clipped) wheel speeds (v_l, v_r) [m/s]
-        self.v = 0.0
-        self.omega = 0.0
+        self.v = 0.0  #: forward speed [m/s] of the wheels (odometry)
+        self.omega = 0.0  #: yaw rate [rad/s] of the wheels (odometry)
+        self.lag_s = float(wheel_lag_s)
+        self.slip = (float(slip[0]), float(slip[1]))
+        self._ideal = self.lag_s == 0.0 and self.slip == (0.0, 0.0)
+        self.wheels_cmd = np.zeros(2)  #: wheel speed set-points (clipped) [m/s]
+        self._ground = (0.0, 0.0)  #: true (v, ω) of the body over the ground
         self.events: dict[str, int] = {"wheel_saturation": 0}
         self._noise = np.zeros(2)
         self._draw_noise()
@@ -83,12 +96,16 @@ class DiffDrivePlant(Plant):
         if self.noise_std > 0.0:
             self._noise = self.rng.normal(0.0, self.noise_std, size=2)
 
-    def _velocity(self) -> np.ndarray:
-        return np.array([self.v * math.cos(self.theta), self.v * math.sin(self.theta), self.omega])
+    def _velocity(self, v: float | None = None, omega: float | None = None) -> np.ndarray:
+        v = self.v if v is None else v
+        omega = self.omega if omega is None else omega
+        return np.array([v * math.cos(self.theta), v * math.sin(self.theta), omega])
 
     def true_state(self) -> PlantState:
-        """Noise-free state (x [m], y [m], θ [rad]) and its rates, for logging."""
-        return PlantState(np.array([self.x, self.y, self.theta]), self._velocity())
+        """Noise-free state (x [m], y [m], θ [rad]) and its rates over the ground, for logging."""
+        if self._ideal:
+            return PlantState(np.array([self.x, self.y, self.theta]), self._velocity())
+        return PlantState(np.array([self.x, self.y, self.theta]), self._velocity(*self._ground))
 
     def read(self) -> PlantState:
         """Measured state: the true pose plus camera noise on x, y [m]."""
@@ -106,13 +123,38 @@ class DiffDrivePlant(Plant):
         clipped = np.clip(w, -lim, lim)
         if (clipped != w).any():
             self.events["wheel_saturation"] += 1
+        if not self._ideal:
+            self.wheels_cmd = clipped
+            return
         self.wheels = clipped
         self.v = 0.5 * float(clipped[1] + clipped[0])
         self.omega = float(clipped[1] - clipped[0]) / self.d
 
+    def _unicycle(self, w_left: float, w_right: float) -> tuple[float, float]:
+        return 0.5 * (w_right + w_left), (w_right - w_left) / self.d
+
+    def _mismatched_speeds(self) -> tuple[float, float]:
+        """Advance the wheel speed loops over Δt; the ground (v, ω) to integrate with."""
+        w0, wc, dt, T = self.wheels, self.wheels_cmd, self.dt, self.lag_s
+        if T > 0.0:
+            a = math.exp(-dt / T)
+            w1 = wc + (w0 - wc) * a
+            w_mean = wc + (w0 - wc) * (T / dt * (1.0 - a))  # exact mean over the tick
+        else:
+            w1 = w_mean = wc
+        sl, sr = self.slip
+        self.wheels = w1
+        self.v, self.omega = self._unicycle(float(w1[0]), float(w1[1]))
+        self._ground = self._unicycle((1.0 - sl) * float(w1[0]), (1.0 - sr) * float(w1[1]))
+        return self._unicycle((1.0 - sl) * float(w_mean[0]), (1.0 - sr) * float(w_mean[1]))
+
     def step(self) -> None:
         """Integrate the unicycle over Δt with the held wheel speeds (saturated) [m/s]."""
-        v, w, dt, th = self.v, self.omega, self.dt, self.theta
+        if self._ideal:
+            v, w = self.v, self.omega
+        else:
+            v, w = self._mismatched_speeds()
+        dt, th = self.dt, self.theta
         if abs(w * dt) > 1e-9:  # exact arc
             th1 = th + w * dt
             self.x += v / w * (math.sin(th1) - math.sin(th))
@@ -205,6 +247,7 @@ def build_diff_drive(
         rng = np.random.default_rng(_u64(cfg.noise_seed))
     else:
         rng = np.random.default_rng(np.random.SeedSequence([_u64(seed), cfg.id, _CAMERA_NOISE_TAG]))
+    slip = cfg.plant.slip
     plant = DiffDrivePlant(
         dt,
         cfg.pose0,
@@ -212,6 +255,8 @@ def build_diff_drive(
         wheel_speed_limit=cfg.wheel_speed_limit,
         position_noise_std=cfg.position_noise_std_m,
         rng=rng,
+        wheel_lag_s=cfg.plant.wheel_lag_s,
+        slip=(slip[0], slip[-1]),
     )
     ctrl = DiffDriveController(
         dt,

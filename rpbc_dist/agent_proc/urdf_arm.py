@@ -1,4 +1,4 @@
-"""Fixed-base manipulator from a URDF (pinocchio): plant and r-passive local controller.
+"""Fixed-base manipulator from a URDF (pinocchio): the r-passive local controller and builder.
 
 Cooperative coordinates (docs/design.md §1.1): z = world position [m] of the end-effector frame,
 ż = J(q) q̇ [m/s] with J the translational rows of the frame Jacobian expressed in the world
@@ -19,6 +19,9 @@ Local law (docs/design.md §1.5, acceleration form of paper Theorems 2–4)::
 With the true model, forward dynamics gives q̈ = q̈_des, hence z̈ = J q̈ + J̇ q̇ = z̈_des and
 η ṙ = τ_c − γ ż with r = ż + λ z: the agent is r-passive w.r.t. V = ½ η |r|² + ½ λ γ |z|²,
 S = γ |ż|² (eq. 38).  Because J (I − J⁺J) = 0 (eq. 30) the null-space term cannot change ż.
+The model loading lives in :mod:`rpbc_dist.agent_proc.arm_model`, the simulated plant (with
+its optional mismatch, docs/design.md §1.5a) in :mod:`rpbc_dist.agent_proc.arm_plant`; both
+are re-exported here.
 
 Notes
 -----
@@ -42,282 +45,40 @@ Notes
 
 from __future__ import annotations
 
-import importlib.metadata
-import os
-import sys
-from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
 
-from rpbc_dist.agent_proc.plant import LocalController, Plant, PlantState, TaskState
-from rpbc_dist.schemas.scenario import Placement, UrdfArmAgent
+from rpbc_dist.agent_proc.arm_model import (
+    GRAVITY_WORLD,
+    KNOWN_ROBOTS,
+    PANDA_TCP_OFFSET_M,
+    ArmModel,
+    RobotSpec,
+    example_robot_data_dir,
+    limited_dofs,
+    load_arm_model,
+    mid_range,
+    plant_model,
+)
+from rpbc_dist.agent_proc.arm_plant import UrdfArmPlant
+from rpbc_dist.agent_proc.plant import LocalController, PlantState, TaskState
+from rpbc_dist.schemas.scenario import UrdfArmAgent
+
+__all__ = [
+    "GRAVITY_WORLD",
+    "KNOWN_ROBOTS",
+    "PANDA_TCP_OFFSET_M",
+    "ArmModel",
+    "RobotSpec",
+    "UrdfArmController",
+    "UrdfArmPlant",
+    "build_urdf_arm",
+    "example_robot_data_dir",
+    "load_arm_model",
+    "mid_range",
+]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: world gravity [m/s²]; the world z axis points up
-GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
-#: Panda TCP offset along the hand z axis [m] (as ``panda_hand_tcp_joint`` in franka_description)
-PANDA_TCP_OFFSET_M = 0.1034
-_ERD_REL = Path("share") / "example-robot-data" / "robots"
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    """A robot shipped with example-robot-data."""
-
-    urdf: str  #: path relative to the ``robots`` folder
-    ee_frames: tuple[str, ...]  #: default end-effector frame candidates, first present wins
-    locked_joints: tuple[str, ...] = ()  #: joints fixed at their neutral position
-
-
-KNOWN_ROBOTS: dict[str, RobotSpec] = {
-    "panda": RobotSpec(
-        "panda_description/urdf/panda.urdf",
-        ("panda_hand_tcp",),
-        ("panda_finger_joint1", "panda_finger_joint2"),
-    ),
-    "ur5": RobotSpec("ur_description/urdf/ur5_robot.urdf", ("tool0", "ee_link")),
-    "ur10": RobotSpec("ur_description/urdf/ur10_robot.urdf", ("tool0", "ee_link")),
-    "xarm7": RobotSpec("xarm_description/urdf/xarm7.urdf", ("link_eef", "link7")),
-}
-
-
-# --------------------------------------------------------------------------- model loading
-def example_robot_data_dir() -> Path:
-    """The ``robots`` folder of the installed example-robot-data package.
-
-    Searched in order: ``$EXAMPLE_ROBOT_DATA_DIR``; the installed distribution's files
-    (``importlib.metadata``); the cmeel prefix that holds pinocchio; every ``cmeel.prefix`` under
-    ``sys.path`` and ``sys.prefix``; ``/opt/openrobots``.
-    """
-    candidates: list[Path] = []
-    env = os.environ.get("EXAMPLE_ROBOT_DATA_DIR")
-    if env:
-        candidates.append(Path(env))
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-        candidates.append(Path(str(dist.locate_file(Path("cmeel.prefix") / _ERD_REL))))
-    except importlib.metadata.PackageNotFoundError:
-        pass
-    pin_file = Path(pin.__file__).resolve()
-    # <prefix>/lib/pythonX.Y/site-packages/pinocchio/__init__.py
-    if len(pin_file.parents) > 4:
-        candidates.append(pin_file.parents[4] / _ERD_REL)
-    for p in [*sys.path, sys.prefix]:
-        if p:
-            candidates.append(Path(p) / "cmeel.prefix" / _ERD_REL)
-    candidates.append(Path("/opt/openrobots") / _ERD_REL)
-    for c in candidates:
-        if (c / "panda_description").is_dir():
-            return c
-    raise FileNotFoundError(
-        "example-robot-data robots folder not found; searched: "
-        + ", ".join(str(c) for c in candidates)
-    )
-
-
-def _frame_parent(frame: pin.Frame) -> int:
-    return int(frame.parentJoint if hasattr(frame, "parentJoint") else frame.parent)
-
-
-def _placement_se3(base: Placement) -> pin.SE3:
-    """World pose of the robot base from (xyz [m], rpy [rad]) (URDF convention R = Rz Ry Rx)."""
-    rot = pin.rpy.rpyToMatrix(*map(float, base.rpy))
-    return pin.SE3(rot, np.array(base.xyz, dtype=float))
-
-
-@dataclass
-class ArmModel:
-    """A pinocchio model with its end-effector frame and world placement of the base."""
-
-    name: str
-    model: pin.Model
-    ee_frame: str
-    ee_frame_id: int
-    base: pin.SE3  #: world pose of the base
-    urdf_path: Path
-
-    @property
-    def R_base(self) -> np.ndarray:
-        """Rotation of the base frame in the world frame (3 × 3)."""
-        return np.array(self.base.rotation)
-
-    @property
-    def p_base(self) -> np.ndarray:
-        """Position of the base frame's origin in the world frame [m]."""
-        return np.array(self.base.translation)
-
-
-def load_arm_model(
-    robot: str, ee_frame: str | None = None, base: Placement | None = None
-) -> ArmModel:
-    """Build the pinocchio model of ``robot`` (a known name or a URDF path).
-
-    Panda: the finger joints are locked (``buildReducedModel`` at the neutral finger position),
-    leaving the 7 arm joints.  Gravity is set to R_bᵀ g_w so that the base placement is physical.
-    """
-    base = base if base is not None else Placement()
-    spec = KNOWN_ROBOTS.get(robot)
-    if spec is not None:
-        urdf_path = example_robot_data_dir() / spec.urdf
-    else:
-        urdf_path = Path(robot).expanduser()
-        if not urdf_path.is_file():
-            raise ValueError(
-                f"robot {robot!r} is neither a known robot ({', '.join(sorted(KNOWN_ROBOTS))}) "
-                "nor an existing URDF file"
-            )
-        spec = RobotSpec(str(urdf_path), ())
-    model = pin.buildModelFromUrdf(str(urdf_path))
-
-    wanted = ee_frame if ee_frame is not None else (spec.ee_frames or (None,))[0]
-    if (
-        wanted == "panda_hand_tcp"
-        and not model.existFrame("panda_hand_tcp")
-        and model.existFrame("panda_hand")
-    ):
-        # Older panda URDFs lack the TCP frame: add it as an operational frame 0.1034 m along
-        # the hand's z axis from ``panda_hand`` (the hand → TCP transform of franka_description).
-        hand_id = model.getFrameId("panda_hand")
-        hand = model.frames[hand_id]
-        offset = pin.SE3(np.eye(3), np.array([0.0, 0.0, PANDA_TCP_OFFSET_M]))
-        model.addFrame(
-            pin.Frame(
-                "panda_hand_tcp",
-                _frame_parent(hand),
-                hand_id,
-                hand.placement * offset,
-                pin.FrameType.OP_FRAME,
-            )
-        )
-
-    if spec.locked_joints:
-        ids = [model.getJointId(j) for j in spec.locked_joints if model.existJointName(j)]
-        if ids:
-            model = pin.buildReducedModel(model, ids, pin.neutral(model))
-
-    rot_base = pin.rpy.rpyToMatrix(*map(float, base.rpy))
-    model.gravity = pin.Motion(rot_base.T @ GRAVITY_WORLD, np.zeros(3))
-
-    if ee_frame is None:
-        ee_frame = next((f for f in spec.ee_frames if model.existFrame(f)), None)
-        if ee_frame is None:  # last body frame of the model
-            bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
-            ee_frame = bodies[-1] if bodies else model.frames[model.nframes - 1].name
-    if not model.existFrame(ee_frame):
-        raise ValueError(
-            f"ee_frame {ee_frame!r} not in {urdf_path.name}; frames: "
-            + ", ".join(f.name for f in model.frames)
-        )
-    return ArmModel(
-        name=robot,
-        model=model,
-        ee_frame=ee_frame,
-        ee_frame_id=model.getFrameId(ee_frame),
-        base=_placement_se3(base),
-        urdf_path=urdf_path,
-    )
-
-
-def _limited_dofs(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(idx_q, idx_v, lower, upper) of the 1-DoF joints (nq = nv = 1) with finite limits."""
-    iq, iv = [], []
-    for j in model.joints[1:]:
-        if j.nq == 1 and j.nv == 1:
-            lo, hi = model.lowerPositionLimit[j.idx_q], model.upperPositionLimit[j.idx_q]
-            if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
-                iq.append(j.idx_q)
-                iv.append(j.idx_v)
-    iq_a, iv_a = np.array(iq, dtype=int), np.array(iv, dtype=int)
-    return iq_a, iv_a, model.lowerPositionLimit[iq_a].copy(), model.upperPositionLimit[iq_a].copy()
-
-
-def mid_range(model: pin.Model) -> np.ndarray:
-    """q_mid: the joints' mid-range ½(lower + upper) [rad]; neutral where limits are infinite."""
-    q = pin.neutral(model)
-    iq, _, lo, hi = _limited_dofs(model)
-    q[iq] = 0.5 * (lo + hi)
-    return q
-
-
-# --------------------------------------------------------------------------- plant
-class UrdfArmPlant(Plant):
-    """Rigid-body arm M(q) q̈ + C(q, q̇) q̇ + g(q) = τ, semi-implicit Euler at ``dt`` [s].
-
-    ``step``: q̈ = ABA(q, q̇, τ);  q̇ ← q̇ + q̈ Δt;  q ← q ⊕ q̇ Δt (``pinocchio.integrate``).
-    Torques are clipped to ±``tau_limit`` [N m] (``events["torque_saturation"]``: ticks with a
-    clip).  A joint leaving [lower, upper] is clamped to the limit and its velocity into the limit
-    zeroed (``events["joint_limit"]``: ticks).  |q̇| above the model's velocity limit is only
-    counted (``events["velocity_limit"]``: ticks) — a real arm would trigger a reflex stop.
-    Non-positive or missing effort/velocity limits in the URDF mean "unlimited".
-    """
-
-    def __init__(
-        self,
-        model: pin.Model,
-        dt: float,
-        q0: np.ndarray,
-        tau_limit: np.ndarray | None = None,
-    ) -> None:
-        if not dt > 0.0:
-            raise ValueError(f"dt must be > 0, got {dt}")
-        self.model = model
-        self.data = model.createData()
-        self.dt = float(dt)
-        self.q = np.array(q0, dtype=float)
-        if self.q.shape != (model.nq,):
-            raise ValueError(f"q0 has length {self.q.size}, the model has nq = {model.nq}")
-        self.dq = np.zeros(model.nv)
-        self.tau = np.zeros(model.nv)
-        if tau_limit is None:
-            tau_limit = np.asarray(model.effortLimit, dtype=float)
-        lim = np.array(tau_limit, dtype=float)
-        self.tau_limit = np.where(lim > 0.0, lim, np.inf)
-        vlim = np.asarray(model.velocityLimit, dtype=float)
-        self.velocity_limit = np.where(vlim > 0.0, vlim, np.inf)
-        self._iq, self._iv, self._lo, self._hi = _limited_dofs(model)
-        self.events: dict[str, int] = {
-            "torque_saturation": 0,
-            "joint_limit": 0,
-            "velocity_limit": 0,
-        }
-
-    def read(self) -> PlantState:
-        """Measured joint state q [rad], q̇ [rad/s] (copies)."""
-        return PlantState(self.q.copy(), self.dq.copy())
-
-    def apply(self, command: np.ndarray) -> None:
-        """Hold joint torques τ [N m] (clipped at ±tau_limit) for the next step."""
-        tau = np.asarray(command, dtype=float)
-        if tau.shape != (self.model.nv,):
-            raise ValueError(f"torque command has shape {tau.shape}, expected ({self.model.nv},)")
-        if not np.isfinite(tau).all():
-            raise ValueError(f"non-finite torque command {tau}")
-        clipped = np.clip(tau, -self.tau_limit, self.tau_limit)
-        if (clipped != tau).any():
-            self.events["torque_saturation"] += 1
-        self.tau = clipped
-
-    def step(self) -> None:
-        """Forward dynamics (pinocchio ABA) with the held torques over Δt, semi-implicit Euler;
-        joint, velocity and torque limits are enforced and counted."""
-        ddq = pin.aba(self.model, self.data, self.q, self.dq, self.tau)
-        dq = self.dq + ddq * self.dt
-        q = pin.integrate(self.model, self.q, dq * self.dt)
-        if self._iq.size:
-            qj = q[self._iq]
-            below, above = qj < self._lo, qj > self._hi
-            if below.any() or above.any():
-                self.events["joint_limit"] += 1
-                q[self._iq] = np.clip(qj, self._lo, self._hi)
-                vj = dq[self._iv]
-                dq[self._iv] = np.where(
-                    below, np.maximum(vj, 0.0), np.where(above, np.minimum(vj, 0.0), vj)
-                )
-        if (np.abs(dq) > self.velocity_limit).any():
-            self.events["velocity_limit"] += 1
-        self.q, self.dq = q, dq
 
 
 # --------------------------------------------------------------------------- controller
@@ -353,7 +114,7 @@ class UrdfArmController(LocalController):
         self.q_mid = mid_range(self.model) if q_mid is None else np.array(q_mid, dtype=float)
         # per-DoF stiffness of the mid-range potential: k_jl on limited joints, 0 elsewhere
         self.k_null = np.zeros(self.model.nv)
-        _, iv, _, _ = _limited_dofs(self.model)
+        _, iv, _, _ = limited_dofs(self.model)
         self.k_null[iv] = float(joint_limit_gain)
         self._simple_q = self.model.nq == self.model.nv and all(
             j.nq == 1 for j in self.model.joints[1:]
@@ -443,8 +204,12 @@ class UrdfArmController(LocalController):
 def build_urdf_arm(
     cfg: UrdfArmAgent, dt: float, lam: float, seed: int
 ) -> tuple[UrdfArmPlant, UrdfArmController]:
-    """Plant and controller of a URDF arm agent (``seed`` unused: the arm model is noise-free)."""
-    del seed
+    """Plant and controller of a URDF arm agent.
+
+    The controller gets the nominal model; the plant integrates :func:`plant_model` of
+    ``cfg.plant`` (the same model object when nothing changes masses), and its noise streams
+    are seeded from (``seed``, ``cfg.id``).
+    """
     arm = load_arm_model(cfg.robot, cfg.ee_frame, cfg.base)
     model = arm.model
     if cfg.q0 is not None:
@@ -458,7 +223,19 @@ def build_urdf_arm(
         q0 = mid_range(model)
     effort = np.asarray(model.effortLimit, dtype=float)
     tau_limit = np.where(effort > 0.0, cfg.torque_limit_scale * effort, np.inf)
-    plant = UrdfArmPlant(model, dt, q0, tau_limit)
+    try:
+        plant = UrdfArmPlant(
+            plant_model(arm, cfg.plant),
+            dt,
+            q0,
+            tau_limit,
+            options=cfg.plant,
+            nominal_model=model,
+            seed=seed,
+            agent_id=cfg.id,
+        )
+    except ValueError as err:
+        raise ValueError(f"agent {cfg.id}: {err}") from None
     ctrl = UrdfArmController(
         arm,
         lam=lam,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import BeforeValidator, ConfigDict, Field
 
 from rpbc_dist.schemas.base import AXES, Axis, StrictModel
 
@@ -17,7 +17,9 @@ __all__ = [
     "AGENT_KINDS",
     "Agent",
     "AgentModel",
+    "ArmPlantOptions",
     "DiffDriveAgent",
+    "DiffDrivePlantOptions",
     "LeaderAxis",
     "Placement",
     "PointMassAgent",
@@ -37,6 +39,111 @@ class Placement(StrictModel):
 
     xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def _one_or_many(v: object) -> object:
+    """A single number stands for a list of one (the same value for every joint/wheel)."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return [v]
+    if not isinstance(v, (list, tuple)):
+        raise ValueError("expected a number or a list of numbers")
+    return v
+
+
+#: one value ≥ 0 for every joint, or one per joint (a list of one after validation)
+_PerJoint = Annotated[list[Annotated[float, Field(ge=0.0)]], BeforeValidator(_one_or_many)]
+#: a slip fraction in [0, 1) for both wheels, or (left, right)
+_Slip = Annotated[
+    list[Annotated[float, Field(ge=0.0, lt=1.0)]],
+    BeforeValidator(_one_or_many),
+    Field(min_length=1, max_length=2),
+]
+
+
+class _PlantOptions(StrictModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False)
+
+    @property
+    def nominal(self) -> bool:
+        """True when every option has its default: the plant is the controller's model."""
+        return not self.model_fields_set or self == type(self)()
+
+
+class ArmPlantOptions(_PlantOptions):
+    """How the simulated arm differs from the model its controller inverts (docs/design.md
+    §1.5a).  Everything is off by default: the plant is then exactly the controller's model.
+    The controller always keeps the nominal model."""
+
+    payload_kg: float = Field(
+        0.0,
+        ge=0.0,
+        description="point mass carried at the end-effector frame [kg], unknown to the controller",
+    )
+    payload_offset_m: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0), description="position of the payload in the end-effector frame [m]"
+    )
+    mass_scale: float = Field(
+        1.0, gt=0.0, description="factor on every link's mass and rotational inertia [1]"
+    )
+    viscous_friction: _PerJoint = Field(
+        default_factory=lambda: [0.0],
+        description="joint viscous friction [N m s/rad]: one value, or one per joint",
+    )
+    coulomb_friction: _PerJoint = Field(
+        default_factory=lambda: [0.0],
+        description="joint Coulomb friction [N m]: one value, or one per joint",
+    )
+    coulomb_velocity: float = Field(
+        1e-4,
+        gt=0.0,
+        description="velocity below which Coulomb friction acts as a viscous "
+        "damper coulomb_friction/coulomb_velocity [rad/s] (regularised stiction)",
+    )
+    gravity_compensation: Literal["controller", "robot"] = Field(
+        "controller",
+        description="'robot': the robot adds its own gravity torque (the "
+        "plant's true model, as the Panda's torque interface does with a configured payload) "
+        "in place of the controller's nominal one",
+    )
+    torque_noise_std: float = Field(
+        0.0, ge=0.0, description="σ of white noise on every joint torque [N m]"
+    )
+    torque_step: float = Field(
+        0.0, ge=0.0, description="quantisation step of the torque command [N m]; 0: none"
+    )
+    encoder_noise_std: float = Field(
+        0.0, ge=0.0, description="σ of white noise on the measured joint positions [rad]"
+    )
+    encoder_step: float = Field(
+        0.0, ge=0.0, description="quantisation step of the measured joint positions [rad]"
+    )
+    velocity_noise_std: float = Field(
+        0.0, ge=0.0, description="σ of white noise on the measured joint velocities [rad/s]"
+    )
+    velocity_step: float = Field(
+        0.0, ge=0.0, description="quantisation step of the measured joint velocities [rad/s]"
+    )
+    actuation_delay_ticks: int = Field(
+        0,
+        ge=0,
+        le=1000,
+        description="control periods between a command and its torque "
+        "(1: the command of tick k acts during tick k + 1; the first command fills the line)",
+    )
+
+
+class DiffDrivePlantOptions(_PlantOptions):
+    """How the simulated differential-drive robot differs from its ideal kinematic model
+    (docs/design.md §1.5a); off by default."""
+
+    wheel_lag_s: float = Field(
+        0.0, ge=0.0, description="first-order time constant of the wheel speed loops [s]; 0: ideal"
+    )
+    slip: _Slip = Field(
+        default_factory=lambda: [0.0],
+        description="fraction of each wheel's speed lost to slip: one value, or (left, right); "
+        "the wheel encoders (odometry) do not see it",
+    )
 
 
 class _AgentBase(StrictModel):
@@ -94,6 +201,9 @@ class UrdfArmAgent(_AgentBase):
     torque_limit_scale: float = Field(
         1.0, gt=0.0, description="fraction of the model's effort limits used for saturation"
     )
+    plant: ArmPlantOptions = Field(
+        default_factory=ArmPlantOptions, description="plant/model mismatch (off by default)"
+    )
 
     @property
     def axes(self) -> tuple[str, ...]:
@@ -113,6 +223,9 @@ class DiffDriveAgent(_AgentBase):
     yaw_inertia: float = Field(1.2187e-5, gt=0.0, description="[kg m²]")
     position_noise_std_m: float = Field(0.0, ge=0.0, description="camera noise σ [m]")
     noise_seed: int | None = Field(None, description="seed of the camera noise stream")
+    plant: DiffDrivePlantOptions = Field(
+        default_factory=DiffDrivePlantOptions, description="plant mismatch (off by default)"
+    )
 
     @property
     def axes(self) -> tuple[str, ...]:

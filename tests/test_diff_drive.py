@@ -192,3 +192,66 @@ def test_bad_command_shape() -> None:
     plant, _ = build_diff_drive(_cfg(), 0.01, 1.0, 0)
     with pytest.raises(ValueError):
         plant.apply(np.zeros(3))
+
+
+# --------------------------------------------------------------------------- plant mismatch
+def _straight(**plant) -> DiffDrivePlant:
+    p, _ = build_diff_drive(_cfg(pose0=(0.0, 0.0, 0.0), plant=plant), dt=0.01, lam=1.0, seed=0)
+    return p
+
+
+def test_wheel_lag_is_a_first_order_response_integrated_exactly() -> None:
+    """From rest, a constant set-point c on both wheels: wheel speed c(1 − e^{−t/T}) and
+    distance c (t − T(1 − e^{−t/T})), exactly (straight line)."""
+    T, c = 0.08, 0.1
+    p = _straight(wheel_lag_s=T)
+    for k in range(1, 51):
+        p.apply(np.array([c, c]))
+        p.step()
+        t = 0.01 * k
+        assert p.wheels[0] == pytest.approx(c * (1 - math.exp(-t / T)), rel=1e-12)
+        assert p.x == pytest.approx(c * (t - T * (1 - math.exp(-t / T))), rel=1e-12)
+        assert p.read().dq[0] == pytest.approx(p.wheels[0], rel=1e-12)  # encoders see the lag
+    assert p.events["wheel_saturation"] == 0
+
+
+def test_slip_moves_the_ground_not_the_odometry() -> None:
+    p = _straight(slip=0.2)
+    for _ in range(100):
+        p.apply(np.array([0.1, 0.1]))
+        p.step()
+    assert p.x == pytest.approx(0.8 * 0.1 * 1.0, rel=1e-12)
+    assert p.read().dq[0] == pytest.approx(0.1, rel=1e-12)  # odometry: the wheels
+    assert p.true_state().dq[0] == pytest.approx(0.08, rel=1e-12)  # the ground
+    # unequal slip turns the robot: ω = ((1 − s_r) v − (1 − s_l) v)/d
+    q = _straight(slip=[0.0, 0.25])
+    q.apply(np.array([0.1, 0.1]))
+    q.step()
+    assert q.theta == pytest.approx((0.75 * 0.1 - 0.1) / 0.0408 * 0.01, rel=1e-12)
+    assert q.read().dq[2] == 0.0
+
+
+def test_nominal_options_keep_the_ideal_plant() -> None:
+    a = _straight()
+    b = _straight(wheel_lag_s=0.0, slip=[0.0, 0.0])
+    assert a._ideal and b._ideal
+    for plant in (a, b):
+        plant.apply(np.array([0.05, 0.12]))
+        plant.step()
+    assert (a.x, a.y, a.theta) == (b.x, b.y, b.theta)
+
+
+def test_hand_point_converges_with_lag_and_slip() -> None:
+    """A spring-damper τ_c = k (h* − h) − c ḣ still brings the hand point to h* with a 20 ms
+    wheel lag and 10 %/15 % slip: the loop closes through the camera and the odometry."""
+    plant, ctrl = build_diff_drive(
+        _cfg(plant={"wheel_lag_s": 0.02, "slip": [0.1, 0.15]}), dt=0.01, lam=1.0, seed=0
+    )
+    h_star = ctrl.task_state(plant.true_state()).z + np.array([0.05, -0.03])
+    for _ in range(3000):
+        ts = ctrl.task_state(plant.read())
+        tau_c = 0.05 * (h_star - ts.z) - 0.02 * ts.zdot
+        plant.apply(ctrl.command(plant.read(), tau_c))
+        plant.step()
+    err = ctrl.task_state(plant.true_state()).z - h_star
+    assert np.abs(err).max() < 1e-3

@@ -1,26 +1,38 @@
-"""Robustness study (paper Fig. 6): settling time against delay bounds and against loss.
+"""Robustness study (paper Fig. 6) and generic parameter sweeps of one scenario.
 
-Two families of in-process runs of one scenario, in parallel over the cores:
+Families of in-process runs, each a 1-D grid around the base scenario, run in parallel:
 
-* delay: random-walk delays in [d, d + 0.2] s (slope limit of the scenario's default delay, or
-  0.5), no loss, for every d of the grid;
-* loss: Bernoulli loss p for every p of the grid, delays in [0.2, 0.4] s.
+* ``delay``: random-walk delays in [d, d + 0.2] s (slope limit of the scenario's default delay,
+  or 0.5), no loss, for every d of the grid;
+* ``loss``: Bernoulli loss p for every p of the grid, delays in [0.2, 0.4] s;
+* one family per ``--vary KEY=GRID``: the scenario with KEY (see
+  :mod:`rpbc_dist.runner.overrides` for the key syntax) set to each grid value, its network
+  unchanged — e.g. ``plant.payload_kg=0:1:0.25``.
+
+Every grid point runs for ``seeds`` seeds (scenario seed, seed + 1, …): network and plant noise
+draw from other streams, so the spread over seeds shows what one seed would hide.
 
 Settling time alone can hide a failure of communication: a formation also "settles" when its
 agents are pulled to the common output origin z_o by the local scattering terms because almost
 no wave gets through.  Each run therefore also reports where the group ended up: the centroid
 of the agents' final positions on the ground-plane axes, and its distance ("drift") from the
-centroid of the family's reference run (its first grid value).
+centroid of the family's reference run (its first grid value, same seed).
 
-Writes ``sweep.csv`` (one row per run) and ``sweep.png`` (settling time and drift against both).
+Writes ``sweep.csv`` (one row per grid point: with one seed the run's figures, with several
+the median and ``_min``/``_max`` over seeds), ``sweep_runs.csv`` (one row per run),
+``sweep.png`` and ``sweep_timing.json`` (wall-clock figures, kept out of the CSVs so that they
+depend only on the scenario and the grid: a Dask cluster and the local pool give the same
+files).  Runs go to a local process pool, or with ``scheduler`` to a Dask distributed cluster.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
 import sys
-from collections.abc import Mapping
+import time
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -28,9 +40,25 @@ from typing import Any
 import numpy as np
 import yaml
 
+from rpbc_dist.runner.overrides import apply_overrides
 from rpbc_dist.runner.sim import simulate
+from rpbc_dist.runner.sweep_plot import plot_sweep
 from rpbc_dist.schemas.network import BernoulliLoss, NoLoss, RandomWalkDelay
-from rpbc_dist.schemas.scenario import Scenario, ScenarioError, parse_scenario
+from rpbc_dist.schemas.scenario import Scenario, ScenarioError
+
+__all__ = [
+    "aggregate",
+    "apply_sets",
+    "parse_grid",
+    "parse_sets",
+    "parse_vary",
+    "plot_sweep",
+    "run_sweep",
+    "sweep_tasks",
+]
+
+#: event counters that mean a physical limit was hit (summed over agents as ``limit_events``)
+LIMIT_EVENTS = ("joint_limit", "torque_saturation", "velocity_limit", "wheel_saturation")
 
 
 def parse_grid(text: str) -> list[float]:
@@ -47,12 +75,22 @@ def parse_grid(text: str) -> list[float]:
         raise ValueError(f"bad grid {text!r}: use START:STOP:STEP or a,b,c") from None
 
 
+def _assignment(item: str) -> tuple[str, str, str]:
+    """``KEY=VALUE`` split at the first ``=`` outside brackets (``agents[id=1].eta=0.02``)."""
+    depth = 0
+    for n, ch in enumerate(item):
+        depth += (ch == "[") - (ch == "]")
+        if ch == "=" and depth == 0:
+            return item[:n], "=", item[n + 1 :]
+    return item, "", ""
+
+
 def parse_sets(items: list[str]) -> dict[str, Any]:
     """``KEY=VALUE`` overrides (KEY a dotted path into the scenario document, VALUE YAML);
     raises ValueError naming the malformed item."""
     out: dict[str, Any] = {}
     for item in items:
-        key, sep, value = item.partition("=")
+        key, sep, value = _assignment(item)
         if not sep or not key.strip():
             raise ValueError(f"--set {item!r}: expected KEY=VALUE (e.g. cmm.redundancy=0)")
         try:
@@ -62,23 +100,31 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def parse_vary(items: list[str]) -> list[tuple[str, list[Any]]]:
+    """``KEY=GRID`` axes: GRID is START:STOP:STEP (numbers) or a comma-separated list of YAML
+    values (``controller,robot``); raises ValueError naming the malformed item."""
+    out: list[tuple[str, list[Any]]] = []
+    for item in items:
+        key, sep, grid = _assignment(item)
+        key = key.strip()
+        if not sep or not key or not grid.strip():
+            raise ValueError(f"--vary {item!r}: expected KEY=START:STOP:STEP or KEY=a,b,c")
+        if key in ("delay", "loss") or key in (k for k, _ in out):
+            raise ValueError(f"--vary {item!r}: family {key!r} given twice")
+        try:
+            values: list[Any] = parse_grid(grid)
+        except ValueError:
+            if ":" in grid:
+                raise ValueError(f"--vary {item!r}: bad grid (START:STOP:STEP)") from None
+            values = [yaml.safe_load(v) for v in grid.split(",") if v.strip()]
+        out.append((key, values))
+    return out
+
+
 def apply_sets(base: Scenario, sets: Mapping[str, Any]) -> Scenario:
-    """The scenario with every override of :func:`parse_sets` applied and re-validated
-    (raises ScenarioError naming the field)."""
-    if not sets:
-        return base
-    doc = base.model_dump(by_alias=True, exclude_none=True)
-    for key, value in sets.items():
-        cur = doc
-        parts = key.split(".")
-        for part in parts[:-1]:
-            nxt = cur.get(part) if isinstance(cur, dict) else None
-            if nxt is None:
-                nxt = cur[part] = {}
-            cur = nxt
-        cur[parts[-1]] = value
-    s = parse_scenario(doc, source=base._source)
-    return s
+    """The scenario with every override of :func:`parse_sets` applied and re-validated (raises
+    ValueError for a bad key, ScenarioError naming the field for a bad value)."""
+    return apply_overrides(base, sets)
 
 
 def _variant(base: Scenario, family: str, value: float, dmin: float, dmax: float) -> Scenario:
@@ -104,8 +150,32 @@ def _variant(base: Scenario, family: str, value: float, dmin: float, dmax: float
     return s
 
 
-def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
-    family, value, data, duration = args
+def sweep_tasks(
+    base: Scenario,
+    families: Sequence[tuple[str, Sequence[Any]]],
+    duration_s: float | None = None,
+    seeds: int = 1,
+    base_delay: tuple[float, float] = (0.2, 0.4),
+) -> list[tuple]:
+    """One task per (family, value, seed), in grid order: ``(index, family, value, seed,
+    scenario document, duration)``.  Families ``delay`` and ``loss`` vary the network, any other
+    name is an override key.  Every variant is validated here (ScenarioError, ValueError)."""
+    tasks: list[tuple] = []
+    for fam, grid in families:
+        for v in grid:
+            if fam in ("delay", "loss"):
+                s = _variant(base, fam, float(v), *base_delay)
+            else:
+                s = apply_overrides(base, {fam: v})
+            for k in range(seeds):
+                doc = s.model_dump(by_alias=True)
+                doc["seed"] = base.seed + k
+                tasks.append((len(tasks), fam, v, base.seed + k, doc, duration_s))
+    return tasks
+
+
+def _run_one(args: tuple) -> dict:
+    index, family, value, seed, data, duration = args
     s = Scenario.model_validate(data)
     res = simulate(s, duration)
     sm = res.summary
@@ -114,9 +184,12 @@ def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
     cx, cy = (float(np.mean([p[0] for p in pos])), float(np.mean([p[1] for p in pos])))
     delivered = sum(c["delivered"] for c in sm["network"].values())
     sent = sum(c["sent"] for c in sm["network"].values())
+    limits = sum(ev.get(n, 0) for ev in sm["events"].values() for n in LIMIT_EVENTS)
     return {
+        "index": index,
         "family": family,
         "value": value,
+        "seed": seed,
         "converged": sm["converged"],
         "settling_time_s": sm["settling_time_s"],
         "final_formation_error_m": sm["final_formation_error_m"],
@@ -128,10 +201,106 @@ def _run_one(args: tuple[str, float, dict, float | None]) -> dict:
         "port_mismatches": pas["port"]["mismatches"],
         "reconstructed": sum(c["reconstructed"] for c in sm["network"].values()),
         "delivered_fraction": delivered / sent if sent else 0.0,
+        "limit_events": limits,
         "centroid_x_m": cx,
         "centroid_y_m": cy,
         "wall_s": res.wall_s,
     }
+
+
+def _log(n: int, total: int, row: dict) -> None:
+    st = row["settling_time_s"]
+    print(
+        f"[{n}/{total}] {row['family']}={row['value']} seed {row['seed']}: "
+        f"converged={row['converged']} settling={'never' if st is None else f'{st:.2f} s'} "
+        f"violations={row['passivity_violations']}",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _local(tasks: list[tuple], jobs: int) -> Iterator[dict]:
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for f in as_completed([pool.submit(_run_one, t) for t in tasks]):
+            yield f.result()
+
+
+def _dask(tasks: list[tuple], scheduler: str) -> Iterator[dict]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError:  # pragma: no cover - depends on the installation
+        raise RuntimeError(
+            "--scheduler needs the optional dependency 'distributed': pip install 'rpbc-dist[dask]'"
+        ) from None
+    with Client(scheduler) as client:
+        futs = client.map(_run_one, tasks, pure=False)
+        for f in dask_completed(futs):
+            yield f.result()
+
+
+def execute(tasks: list[tuple], jobs: int | None = None, scheduler: str | None = None) -> list:
+    """Run every task (local process pool, or the Dask cluster at ``scheduler``); the rows in
+    task order, whatever order they finished in."""
+    it = _dask(tasks, scheduler) if scheduler else _local(tasks, jobs or os.cpu_count() or 1)
+    rows = []
+    for n, row in enumerate(it, 1):
+        rows.append(row)
+        _log(n, len(tasks), row)
+    rows.sort(key=lambda r: r["index"])
+    return rows
+
+
+def _add_drift(runs: list[dict]) -> None:
+    """drift_m of every run: centroid distance from the family's first value, same seed."""
+    ref: dict[tuple[str, int], dict] = {}
+    for r in runs:
+        first = ref.setdefault((r["family"], r["seed"]), r)
+        r["drift_m"] = float(
+            np.hypot(
+                r["centroid_x_m"] - first["centroid_x_m"], r["centroid_y_m"] - first["centroid_y_m"]
+            )
+        )
+
+
+def _stats(values: list) -> tuple[Any, Any, Any]:
+    """(median, min, max); None counts as +∞ (never settled) and comes back as None."""
+    x = np.array([np.inf if v is None else float(v) for v in values])
+    out = [float(np.median(x)), float(x.min()), float(x.max())]
+    return tuple(None if np.isinf(v) else v for v in out)  # type: ignore[return-value]
+
+
+def aggregate(runs: list[dict], seeds: int) -> list[dict]:
+    """One row per grid point: with one seed the run itself (no index/seed/wall columns), with
+    several the median of every figure and its ``_min``/``_max``, ``converged`` (every seed),
+    ``converged_runs`` and ``never_settled`` counts."""
+    if seeds == 1:
+        per_run = ("index", "seed", "wall_s")
+        return [{k: v for k, v in r.items() if k not in per_run} for r in runs]
+    skip = {"index", "family", "value", "seed", "wall_s", "converged"}
+    rows = []
+    for k in range(0, len(runs), seeds):
+        group = runs[k : k + seeds]
+        row: dict[str, Any] = {
+            "family": group[0]["family"],
+            "value": group[0]["value"],
+            "seeds": len(group),
+            "converged": all(r["converged"] for r in group),
+            "converged_runs": sum(bool(r["converged"]) for r in group),
+            "never_settled": sum(r["settling_time_s"] is None for r in group),
+        }
+        for name in (n for n in group[0] if n not in skip):
+            med, lo, hi = _stats([r[name] for r in group])
+            row[name], row[f"{name}_min"], row[f"{name}_max"] = med, lo, hi
+        rows.append(row)
+    return rows
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["family"])
+        w.writeheader()
+        w.writerows(rows)
 
 
 def run_sweep(
@@ -143,100 +312,36 @@ def run_sweep(
     jobs: int | None = None,
     base_delay: tuple[float, float] = (0.2, 0.4),
     sets: Mapping[str, Any] | None = None,
+    vary: Sequence[tuple[str, Sequence[Any]]] = (),
+    seeds: int = 1,
+    scheduler: str | None = None,
 ) -> list[dict]:
-    """Run both families over the grids (``sets``: :func:`parse_sets` overrides applied to
-    every run first); writes ``sweep.csv`` and ``sweep.png`` into ``out_dir``."""
+    """Run every family over its grid for ``seeds`` seeds (``sets``: :func:`parse_sets`
+    overrides applied to every run first; ``vary``: :func:`parse_vary` axes); writes
+    ``sweep.csv``, ``sweep_runs.csv``, ``sweep.png`` and ``sweep_timing.json`` into ``out_dir``
+    and returns the rows of ``sweep.csv``."""
+    if seeds < 1:
+        raise ValueError(f"seeds must be ≥ 1, got {seeds}")
     base = apply_sets(base, sets or {})
+    families = [(f, g) for f, g in (("delay", delays), ("loss", losses)) if g] + list(vary)
+    tasks = sweep_tasks(base, families, duration_s, seeds, base_delay)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tasks = []
-    for fam, grid in (("delay", delays), ("loss", losses)):
-        for v in grid:
-            s = _variant(base, fam, v, *base_delay)
-            tasks.append((fam, v, s.model_dump(by_alias=True), duration_s))
-    jobs = jobs or os.cpu_count() or 1
-    rows: list[dict] = []
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futs = [pool.submit(_run_one, t) for t in tasks]
-        for n, f in enumerate(as_completed(futs), 1):
-            row = f.result()
-            rows.append(row)
-            st = row["settling_time_s"]
-            print(
-                f"[{n}/{len(tasks)}] {row['family']}={row['value']:g}: "
-                f"converged={row['converged']} settling="
-                f"{'never' if st is None else f'{st:.2f} s'} "
-                f"violations={row['passivity_violations']}",
-                file=sys.stderr,
-                flush=True,
-            )
-    rows.sort(key=lambda r: (r["family"], r["value"]))
-    for fam in ("delay", "loss"):
-        rr = [r for r in rows if r["family"] == fam]
-        for r in rr:
-            r["drift_m"] = float(
-                np.hypot(
-                    r["centroid_x_m"] - rr[0]["centroid_x_m"],
-                    r["centroid_y_m"] - rr[0]["centroid_y_m"],
-                )
-            )
-    with open(out_dir / "sweep.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["family"])
-        w.writeheader()
-        w.writerows(rows)
+    wall0 = time.perf_counter()
+    runs = execute(tasks, jobs, scheduler)
+    wall = time.perf_counter() - wall0
+    _add_drift(runs)
+    rows = aggregate(runs, seeds)
+    _write_csv(out_dir / "sweep.csv", rows)
+    _write_csv(
+        out_dir / "sweep_runs.csv", [{k: v for k, v in r.items() if k != "wall_s"} for r in runs]
+    )
+    timing = {
+        "wall_s": wall,
+        "runs": len(runs),
+        "scheduler": scheduler or "local",
+        "run_wall_s": [r["wall_s"] for r in runs],
+    }
+    (out_dir / "sweep_timing.json").write_text(json.dumps(timing, indent=1) + "\n")
     plot_sweep(rows, out_dir / "sweep.png", base.name, duration_s or base.duration_s)
-    print(f"wrote {out_dir / 'sweep.csv'} and {out_dir / 'sweep.png'}")
+    print(f"wrote {out_dir / 'sweep.csv'}, sweep_runs.csv and sweep.png")
     return rows
-
-
-def plot_sweep(rows: list[dict], path: Path, name: str, duration: float) -> None:
-    """Settling time and drift against delay and loss (one panel per family) into ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fams = [f for f in ("delay", "loss") if any(r["family"] == f for r in rows)]
-    fig, axs = plt.subplots(1, max(len(fams), 1), figsize=(5.5 * max(len(fams), 1), 4))
-    axs = np.atleast_1d(axs)
-    for ax, fam in zip(axs, fams):
-        rr = [r for r in rows if r["family"] == fam]
-        x = np.array([r["value"] for r in rr]) * (100 if fam == "loss" else 1)
-        y = np.array(
-            [r["settling_time_s"] if r["settling_time_s"] is not None else np.nan for r in rr],
-            dtype=float,
-        )
-        ok = np.array([r["converged"] for r in rr])
-        ax.plot(x, y, "-", color="0.6", zorder=1)
-        ax.scatter(x[ok], y[ok], color="tab:blue", label="converged", zorder=2)
-        ax.scatter(
-            x[~ok],
-            np.where(np.isnan(y[~ok]), duration, y[~ok]),
-            marker="x",
-            color="tab:red",
-            label="not converged (x at run length: never settled)",
-            zorder=3,
-        )
-        ax.set_xlabel(
-            "minimum delay [s] (window 0.2 s, no loss)"
-            if fam == "delay"
-            else "packet loss [%] (delay 0.2–0.4 s)"
-        )
-        ax.set_ylabel("settling time [s]")
-        ax.grid(alpha=0.3)
-        ax2 = ax.twinx()
-        ax2.plot(
-            x,
-            [1000 * r["drift_m"] for r in rr],
-            "s--",
-            color="tab:green",
-            ms=3,
-            label=f"drift of the group's centroid vs {fam}={rr[0]['value']:g}",
-        )
-        ax2.set_ylabel("drift [mm]", color="tab:green")
-        h1, l1 = ax.get_legend_handles_labels()
-        h2, l2 = ax2.get_legend_handles_labels()
-        ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
-    fig.suptitle(f"{name}: robustness (settling = last time max formation error > 0.02 m)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

@@ -1,18 +1,23 @@
 """In-process (virtual-time) speed of the shipped scenarios, single core.
 
-Usage: ``python bench/bench_sim.py [--duration S]``.  Prints, from one run:
+Usage: ``python bench/bench_sim.py [--duration S] [--repeats N]``.  Prints min / median / max
+over N repeats (default 3) of, from one run:
 
 * the consensus scenario (5 point masses, 1 kHz control): simulated seconds per wall second;
 * the paper scenario (Panda at 1 kHz, two diff-drive robots at 100 Hz, navigation coupling):
-  simulated seconds per wall second, and the cost of one Panda control tick in µs (the agent
-  core's control_tick: plant read, task state, CMM, control law, plant step) next to the bare
-  pinocchio dynamics cost (one RNEA + one ABA) measured in the same run;
-* the same with MCAP logging (``rpbc-dist sim`` default) for comparison.
+  simulated seconds per wall second;
+* one Panda control tick of the paper scenario in µs — ``AgentCore.control_tick``: plant read,
+  task state, CMM with both navigation-coupled edges *started* (the state after 2 s of the
+  scenario, so the coupling's Newton solve runs on every tick), control law, plant step — next
+  to the bare pinocchio dynamics cost (one RNEA + one ABA on the same model), measured
+  alternately in the same repeat; the ratio is taken per repeat;
+* the paper scenario with MCAP logging (``rpbc-dist sim`` default), once, for comparison.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -20,11 +25,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from rpbc_dist.agent_proc.core import AgentCore
 from rpbc_dist.runner.sim import simulate
 from rpbc_dist.schemas.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
+SC = ROOT / "deploy" / "scenarios"
 
 
 def speed(path: Path, duration: float, mcap: bool = False) -> float:
@@ -35,46 +40,66 @@ def speed(path: Path, duration: float, mcap: bool = False) -> float:
         return duration / (time.perf_counter() - t0)
 
 
-def panda_tick_us(n: int = 5000) -> tuple[float, float]:
-    s = load_scenario(ROOT / "deploy" / "scenarios" / "paper.yaml")
-    core = AgentCore(s, 0)
-    for _ in range(100):
-        core.control_tick()
-    t0 = time.perf_counter()
-    for _ in range(n):
-        core.control_tick()
-    tick = (time.perf_counter() - t0) / n * 1e6
-    model = core.plant.model if hasattr(core.plant, "model") else None
-    if model is None:
-        return tick, float("nan")
+def panda_core():
+    """The Panda's AgentCore after 2 s of the paper scenario (both edges started)."""
+    res = simulate(load_scenario(SC / "paper.yaml"), 2.0)
+    core = res.agents[0]
+    assert all(e.started for e in core.edges.values())
+    return core
+
+
+def tick_vs_bare(core, n: int = 3000, chunks: int = 5) -> tuple[float, float]:
+    """(µs per core.control_tick, µs per bare rnea + aba), alternating in chunks of n/chunks so
+    that both see the same machine load."""
+    model = core.plant.model
     data = model.createData()
-    q = pin.neutral(model)
-    v = np.zeros(model.nv)
+    q = core.plant.q.copy()
+    v = core.plant.dq.copy()
     a = np.zeros(model.nv)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        pin.rnea(model, data, q, v, a)
-        pin.aba(model, data, q, v, a)
-    return tick, (time.perf_counter() - t0) / n * 1e6
+    tick = bare = 0.0
+    m = n // chunks
+    for _ in range(chunks):
+        t0 = time.perf_counter()
+        for _ in range(m):
+            core.control_tick()
+        t1 = time.perf_counter()
+        for _ in range(m):
+            pin.rnea(model, data, q, v, a)
+            pin.aba(model, data, q, v, a)
+        t2 = time.perf_counter()
+        tick += t1 - t0
+        bare += t2 - t1
+    return tick / (m * chunks) * 1e6, bare / (m * chunks) * 1e6
+
+
+def _fmt(xs: list[float]) -> str:
+    return f"{min(xs):8.1f} {statistics.median(xs):8.1f} {max(xs):8.1f}"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    sc = ROOT / "deploy" / "scenarios"
     d = args.duration
-    cons = speed(sc / "point_mass_consensus.yaml", d)
-    paper = speed(sc / "paper.yaml", d)
-    paper_log = speed(sc / "paper.yaml", min(d, 10.0), mcap=True)
-    tick, dyn = panda_tick_us()
-    print(f"{'figure':52s} {'value':>10s}  target")
-    print(f"{'consensus (5 point masses, 1 kHz): sim s / wall s':52s} {cons:10.1f}  >= 20 (aim 50)")
-    print(f"{'paper scenario: sim s / wall s':52s} {paper:10.1f}  >= 5 (aim 20)")
-    print(f"{'paper scenario with MCAP logs: sim s / wall s':52s} {paper_log:10.1f}")
-    print(f"{'Panda control tick (core.control_tick) [us]':52s} {tick:10.1f}")
-    print(f"{'bare pinocchio rnea + aba [us]':52s} {dyn:10.1f}")
-    print(f"{'ratio tick / bare dynamics':52s} {tick / dyn:10.1f}")
+    cons, paper, tick, bare, ratio = [], [], [], [], []
+    core = panda_core()
+    for _ in range(args.repeats):
+        cons.append(speed(SC / "point_mass_consensus.yaml", d))
+        paper.append(speed(SC / "paper.yaml", d))
+        t, b = tick_vs_bare(core)
+        tick.append(t)
+        bare.append(b)
+        ratio.append(t / b)
+    paper_log = speed(SC / "paper.yaml", min(d, 10.0), mcap=True)
+    print(f"{args.repeats} repeats, {d:g} s simulated per run")
+    print(f"{'figure':56s} {'min':>8s} {'median':>8s} {'max':>8s}  target")
+    print(f"{'consensus (5 point masses, 1 kHz): sim s / wall s':56s} {_fmt(cons)}  >= 20")
+    print(f"{'paper scenario: sim s / wall s':56s} {_fmt(paper)}  >= 20")
+    print(f"{'Panda control tick, paper, edges started [us]':56s} {_fmt(tick)}")
+    print(f"{'bare pinocchio rnea + aba, same repeats [us]':56s} {_fmt(bare)}")
+    print(f"{'ratio tick / bare (per repeat)':56s} {_fmt(ratio)}")
+    print(f"{'paper scenario with MCAP logs: sim s / wall s (once)':56s} {paper_log:8.1f}")
 
 
 if __name__ == "__main__":

@@ -303,3 +303,50 @@ def test_default_q0_mid_range_and_read_copies() -> None:
     ps = plant.read()
     ps.q[0] += 1.0
     assert plant.q[0] != ps.q[0]
+
+
+# --------------------------------------------------------------------------- closed forms
+def test_closed_form_gram_solve_and_min_eigenvalue_against_lapack() -> None:
+    """The per-tick 3×3 solve (adjugate) and the conditioning check agree with numpy's
+    eigvalsh + solve, in the regular and in the damped (near-singular) regime."""
+    from rpbc_dist.agent_proc.urdf_arm import _min_eigenvalue_sym3
+
+    _, ctrl = _built("panda")
+    rng = np.random.default_rng(9)
+    for k in range(300):
+        J = rng.normal(size=(3, 7))
+        if k % 3 == 0:  # nearly rank 2: σ_min ≈ 1e-3 … 1e-2
+            u, s, vt = np.linalg.svd(J, full_matrices=False)
+            s[-1] = 10 ** rng.uniform(-3.5, -1.8)
+            J = (u * s) @ vt
+        A = J @ J.T
+        lam = np.linalg.eigvalsh(A)
+        assert _min_eigenvalue_sym3(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2]) == (
+            pytest.approx(lam[0], abs=1e-12 * lam[-1])
+        )
+        before = ctrl.events["singularity_damping"]
+        x = rng.normal(size=3)
+        y = ctrl._gram_solve(J, *x)
+        eps2 = ctrl.sigma_min**2
+        if lam[0] < eps2:
+            assert ctrl.events["singularity_damping"] == before + 1
+            A = A + (1.0 - max(lam[0], 0.0) / eps2) * ctrl.damping_max**2 * np.eye(3)
+        else:
+            assert ctrl.events["singularity_damping"] == before
+        np.testing.assert_allclose(y, np.linalg.solve(A, x), rtol=1e-9, atol=1e-12)
+    ctrl.events["singularity_damping"] = 0
+
+
+def test_kinematics_passed_along_only_for_the_same_state_object() -> None:
+    """command(ps) reuses task_state(ps)'s kinematics only for the same object: an equal state
+    in a new object is recomputed, so a reading is never mixed with another one's Jacobian."""
+    _, ctrl = _built("panda")
+    rng = np.random.default_rng(5)
+    ps = PlantState(_random_regular_q(ctrl, rng), rng.normal(size=7))
+    ctrl.task_state(ps)
+    kin = ctrl._kin
+    tc = np.array([0.1, 0.0, -0.1])
+    ctrl.command(ps, tc)
+    assert ctrl._kin is kin
+    ctrl.command(PlantState(ps.q.copy(), ps.dq.copy()), tc)
+    assert ctrl._kin is not kin

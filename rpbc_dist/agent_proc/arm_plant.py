@@ -99,6 +99,14 @@ class UrdfArmPlant(Plant):
         vlim = np.asarray(model.velocityLimit, dtype=float)
         self.velocity_limit = np.where(vlim > 0.0, vlim, np.inf)
         self._iq, self._iv, self._lo, self._hi = limited_dofs(model)
+        # per-tick checks run on floats: (index, lower, upper) of every limited joint, the
+        # velocity limits, and the torque limits (unlimited: a huge finite bound, so that a
+        # non-finite torque still fails the range check)
+        self._limits = list(zip(self._iq.tolist(), self._lo.tolist(), self._hi.tolist()))
+        self._vlim = self.velocity_limit.tolist()
+        self._tlim = np.where(np.isfinite(self.tau_limit), self.tau_limit, 1e300).tolist()
+        self._shape = (model.nv,)
+        self._simple = model.nq == model.nv and all(j.nq == 1 for j in model.joints[1:])
         self.events: dict[str, int] = {
             "torque_saturation": 0,
             "joint_limit": 0,
@@ -128,12 +136,11 @@ class UrdfArmPlant(Plant):
             or o.velocity_noise_std > 0.0
             or o.velocity_step > 0.0
         )
-        self._measure()
+        if self._sensing:
+            self._measure()
 
     def _measure(self) -> None:
         """Draw this step's encoder reading (q̃, q̃̇) from the true state."""
-        if not self._sensing:
-            return
         o, nv = self.options, self.model.nv
         q, dq = self.q, self.dq
         if o.encoder_noise_std > 0.0:
@@ -157,20 +164,33 @@ class UrdfArmPlant(Plant):
 
     def apply(self, command: np.ndarray) -> None:
         """Hold joint torques τ [N m] (clipped at ±tau_limit) for the next step."""
-        tau = np.asarray(command, dtype=float)
-        if tau.shape != (self.model.nv,):
-            raise ValueError(f"torque command has shape {tau.shape}, expected ({self.model.nv},)")
-        if not np.isfinite(tau).all():
-            raise ValueError(f"non-finite torque command {tau}")
+        tau = command if type(command) is np.ndarray else np.asarray(command, dtype=float)
+        if tau.shape != self._shape or tau.dtype != np.float64:
+            tau = np.asarray(tau, dtype=float)
+            if tau.shape != self._shape:
+                raise ValueError(
+                    f"torque command has shape {tau.shape}, expected ({self.model.nv},)"
+                )
         if self._shaping:
             tau = self._interface(tau)
+        for t, lim in zip(tau.tolist(), self._tlim):
+            if not -lim <= t <= lim:  # saturated or not finite: the slow path
+                tau = self._saturate(tau)
+                break
+        else:
+            tau = tau.copy()
+        sigma = self.options.torque_noise_std
+        if sigma > 0.0:
+            tau = tau + self._rng_tau.normal(0.0, sigma, self.model.nv)
+        self.tau = tau
+
+    def _saturate(self, tau: np.ndarray) -> np.ndarray:
+        if not np.isfinite(tau).all():
+            raise ValueError(f"non-finite torque command {tau}")
         clipped = np.clip(tau, -self.tau_limit, self.tau_limit)
         if (clipped != tau).any():
             self.events["torque_saturation"] += 1
-        sigma = self.options.torque_noise_std
-        if sigma > 0.0:
-            clipped = clipped + self._rng_tau.normal(0.0, sigma, self.model.nv)
-        self.tau = clipped
+        return clipped
 
     def _interface(self, tau: np.ndarray) -> np.ndarray:
         """The torque interface before saturation: robot gravity, quantisation, delay line."""
@@ -206,20 +226,32 @@ class UrdfArmPlant(Plant):
         if self._friction:
             dq = self._friction_velocity()
         else:
-            ddq = pin.aba(self.model, self.data, self.q, self.dq, self.tau)
-            dq = self.dq + ddq * self.dt
-        q = pin.integrate(self.model, self.q, dq * self.dt)
-        if self._iq.size:
-            qj = q[self._iq]
-            below, above = qj < self._lo, qj > self._hi
-            if below.any() or above.any():
-                self.events["joint_limit"] += 1
-                q[self._iq] = np.clip(qj, self._lo, self._hi)
-                vj = dq[self._iv]
-                dq[self._iv] = np.where(
-                    below, np.maximum(vj, 0.0), np.where(above, np.minimum(vj, 0.0), vj)
-                )
-        if (np.abs(dq) > self.velocity_limit).any():
-            self.events["velocity_limit"] += 1
+            dq = self.dq + pin.aba(self.model, self.data, self.q, self.dq, self.tau) * self.dt
+        if self._simple:  # revolute/prismatic joints only: q ⊕ v = q + v
+            q = self.q + dq * self.dt
+        else:
+            q = pin.integrate(self.model, self.q, dq * self.dt)
+        qs = q.tolist()
+        for i, lo, hi in self._limits:
+            if not lo <= qs[i] <= hi:
+                self._clamp(q, dq)
+                break
+        for v, lim in zip(dq.tolist(), self._vlim):
+            if not -lim <= v <= lim:
+                self.events["velocity_limit"] += 1
+                break
         self.q, self.dq = q, dq
-        self._measure()
+        if self._sensing:
+            self._measure()
+
+    def _clamp(self, q: np.ndarray, dq: np.ndarray) -> None:
+        """Clamp the joints that left their range (in place) and stop them moving further out."""
+        qj = q[self._iq]
+        below, above = qj < self._lo, qj > self._hi
+        if below.any() or above.any():
+            self.events["joint_limit"] += 1
+            q[self._iq] = np.clip(qj, self._lo, self._hi)
+            vj = dq[self._iv]
+            dq[self._iv] = np.where(
+                below, np.maximum(vj, 0.0), np.where(above, np.minimum(vj, 0.0), vj)
+            )

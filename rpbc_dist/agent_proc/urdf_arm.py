@@ -45,6 +45,8 @@ Notes
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -85,8 +87,10 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 class UrdfArmController(LocalController):
     """r-passive end-effector law η ṙ = τ_c − γ ż (docs/design.md §1.5) with a null-space subtask.
 
-    Kinematics (z, ż, J, J̇q̇) are computed once per distinct (q, q̇) and reused by
-    :meth:`task_state` and :meth:`command` in the same tick.
+    Kinematics (z, ż, J, J̇q̇) are computed by :meth:`task_state` and passed along to
+    :meth:`command` when it gets the same :class:`PlantState` object (the agent tick's order);
+    the state must not be modified in between.  Per tick the law works on the 3-element task
+    vectors in floats and solves the 3×3 system J Jᵀ y = x in closed form (adjugate).
     """
 
     axes: tuple[str, ...] = ("x", "y", "z")
@@ -109,6 +113,8 @@ class UrdfArmController(LocalController):
         self.fid = arm.ee_frame_id
         self.R = arm.R_base
         self.p = arm.p_base
+        # an identity base rotation and a zero offset are skipped (R @ x is exactly x then)
+        self._world = not (np.array_equal(self.R, np.eye(3)) and not self.p.any())
         self.lam, self.eta, self.gamma = float(lam), float(eta), float(gamma)
         self.kappa = float(kappa)
         self.q_mid = mid_range(self.model) if q_mid is None else np.array(q_mid, dtype=float)
@@ -116,14 +122,15 @@ class UrdfArmController(LocalController):
         self.k_null = np.zeros(self.model.nv)
         _, iv, _, _ = limited_dofs(self.model)
         self.k_null[iv] = float(joint_limit_gain)
+        self._neg_k = -self.k_null
         self._simple_q = self.model.nq == self.model.nv and all(
             j.nq == 1 for j in self.model.joints[1:]
         )
         self.sigma_min = float(sigma_min)
         self.damping_max = float(damping_max)
+        self._eps2 = self.sigma_min * self.sigma_min
         self.events: dict[str, int] = {"singularity_damping": 0}
-        self._key_q: np.ndarray | None = None
-        self._key_dq: np.ndarray | None = None
+        self._ps: PlantState | None = None
         self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ---------------------------------------------------------------- kinematics
@@ -131,40 +138,63 @@ class UrdfArmController(LocalController):
         self, q: np.ndarray, dq: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(z [m], ż [m/s], J [m/rad] (3×n), J̇q̇ [m/s²]), all in the world frame."""
-        if (
-            self._kin is not None
-            and np.array_equal(q, self._key_q)
-            and np.array_equal(dq, self._key_dq)
-        ):
-            return self._kin
-        m, d, fid, R = self.model, self.data, self.fid, self.R
+        m, d, fid = self.model, self.data, self.fid
         pin.computeJointJacobiansTimeVariation(m, d, q, dq)  # also forward kinematics (q, q̇)
-        J = R @ pin.getFrameJacobian(m, d, fid, _LWA)[:3]
-        dJdq = R @ (pin.getFrameJacobianTimeVariation(m, d, fid, _LWA)[:3] @ dq)
-        z = R @ pin.updateFramePlacement(m, d, fid).translation + self.p
-        zdot = J @ dq
-        self._key_q, self._key_dq = q.copy(), dq.copy()
-        self._kin = (z, zdot, J, dJdq)
-        return self._kin
+        J = pin.getFrameJacobian(m, d, fid, _LWA)[:3]
+        dJdq = pin.getFrameJacobianTimeVariation(m, d, fid, _LWA)[:3] @ dq
+        z = pin.updateFramePlacement(m, d, fid).translation
+        if self._world:
+            R = self.R
+            J, dJdq, z = R @ J, R @ dJdq, R @ z + self.p
+        return z, J @ dq, J, dJdq
+
+    def _kinematics_of(self, ps: PlantState) -> tuple:
+        if ps is not self._ps:
+            self._kin = self.kinematics(ps.q, ps.dq)
+            self._ps = ps
+        return self._kin  # type: ignore[return-value]
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """World translational Jacobian J(q) (3×n) [m/rad]."""
         return self.kinematics(np.asarray(q, float), np.zeros(self.model.nv))[2]
 
-    def _gram_inverse_solve(self, J: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """(J Jᵀ + ρ² I)⁻¹ x with ρ = 0 unless σ_min(J) < ``sigma_min`` (variable damping)."""
-        A = J @ J.T
-        s2 = np.linalg.eigvalsh(A)[0]
-        eps2 = self.sigma_min * self.sigma_min
-        if s2 < eps2:
-            self.events["singularity_damping"] += 1
-            rho2 = (1.0 - max(s2, 0.0) / eps2) * self.damping_max**2
-            A = A + rho2 * np.eye(A.shape[0])
-        return np.linalg.solve(A, x)
+    def _gram_adjugate(self, J: np.ndarray) -> tuple[list[float], float]:
+        """(adjugate of A = J Jᵀ + ρ² I as 9 floats, det A), ρ = 0 unless σ_min(J) <
+        ``sigma_min`` (variable damping; ``events["singularity_damping"]`` counts)."""
+        (a00, a01, a02), (_, a11, a12), (_, _, a22) = (J @ J.T).tolist()
+        c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        tr = a00 + a11 + a22
+        eps2 = self._eps2
+        # λ_min ≥ det / (λ_mid λ_max) ≥ 4 det / tr²: only near a singularity compute λ_min
+        if 4.0 * det < eps2 * tr * tr:
+            s2 = _min_eigenvalue_sym3(a00, a01, a02, a11, a12, a22)
+            if s2 < eps2:
+                self.events["singularity_damping"] += 1
+                rho2 = (1.0 - max(s2, 0.0) / eps2) * self.damping_max**2
+                a00, a11, a22 = a00 + rho2, a11 + rho2, a22 + rho2
+                c00, c01 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22
+                c02 = a01 * a12 - a02 * a11
+                det = a00 * c00 + a01 * c01 + a02 * c02
+        c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
+        return [c00, c01, c02, c01, c11, c12, c02, c12, c22], det
+
+    def _gram_solve(self, J: np.ndarray, x0: float, x1: float, x2: float) -> np.ndarray:
+        """(J Jᵀ + ρ² I)⁻¹ x, closed form."""
+        c, det = self._gram_adjugate(J)
+        inv = 1.0 / det
+        return np.array(
+            [
+                (c[0] * x0 + c[1] * x1 + c[2] * x2) * inv,
+                (c[3] * x0 + c[4] * x1 + c[5] * x2) * inv,
+                (c[6] * x0 + c[7] * x1 + c[8] * x2) * inv,
+            ]
+        )
 
     def pinv(self, J: np.ndarray) -> np.ndarray:
         """J⁺ (n×3) as used by :meth:`command`."""
-        return J.T @ self._gram_inverse_solve(J, np.eye(J.shape[0]))
+        c, det = self._gram_adjugate(J)
+        return J.T @ (np.array(c).reshape(3, 3) / det)
 
     def null_projector(self, q: np.ndarray) -> np.ndarray:
         """N = I − J⁺J (n×n) at q (eq. 30)."""
@@ -177,27 +207,61 @@ class UrdfArmController(LocalController):
             dqm = q - self.q_mid
         else:
             dqm = pin.difference(self.model, self.q_mid, q)
-        return -self.k_null * dqm - self.kappa * dq
+        return self._neg_k * dqm - self.kappa * dq
 
     # ---------------------------------------------------------------- LocalController
     def task_state(self, ps: PlantState) -> TaskState:
         """End-effector position z [m] and velocity ż = J q̇ [m/s] in the world frame."""
-        z, zdot, _, _ = self.kinematics(ps.q, ps.dq)
-        return TaskState(z.copy(), zdot.copy())
+        z, zdot, _, _ = self._kinematics_of(ps)
+        return TaskState(z, zdot.copy())
 
     def desired_joint_acceleration(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
         """q̈_des = J⁺(z̈_des − J̇q̇) + (I − J⁺J) a_null [rad/s²] (eqs. 26a, 32, 36)."""
         q, dq = ps.q, ps.dq
-        _, zdot, J, dJdq = self.kinematics(q, dq)
-        zdd = (np.asarray(tau_c, dtype=float) - self.gamma * zdot) / self.eta - self.lam * zdot
-        a0 = self.null_acceleration(q, dq)
+        _, zdot, J, dJdq = self._kinematics_of(ps)
+        if self._simple_q:  # a_null = −k_jl (q − q_mid) − κ q̇, as null_acceleration
+            a0 = self._neg_k * (q - self.q_mid) - self.kappa * dq
+        else:
+            a0 = self.null_acceleration(q, dq)
+        t0, t1, t2 = tau_c.tolist() if type(tau_c) is np.ndarray else map(float, tau_c)
+        v0, v1, v2 = zdot.tolist()
+        d0, d1, d2 = dJdq.tolist()
+        j0, j1, j2 = (J @ a0).tolist()
+        g, e, lam = self.gamma, self.eta, self.lam
+        # x = z̈_des − J̇q̇ − J a0 with z̈_des = (τ_c − γ ż)/η − λ ż (eq. 36), per component;
         # J⁺ x + (I − J⁺J) a0 = a0 + J⁺ (x − J a0): one 3×3 solve
-        return a0 + J.T @ self._gram_inverse_solve(J, zdd - dJdq - J @ a0)
+        y = self._gram_solve(
+            J,
+            (t0 - g * v0) / e - lam * v0 - d0 - j0,
+            (t1 - g * v1) / e - lam * v1 - d1 - j1,
+            (t2 - g * v2) / e - lam * v2 - d2 - j2,
+        )
+        return a0 + J.T @ y
 
     def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
         """Joint torques τ = M q̈_des + C q̇ + g [N m] (one RNEA call, eq. 29)."""
         ddq = self.desired_joint_acceleration(ps, tau_c)
         return pin.rnea(self.model, self.data, ps.q, ps.dq, ddq)
+
+
+def _min_eigenvalue_sym3(
+    a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
+) -> float:
+    """Smallest eigenvalue of a symmetric 3×3 matrix (trigonometric closed form, Smith 1961)."""
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    q = (a00 + a11 + a22) / 3.0
+    if p1 == 0.0:
+        return min(a00, a11, a22)
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+    det_b = (
+        b00 * (b11 * b22 - a12 * a12)
+        - a01 * (a01 * b22 - a12 * a02)
+        + a02 * (a01 * a12 - b11 * a02)
+    )
+    r = max(-1.0, min(1.0, det_b / (2.0 * p**3)))
+    phi = math.acos(r) / 3.0
+    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
 
 
 # --------------------------------------------------------------------------- builder

@@ -320,6 +320,30 @@ def test_navigation_solver_accepts_exact_root() -> None:
     e = x - r_s
     c = b * x + math.sqrt(2 * b) * s_in
     assert np.linalg.norm(b * e + K * nav.gradient(e) - c) <= 1e-9
+    assert nav._near_goal_root(float(np.linalg.norm(c)), b, K) is None  # Newton's exact root
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(1e-9, 0.2),
+    st.sampled_from(range(len(NAVS))),
+    st.floats(0.05, 20.0),
+    st.floats(0.0, 20.0),
+)
+def test_navigation_near_goal_closed_form_equals_newton(cn, k, b, K) -> None:
+    """Where the closed form applies (first cubic piece, γ^α below rounding) it gives the
+    Newton root to the solver's tolerance, and ψ there; far from the goal it declines."""
+    nav = NAVS[k]
+    root = nav._near_goal_root(cn, b, K)
+    rho = nav._newton(cn, b, K)
+    if root is None:
+        assert rho >= nav._r * (1 - 1e-12) or nav.goal(rho)[0] ** nav.alpha >= 2.0**-61
+        return
+    assert root[0] == pytest.approx(rho, rel=1e-11, abs=1e-15)
+    assert root[1] == pytest.approx(nav.psi(root[0])[0], rel=1e-14, abs=1e-300)
+    assert b * root[0] + K * root[1] == pytest.approx(cn, rel=1e-14)
+    # and the paper's far-from-goal distances go to Newton
+    assert nav._near_goal_root(10.0 * nav._r * (b + 3 * K), b, K) is None
 
 
 # --------------------------------------------------------------------------- leader term

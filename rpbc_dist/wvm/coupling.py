@@ -163,19 +163,57 @@ class NavigationCoupling(Coupling):
         return self.psi(d)[0] * e / d
 
     def solve(self, x, s_in, sigma, b, K):
-        """Radial Newton iteration with bisection safeguard on b ρ + K ψ(ρ) = |c| (tolerance
-        ``tol``)."""
-        c = b * x + sigma * math.sqrt(2.0 * b) * s_in
-        cn = float(math.sqrt(float(c @ c)))
+        """The root ρ of b ρ + K ψ(ρ) = |c| (module docstring), then e = ρ ĉ.
+
+        Near the goal — ρ on the first cubic piece (ρ < 2 R_w ε) with γ(ρ)^α below rounding
+        against β (< 2⁻⁶⁰ β), where ψ = β^{−1/α} γ' exactly in floating point — the loop is the
+        quadratic b ρ + K β^{−1/α} (3 a1 ρ² + 2 b1 ρ) = |c|, solved in closed form (the stable
+        root 2|c| / (B + √(B² + 4 A |c|))).  Elsewhere: Newton's method safeguarded by bisection
+        to |Δρ| ≤ ``tol`` · max(1, ρ).  The vectors (1 to 3 components) are handled in floats.
+        """
+        xs = x.tolist() if type(x) is np.ndarray else [float(v) for v in x]
+        ss = s_in.tolist() if type(s_in) is np.ndarray else [float(v) for v in s_in]
+        k = sigma * math.sqrt(2.0 * b)
+        c = [b * xi + k * si for xi, si in zip(xs, ss)]
+        cn = math.sqrt(sum(ci * ci for ci in c))
         if cn == 0.0:
-            return x.copy(), np.zeros_like(x)
+            return np.array(xs), np.zeros(len(xs))
+        root = self._near_goal_root(cn, b, K)
+        if root is None:
+            rho = self._newton(cn, b, K)
+            p = self.psi(rho)[0]
+        else:
+            rho, p = root
+        f, t = rho / cn, -K * p / cn
+        return np.array([xi - f * ci for xi, ci in zip(xs, c)]), np.array([t * ci for ci in c])
+
+    def _near_goal_root(self, cn: float, b: float, K: float) -> tuple[float, float] | None:
+        """(ρ, ψ(ρ)) in closed form when the root lies where ψ = β^{−1/α} γ' exactly, else
+        None."""
+        al, be, a1, b1 = self.alpha, self.beta, self._a1, self._b1
+        v1 = be * (be ** (-1.0 / al - 1.0))
+        B = b + 2.0 * K * v1 * b1
+        A = 3.0 * K * v1 * a1
+        disc = B * B + 4.0 * A * cn
+        if disc < 0.0:
+            return None
+        rho = 2.0 * cn / (B + math.sqrt(disc))
+        if not 0.0 <= rho < self._r:
+            return None
+        g = a1 * rho**3 + b1 * rho**2
+        if g > 0.0 and g**al >= be * 2.0**-60:
+            return None
+        return rho, v1 * (3 * a1 * rho**2 + 2 * b1 * rho)
+
+    def _newton(self, cn: float, b: float, K: float) -> float:
+        """Root of b ρ + K ψ(ρ) = |c| by safeguarded Newton (tolerance ``tol``)."""
         lo, hi = 0.0, cn / b
         rho = cn / (b + 2.0 * K * self._b1)  # the quadratic approximation's root
         for _ in range(self.max_iter):
             p, dp = self.psi(rho)
             f = b * rho + K * p - cn
             if f == 0.0:  # exact root
-                break
+                return rho
             if f > 0.0:
                 hi = rho
             else:
@@ -186,17 +224,12 @@ class NavigationCoupling(Coupling):
             if not (lo < nxt < hi) or df <= 0.0:
                 nxt = 0.5 * (lo + hi)
             if abs(nxt - rho) <= self.tol * max(1.0, rho):
-                rho = nxt
-                break
+                return nxt
             rho = nxt
-        else:
-            raise CouplingError(
-                f"navigation coupling: loop did not converge in {self.max_iter} iterations "
-                f"(|c| = {cn:g}, bracket [{lo:g}, {hi:g}])"
-            )
-        e = rho * c / cn
-        r_s = x - e
-        return r_s, -K * self.psi(rho)[0] * c / cn
+        raise CouplingError(
+            f"navigation coupling: loop did not converge in {self.max_iter} iterations "
+            f"(|c| = {cn:g}, bracket [{lo:g}, {hi:g}])"
+        )
 
 
 def leader_term(r: np.ndarray, z_ref: np.ndarray, gain: np.ndarray, lam: float) -> np.ndarray:

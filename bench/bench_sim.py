@@ -12,6 +12,9 @@ over N repeats (default 3) of, from one run:
   to the bare pinocchio dynamics cost (one RNEA + one ABA on the same model), measured
   alternately in the same repeat; the ratio is taken per repeat;
 * the paper scenario with MCAP logging (``rpbc-dist sim`` default), once, for comparison.
+
+Speeds are given per wall second and per CPU second of the benchmark process (the latter is
+less sensitive to other load on a shared machine).
 """
 
 from __future__ import annotations
@@ -32,12 +35,13 @@ ROOT = Path(__file__).resolve().parents[1]
 SC = ROOT / "deploy" / "scenarios"
 
 
-def speed(path: Path, duration: float, mcap: bool = False) -> float:
+def speed(path: Path, duration: float, mcap: bool = False) -> tuple[float, float]:
+    """(simulated s per wall s, simulated s per CPU s of this process)."""
     s = load_scenario(path)
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         simulate(s, duration, mcap_dir=Path(tmp) if mcap else None)
-        return duration / (time.perf_counter() - t0)
+        return duration / (time.perf_counter() - t0), duration / (time.process_time() - c0)
 
 
 def panda_core():
@@ -82,20 +86,26 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     d = args.duration
-    cons, paper, tick, bare, ratio = [], [], [], [], []
+    cons, paper, cons_cpu, paper_cpu, tick, bare, ratio = [], [], [], [], [], [], []
     core = panda_core()
     for _ in range(args.repeats):
-        cons.append(speed(SC / "point_mass_consensus.yaml", d))
-        paper.append(speed(SC / "paper.yaml", d))
+        w, c = speed(SC / "point_mass_consensus.yaml", d)
+        cons.append(w)
+        cons_cpu.append(c)
+        w, c = speed(SC / "paper.yaml", d)
+        paper.append(w)
+        paper_cpu.append(c)
         t, b = tick_vs_bare(core)
         tick.append(t)
         bare.append(b)
         ratio.append(t / b)
-    paper_log = speed(SC / "paper.yaml", min(d, 10.0), mcap=True)
+    paper_log = speed(SC / "paper.yaml", min(d, 10.0), mcap=True)[0]
     print(f"{args.repeats} repeats, {d:g} s simulated per run")
     print(f"{'figure':56s} {'min':>8s} {'median':>8s} {'max':>8s}  target")
     print(f"{'consensus (5 point masses, 1 kHz): sim s / wall s':56s} {_fmt(cons)}  >= 20")
+    print(f"{'consensus: sim s / CPU s of the process':56s} {_fmt(cons_cpu)}")
     print(f"{'paper scenario: sim s / wall s':56s} {_fmt(paper)}  >= 20")
+    print(f"{'paper scenario: sim s / CPU s of the process':56s} {_fmt(paper_cpu)}")
     print(f"{'Panda control tick, paper, edges started [us]':56s} {_fmt(tick)}")
     print(f"{'bare pinocchio rnea + aba, same repeats [us]':56s} {_fmt(bare)}")
     print(f"{'ratio tick / bare (per repeat)':56s} {_fmt(ratio)}")

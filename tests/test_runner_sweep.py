@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -193,3 +194,17 @@ def test_dask_cluster_gives_the_same_csv_as_the_local_pool(tmp_path: Path) -> No
     assert len(_read(tmp_path / "local" / "sweep_runs.csv")) == 150
     timing = json.loads((tmp_path / "dask" / "sweep_timing.json").read_text())
     assert timing["scheduler"].startswith("tcp://")
+
+
+@pytest.mark.slow
+def test_cli_unreachable_scheduler_exit_2(tmp_path: Path) -> None:
+    pytest.importorskip("distributed", reason="the optional dependency 'distributed'")
+    f = tmp_path / "trio.yaml"
+    f.write_text(json.dumps(TRIO))
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"}
+    p = subprocess.run(
+        [sys.executable, "-m", "rpbc_dist.cli", "sweep", str(f), "-o", str(tmp_path),
+         "--losses", "0", "--scheduler", "tcp://127.0.0.1:9"],
+        capture_output=True, text=True, timeout=120, env=env,
+    )  # fmt: skip
+    assert p.returncode == 2 and "cannot reach the Dask scheduler" in p.stderr, p.stderr

@@ -68,7 +68,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             seeds=args.seeds,
             scheduler=args.scheduler,
         )
-    except RuntimeError as err:  # the optional Dask dependency is missing
+    except RuntimeError as err:  # Dask missing, or its scheduler unreachable
         print_error("sweep", err)
         return EXIT_INVALID
     return EXIT_OK

@@ -233,7 +233,11 @@ def _dask(tasks: list[tuple], scheduler: str) -> Iterator[dict]:
         raise RuntimeError(
             "--scheduler needs the optional dependency 'distributed': pip install 'rpbc-dist[dask]'"
         ) from None
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler)
+    except OSError as err:  # includes TimeoutError
+        raise RuntimeError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from None
+    with client:
         futs = client.map(_run_one, tasks, pure=False)
         for f in dask_completed(futs):
             yield f.result()

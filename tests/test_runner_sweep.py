@@ -17,6 +17,7 @@ from rpbc_dist.runner.sweep import (
     parse_grid,
     parse_sets,
     parse_vary,
+    read_sweep_csv,
     run_sweep,
     sweep_tasks,
 )
@@ -144,6 +145,7 @@ def test_run_sweep_writes_csvs_png_and_timing(tmp_path: Path) -> None:
     assert all(r["passivity_violations_max"] == 0 for r in rows)
     csv_rows = _read(tmp_path / "sweep.csv")
     assert len(csv_rows) == 4 and "settling_time_s_max" in csv_rows[0]
+    assert read_sweep_csv(tmp_path / "sweep.csv") == rows  # types back, floats exact
     runs = _read(tmp_path / "sweep_runs.csv")
     assert [r["seed"] for r in runs] == ["3", "4"] * 4 and "wall_s" not in runs[0]
     timing = json.loads((tmp_path / "sweep_timing.json").read_text())

@@ -53,6 +53,7 @@ __all__ = [
     "parse_sets",
     "parse_vary",
     "plot_sweep",
+    "read_sweep_csv",
     "run_sweep",
     "sweep_tasks",
 ]
@@ -298,6 +299,24 @@ def aggregate(runs: list[dict], seeds: int) -> list[dict]:
             row[name], row[f"{name}_min"], row[f"{name}_max"] = med, lo, hi
         rows.append(row)
     return rows
+
+
+def _cell(text: str) -> Any:
+    if text == "":
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_sweep_csv(path: Path) -> list[dict]:
+    """The rows of a ``sweep.csv`` with their types back (numbers, booleans, None for an empty
+    cell such as a settling time of "never"), e.g. to re-plot with :func:`plot_sweep`."""
+    with open(path, newline="") as fh:
+        return [{k: _cell(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:

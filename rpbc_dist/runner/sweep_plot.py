@@ -123,9 +123,11 @@ def _panel(ax, fam: str, rows: list[dict], duration: float) -> dict:
     return {k: [(float(x[n]), v) for n, v in pts] for k, pts in mk.items()}
 
 
-def plot_sweep(rows: list[dict], path: Path, name: str, duration: float) -> dict[str, dict]:
-    """One panel per family into ``path``; returns per family the (x, y) of every marker kind
-    (see :func:`markers`)."""
+def plot_sweep(
+    rows: list[dict], path: Path, name: str, duration: float, cols: int = 3
+) -> dict[str, dict]:
+    """One panel per family (``cols`` per row) into ``path``; returns per family the (x, y) of
+    every marker kind (see :func:`markers`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -133,7 +135,7 @@ def plot_sweep(rows: list[dict], path: Path, name: str, duration: float) -> dict
 
     fams = list(dict.fromkeys(r["family"] for r in rows))
     n = max(len(fams), 1)
-    cols = min(n, 3)
+    cols = min(n, cols)
     nrows = -(-n // cols)
     fig, axs = plt.subplots(nrows, cols, figsize=(5.5 * cols, 4 * nrows), squeeze=False)
     drawn = {}

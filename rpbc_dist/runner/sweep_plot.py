@@ -83,7 +83,7 @@ def _right_axis(ax, fam: str, rows: list[dict], x: np.ndarray) -> None:
         ax2.set_ylabel("final error [mm]")
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    ax.legend(h1 + h2, l1 + l2, fontsize=6, loc="lower right", framealpha=0.6)
 
 
 def _panel(ax, fam: str, rows: list[dict], duration: float) -> dict:
@@ -106,9 +106,10 @@ def _panel(ax, fam: str, rows: list[dict], duration: float) -> dict:
         if pts:
             idx = [n for n, _ in pts]
             ax.scatter(x[idx], [v for _, v in pts], zorder=3, **styles[kind])
-    ax.set_ylim(bottom=0.0)
-    if mk["never"]:
-        ax.set_ylim(top=max(ax.get_ylim()[1], 1.05 * duration))
+    tops = [v for pts in mk.values() for _, v in pts]
+    if err is not None:
+        tops += list(np.where(np.isnan(y), duration, y) + err[1])
+    ax.set_ylim(0.0, 1.2 * max(tops) if tops else 1.0)  # room above the markers
     if labels is not None:
         ax.set_xticks(x, labels)
     if fam == "delay":
@@ -143,12 +144,12 @@ def plot_sweep(
         drawn[fam] = _panel(ax, fam, [r for r in rows if r["family"] == fam], duration)
     for ax in list(axs.flat)[len(fams) :]:
         ax.set_visible(False)
-    seeds = rows[0].get("seeds", 1) if rows else 1
+    seeds = int(rows[0].get("seeds", 1)) if rows else 1
     fig.suptitle(
         f"{name}: settling = last time max formation error > 0.02 m"
         + (f"; median and min–max over {seeds} seeds" if seeds > 1 else "")
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return drawn

@@ -32,7 +32,7 @@ from rpbc_dist.runner.sim import simulate
 from rpbc_dist.schemas.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SC = ROOT / "deploy" / "scenarios"
+SC = ROOT / "rpbc_dist" / "data" / "scenarios"
 
 
 def speed(path: Path, duration: float, mcap: bool = False) -> tuple[float, float]:

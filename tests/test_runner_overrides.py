@@ -16,7 +16,7 @@ from rpbc_dist.runner.overrides import (
 from rpbc_dist.schemas.agents import DiffDriveAgent, UrdfArmAgent
 from rpbc_dist.schemas.scenario import ScenarioError, load_scenario
 
-PAPER = Path(__file__).resolve().parents[1] / "deploy" / "scenarios" / "paper.yaml"
+PAPER = Path(__file__).resolve().parents[1] / "rpbc_dist" / "data" / "scenarios" / "paper.yaml"
 
 
 @pytest.fixture(scope="module")

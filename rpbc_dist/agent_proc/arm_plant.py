@@ -151,6 +151,15 @@ class UrdfArmPlant(Plant):
         self._dq_meas = _quantise(dq, o.velocity_step)
 
     # ---------------------------------------------------------------- Plant
+    def restore(self, snap: dict[str, list[float]]) -> None:
+        """Resume at the joint state of a :meth:`snapshot` (q [rad], q̇ [rad/s]); the encoders
+        read it afresh, the actuation delay line refills with the next command."""
+        self.q = np.array(snap["q"], dtype=float)
+        self.dq = np.array(snap["dq"], dtype=float)
+        self._delay = None
+        if self._sensing:
+            self._measure()
+
     def read(self) -> PlantState:
         """Measured joint state q [rad], q̇ [rad/s] (copies; encoder noise and quantisation when
         configured)."""

@@ -107,6 +107,22 @@ class DiffDrivePlant(Plant):
             return PlantState(np.array([self.x, self.y, self.theta]), self._velocity())
         return PlantState(np.array([self.x, self.y, self.theta]), self._velocity(*self._ground))
 
+    def snapshot(self) -> dict[str, list[float]]:
+        """Pose (x, y, θ) and the held wheel speeds (v_l, v_r) [m/s]."""
+        return {"q": [self.x, self.y, self.theta], "wheels": self.wheels.tolist()}
+
+    def restore(self, snap: dict[str, list[float]]) -> None:
+        """Resume at a :meth:`snapshot`'s pose, wheel speeds held."""
+        self.x, self.y, self.theta = (float(c) for c in snap["q"])
+        self.wheels = np.array(snap.get("wheels", [0.0, 0.0]), dtype=float)
+        self.v, self.omega = self._unicycle(float(self.wheels[0]), float(self.wheels[1]))
+        if not self._ideal:  # the speed loops hold their set-points; the ground slips
+            self.wheels_cmd = self.wheels.copy()
+            sl, sr = self.slip
+            self._ground = self._unicycle(
+                (1.0 - sl) * float(self.wheels[0]), (1.0 - sr) * float(self.wheels[1])
+            )
+
     def read(self) -> PlantState:
         """Measured state: the true pose plus camera noise on x, y [m]."""
         q = np.array([self.x + self._noise[0], self.y + self._noise[1], self.theta])

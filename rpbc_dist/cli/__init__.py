@@ -18,6 +18,7 @@ from rpbc_dist.cli import (
     analyze,
     deploy,
     launch,
+    live,
     mcap,
     netem,
     replay,
@@ -33,7 +34,7 @@ __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: the command table, in the order of ``rpbc-dist --help``
 COMMANDS = (
-    scenario,  # validate, schema
+    scenario,  # validate, schema, scenarios
     sim,  # sim
     sweep,  # sweep
     router,  # router
@@ -43,6 +44,7 @@ COMMANDS = (
     analyze,  # analyze
     replay,  # replay
     mcap,  # info, recover, merge, play
+    live,  # live, live-layout
     launch,  # launch, stop
     deploy,  # deploy acl, deploy certs
 )

@@ -1,4 +1,4 @@
-"""``rpbc-dist deploy acl`` and ``rpbc-dist deploy certs``: access control and certificates."""
+"""``rpbc-dist deploy acl | certs | files``: access control, certificates, shipped files."""
 
 from __future__ import annotations
 
@@ -14,7 +14,9 @@ from rpbc_dist.cli.common import (
     load_scenario_or_exit,
     print_error,
 )
+from rpbc_dist.cli.shipped import DEPLOY_KINDS, copy_deploy_files
 from rpbc_dist.runtime.certs import make_certs
+from rpbc_dist.runtime.credentials import write_plan_secrets
 from rpbc_dist.runtime.deploy import ACL_SUBJECT_KEYS, acl_config, dump_json5
 
 
@@ -70,8 +72,34 @@ def cmd_certs(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_secrets(args: argparse.Namespace) -> int:
+    """``rpbc-dist deploy secrets FILE``: new plan secrets (packet-key secret and command
+    signing key) for ``launch --secrets FILE`` on every host; refuses to overwrite."""
+    path = Path(args.file)
+    if path.exists() and not args.force:
+        print_error("deploy secrets", f"{path} exists (--force replaces it)")
+        return EXIT_FAIL
+    write_plan_secrets(path)
+    print(f"{path}: plan secrets (mode 0600); copy it to every host of the plan, same path")
+    return EXIT_OK
+
+
+def cmd_files(args: argparse.Namespace) -> int:
+    """``rpbc-dist deploy files DIR [--only KIND ...]``: copy the shipped deployment files."""
+    dest = Path(args.dir)
+    if dest.exists() and not dest.is_dir():
+        print_error("deploy files", f"{dest} is not a folder")
+        return EXIT_INVALID
+    written, kept = copy_deploy_files(dest, tuple(args.only or DEPLOY_KINDS))
+    for f in written:
+        print(f"wrote {f}")
+    for f in kept:
+        print(f"kept  {f} (exists)")
+    return EXIT_OK
+
+
 def add_commands(subparsers: Any) -> None:
-    """Register ``deploy acl`` and ``deploy certs``."""
+    """Register ``deploy acl``, ``deploy certs``, ``deploy secrets`` and ``deploy files``."""
     dp = subparsers.add_parser(
         "deploy", help="deployment helpers: Zenoh access control, certificates"
     )
@@ -118,3 +146,22 @@ def add_commands(subparsers: Any) -> None:
         help="router.json5 without access control (mutual TLS only)",
     )
     c.set_defaults(func=cmd_certs)
+    s = sub.add_parser(
+        "secrets",
+        help="make a host plan's secrets (packet keys, command signing key) for launch --secrets",
+        description=cmd_secrets.__doc__,
+    )
+    s.add_argument("file", help="file to write (mode 0600)")
+    s.add_argument("--force", action="store_true", help="replace an existing file")
+    s.set_defaults(func=cmd_secrets)
+    f = sub.add_parser(
+        "files",
+        help="copy the shipped deployment files (Zenoh configurations, systemd unit, Foxglove "
+        "layout) into a folder",
+        description=cmd_files.__doc__,
+    )
+    f.add_argument("dir", help="target folder (DIR/zenoh/, DIR/systemd/, DIR/foxglove/)")
+    f.add_argument(
+        "--only", nargs="+", choices=DEPLOY_KINDS, metavar="KIND", help="only these folders"
+    )
+    f.set_defaults(func=cmd_files)

@@ -3,44 +3,173 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from rpbc_dist.cli.common import (
     EXIT_FAIL,
+    EXIT_INTERRUPTED,
+    EXIT_INVALID,
     EXIT_OK,
-    default_run_dir,
     load_scenario_or_exit,
+    positive_float,
+    print_error,
     print_loop_lines,
     print_summary,
 )
-from rpbc_dist.runtime.launcher import run_experiment
+from rpbc_dist.cli.live import (
+    add_live_port_option,
+    live_available,
+    live_port_problem,
+    missing_live_message,
+)
+from rpbc_dist.cli.rundir import RunDirError, claim_run_dir, default_run_dir, release_run_dir
+from rpbc_dist.runtime.experiment import run_experiment
+from rpbc_dist.runtime.launcher import new_run_id
+from rpbc_dist.runtime.session import SessionOpenError
+from rpbc_dist.schemas import keys
+from rpbc_dist.schemas.scenario import scenario_file
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    """Run the experiment; exit 0 if the formation converged, else 1."""
-    s = load_scenario_or_exit(args.scenario)
-    out = Path(args.output) if args.output else default_run_dir(s, "run")
-    summary, audit = run_experiment(
-        Path(args.scenario), s, out, duration_s=args.duration, run_id=args.run, live=not args.quiet
-    )
+def _report(summary: dict, audit: dict, out: Path) -> None:
+    """The summary, the loop lines and what went wrong, on stdout / stderr."""
     print_summary(summary)
     print_loop_lines(summary)
     for p in audit["problems"]:
         print(f"audit: {p}", file=sys.stderr)
     if summary.get("agents_died"):
-        print(f"agents that died: {summary['agents_died']}", file=sys.stderr)
+        print(f"agents that died: {', '.join(summary['agents_died'])}", file=sys.stderr)
     print(f"wrote {out / 'summary.json'}")
+
+
+@contextlib.contextmanager
+def _signals_seen() -> Iterator[set[int]]:
+    """The signals delivered while the block runs, whoever handles them (the launcher installs
+    its own SIGINT / SIGTERM handlers): read from a :func:`signal.set_wakeup_fd` pipe."""
+    seen: set[int] = set()
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    os.set_blocking(r, False)
+    old = signal.set_wakeup_fd(w)
+    try:
+        yield seen
+    finally:
+        signal.set_wakeup_fd(old)
+        with contextlib.suppress(BlockingIOError):
+            seen.update(os.read(r, 1024))
+        os.close(r)
+        os.close(w)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run the experiment; exit 0 if the formation converged, 1 if not, 2 on invalid input,
+    130 when interrupted (Ctrl-C / SIGTERM)."""
+    s = load_scenario_or_exit(args.scenario)
+    if args.live is not None:
+        problem = live_port_problem(args.live_host, args.live) if live_available() else None
+        if not live_available() or problem:
+            print_error("run", problem or missing_live_message())
+            return EXIT_INVALID
+    try:
+        if args.run is not None:
+            keys.check_run_id(args.run)
+        out = claim_run_dir(args.output, default_run_dir(s, "run"), "run")
+    except (RunDirError, ValueError) as exc:
+        print_error("run", exc)
+        return EXIT_INVALID
+    try:
+        restart = parse_restart(args.restart)
+    except ValueError as err:
+        print_error("run", f"--restart: {err}")
+        release_run_dir(out)
+        return EXIT_INVALID
+    run_id = args.run or (out.name if args.output is None else new_run_id(s))
+    duration = s.duration_s if args.duration is None else args.duration
+    try:
+        with _signals_seen() as seen:
+            summary, audit = run_experiment(
+                scenario_file(s),
+                s,
+                out,
+                duration_s=args.duration,
+                run_id=run_id,
+                live=not args.quiet,
+                restart=restart,
+                router_login=not args.open_router,
+                rt_priority=args.rt_priority,
+                live_port=args.live,
+                live_host=args.live_host,
+            )
+    except (RuntimeError, SessionOpenError, FileNotFoundError) as exc:
+        if seen & {signal.SIGINT, signal.SIGTERM}:
+            print(f"interrupted before the start; nothing to summarise (logs in {out})")
+            return EXIT_INTERRUPTED
+        print_error("run", exc)
+        return EXIT_FAIL
+    finally:
+        release_run_dir(out)
+    if summary.get("interrupted"):
+        print(
+            f"interrupted at t = {summary.get('duration_s', 0.0):.2f} s (of {duration:g} s); "
+            f"the summary of the run until then: {out / 'summary.json'}"
+        )
+        return EXIT_INTERRUPTED
+    _report(summary, audit, out)
     return EXIT_OK if summary["converged"] else EXIT_FAIL
 
 
 def add_commands(subparsers: Any) -> None:
     """Register ``run``."""
     run = subparsers.add_parser("run", help="run the distributed experiment on this machine")
-    run.add_argument("scenario")
-    run.add_argument("--duration", type=float, help="override duration_s [s]")
-    run.add_argument("-o", "--output", help="run folder (default runs/<name>-run-<time>)")
-    run.add_argument("--run", help="run id (default <name>-<time>-<pid>)")
+    run.add_argument("scenario", help="scenario file or built-in name (rpbc-dist scenarios)")
+    run.add_argument("--duration", type=positive_float, help="override duration_s [s]")
+    run.add_argument(
+        "-o",
+        "--output",
+        help="run folder, refused if it holds another run's files "
+        "(default runs/<name>-run-<date>-<time>-<pid>, whose name is also the run id)",
+    )
+    run.add_argument("--run", help="run id (default: the folder's name)")
+    run.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="SCHED_FIFO priority of the agents' control threads (default: the agent's, 10; "
+        "0: normal scheduling; needs root or CAP_SYS_NICE, else falls back to normal)",
+    )
     run.add_argument("-q", "--quiet", action="store_true", help="no live status")
+    run.add_argument(
+        "--restart",
+        default="no",
+        metavar="POLICY",
+        help="no (default) | on-failure[:N]: restart an agent that fails, N times at most "
+        "(default 3), to rejoin the run (like systemd's Restart=)",
+    )
+    run.add_argument(
+        "--open-router",
+        action="store_true",
+        help="let any local process connect to the router (no login, no access control); "
+        "packets and commands are still authenticated (tests)",
+    )
+    add_live_port_option(run, "the run")
     run.set_defaults(func=cmd_run)
+
+
+def parse_restart(text: str) -> int:
+    """How many restarts per agent a ``--restart`` policy allows: no → 0,
+    on-failure → 3, on-failure:N → N."""
+    if text == "no":
+        return 0
+    head, _, n = text.partition(":")
+    if head != "on-failure":
+        raise ValueError(f"{text!r}: expected no, on-failure or on-failure:N")
+    if not n:
+        return 3
+    if not n.isdigit():
+        raise ValueError(f"{text!r}: N must be a whole number")
+    return int(n)

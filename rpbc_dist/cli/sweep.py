@@ -10,10 +10,11 @@ from typing import Any
 from rpbc_dist.cli.common import (
     EXIT_INVALID,
     EXIT_OK,
-    default_run_dir,
     load_scenario_or_exit,
+    positive_float,
     print_error,
 )
+from rpbc_dist.cli.rundir import RunDirError, claim_run_dir, default_run_dir, release_run_dir
 from rpbc_dist.runner.sweep import (
     apply_sets,
     parse_grid,
@@ -29,7 +30,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Run the sweep (CSV + PNG in the output folder); exit 2 on a malformed grid or key, or a
     variant that does not validate."""
     s = load_scenario_or_exit(args.scenario)
-    out = Path(args.output) if args.output else default_run_dir(s, "sweep")
     try:
         delays = parse_grid(args.delays) if args.delays else []
         losses = parse_grid(args.losses) if args.losses else []
@@ -54,6 +54,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         for line in err.problems:
             print_error("sweep", f"--set/--vary: {line}")
         return EXIT_INVALID
+    default = default_run_dir(s, "sweep")
+    try:  # a default folder is unique (rundir); an explicit one may hold earlier sweeps
+        out = Path(args.output) if args.output else claim_run_dir(None, default, "sweep")
+    except RunDirError as exc:
+        print_error("sweep", exc)
+        return EXIT_INVALID
     try:
         run_sweep(
             s,
@@ -71,6 +77,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except RuntimeError as err:  # Dask missing, or its scheduler unreachable
         print_error("sweep", err)
         return EXIT_INVALID
+    finally:
+        release_run_dir(out)
     return EXIT_OK
 
 
@@ -79,7 +87,7 @@ def add_commands(subparsers: Any) -> None:
     sw = subparsers.add_parser(
         "sweep", help="robustness study over delay bounds and loss (Fig. 6), any parameter axis"
     )
-    sw.add_argument("scenario")
+    sw.add_argument("scenario", help="scenario file or built-in name")
     sw.add_argument(
         "--delays",
         help="delay lower bounds [s] as START:STOP:STEP or a,b,c; each run uses "
@@ -97,7 +105,7 @@ def add_commands(subparsers: Any) -> None:
         "agents[N]./agents[id=N]./agents[kind=K]./agents[*]. for agents, or an agent field "
         "alone (plant.payload_kg: every agent whose kind has it)",
     )
-    sw.add_argument("--duration", type=float, help="override duration_s [s]")
+    sw.add_argument("--duration", type=positive_float, help="override duration_s [s]")
     sw.add_argument(
         "--set",
         action="append",
@@ -119,5 +127,5 @@ def add_commands(subparsers: Any) -> None:
         "workers need the same rpbc-dist); default: a local process pool",
     )
     sw.add_argument("-j", "--jobs", type=int, default=None, help="local worker processes")
-    sw.add_argument("-o", "--output")
+    sw.add_argument("-o", "--output", help="default runs/<name>-sweep-<date>-<time>-<pid>")
     sw.set_defaults(func=cmd_sweep)

@@ -12,6 +12,7 @@ offset or a rate difference between hosts can be emulated; ticks stay in lock-st
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import time
 from dataclasses import dataclass, field
@@ -27,8 +28,10 @@ from rpbc_dist.netem.channel import Channel
 from rpbc_dist.runner.passivity import ChannelAudit, PortAudit, passivity_section
 from rpbc_dist.runner.progress import Progress
 from rpbc_dist.runner.summary import ChannelFigures, build_summary, write_json
+from rpbc_dist.runner.vector import VectorSim, unsupported
+from rpbc_dist.runner.vector_logs import VecLogs
 from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import decode, encode, run_tag
+from rpbc_dist.schemas.packet import channel_key, decode, encode, run_tag
 from rpbc_dist.schemas.scenario import Scenario, scenario_dir
 
 
@@ -55,6 +58,7 @@ class SimResult:
     margins: dict[str, np.ndarray]
     wall_s: float
     agents: dict[int, AgentCore] = field(repr=False, default_factory=dict)
+    engine: str = "per-agent"  #: the engine that ran (see :func:`choose_engine`)
 
 
 @dataclass(order=True)
@@ -84,6 +88,9 @@ class _Sim:
         self.n_periods = int(round(duration / self.T_N))
         self.run_id = f"sim-{scenario.name}"
         self.tag = run_tag(self.run_id)
+        #: channel keys as in the runtime (a per-run secret derived from the run id and seed,
+        #: so that the sim's bytes are reproducible): every packet is signed and verified
+        self.secret = hashlib.sha256(f"rpbc-sim/{self.run_id}/{scenario.seed}".encode()).digest()
         self.agents = {a.id: AgentCore(scenario, a.id, run_tag=self.tag) for a in scenario.agents}
         self.order = sorted(self.agents)
         self.clocks = {i: (clocks or {}).get(i, AgentClock()) for i in self.order}
@@ -142,13 +149,15 @@ class _Sim:
         for i in self.order:
             t_ns = self.clocks[i].ns(t)
             for j, pkt in self.agents[i].finish_period(t_ns).items():
-                raw = encode(pkt)
+                raw = encode(pkt, channel_key(self.secret, self.run_id, i, j))
                 self.n_pkt += 1
                 self.stats[f"{i}-{j}"].sent += 1
                 edge = self.agents[i].edges[j]
                 self.cum_sent[(i, j)].append((pkt.e_cum, edge.ledger.startup_j))
                 rec = edge.last_period
-                self.ports[f"{i}:{j}"].period(rec.e_send, rec.e_in, rec.port, rec.startup)
+                self.ports[f"{i}:{j}"].period(
+                    rec.e_send, rec.e_in, rec.port, rec.startup, rec.partial
+                )
                 if i in self.alogs:
                     self.alogs[i].tx(t_ns, j, pkt, raw, k)
                 self._transmit(i, j, raw, t)
@@ -187,6 +196,7 @@ class _Sim:
                 dim=rcv.edges[a.src].dim,
                 max_abs=MAX_WAVE,
                 period_s=self.T_N,
+                key=channel_key(self.secret, self.run_id, a.src, a.dst),
             )
             status = rcv.receive(a.src, pkt, t_recv_ns)
             drained[a.dst].append({"src": a.src, "seq": pkt.seq})
@@ -216,8 +226,11 @@ class _Sim:
             self.zdot[i][k] = ts.zdot
         for s_, d in self.channels:
             rx = self.agents[d].edges[s_]
-            h = rx.highest_seq
-            sent, startup = self.cum_sent[(s_, d)][h - 1] if h >= 1 else (0.0, 0.0)
+            h, f = rx.highest_seq, rx.first_slot
+            cum = self.cum_sent[(s_, d)]
+            sent, startup = cum[h - 1] if h >= 1 else (0.0, 0.0)
+            if h >= 1 and f >= 2:  # credited from the first slot the receiver booked
+                sent, startup = sent - cum[f - 2][0], startup - cum[f - 2][1]
             key = f"{s_}-{d}"
             self.audit[key].tick(rx.ledger.used_j, sent, startup)
             self.margins[key][k] = sent - rx.ledger.used_j
@@ -286,6 +299,38 @@ class _Sim:
         )
 
 
+ENGINES = ("auto", "vector", "per-agent")
+"""Engines of :func:`simulate`: ``per-agent`` runs the agents' own objects (the reference);
+``vector`` the array engine (:mod:`rpbc_dist.runner.vector`, bit-identical, point masses with
+the quadratic coupling); ``auto`` the vector engine whenever it takes the run."""
+
+
+def choose_engine(scenario: Scenario, engine: str = "auto", on_tick=None) -> tuple[str, str | None]:
+    """(engine that runs, why not the vector engine or None) for ``engine`` =
+    auto | vector | per-agent.  Raises ValueError if ``vector`` is asked for a run it does not
+    take."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    why = unsupported(scenario)
+    if why is None and on_tick is not None:
+        why = "an on_tick callback needs the per-agent objects every tick"
+    if engine == "vector" and why is not None:
+        raise ValueError(f"the vector engine does not take this run: {why}")
+    if engine == "per-agent":
+        return "per-agent", why
+    return ("vector", None) if why is None else ("per-agent", why)
+
+
+def _simulate_vector(scenario, duration, progress, clocks, mcap_dir) -> SimResult:
+    vs = VectorSim(scenario, duration, clocks)
+    log = VecLogs(vs, Path(mcap_dir)) if mcap_dir is not None else None
+    wall = vs.run(progress, log)
+    summary = vs.summary()
+    return SimResult(
+        summary, vs.t_s, vs.z(), vs.zdot(), vs.margins(), wall, vs.agents(), engine="vector"
+    )
+
+
 def simulate(
     scenario: Scenario,
     duration_s: float | None = None,
@@ -293,15 +338,20 @@ def simulate(
     on_tick=None,
     mcap_dir: Path | None = None,
     clocks: dict[int, AgentClock] | None = None,
+    engine: str = "auto",
 ) -> SimResult:
     """Run ``scenario`` for ``duration_s`` (default: the scenario's) of virtual time.
 
     With ``mcap_dir`` every agent writes ``agent-<id>.mcap`` and the channels ``netem.mcap``,
     with the topics of the distributed runtime (virtual time as log time).  ``clocks`` gives
     agents a clock offset or rate (:class:`AgentClock`); ``on_tick(k, t, agents)`` is called
-    after every network tick.
+    after every network tick.  ``engine``: see :data:`ENGINES` and :func:`choose_engine`;
+    both engines give the same result to the bit.
     """
     duration = scenario.duration_s if duration_s is None else duration_s
+    eng, _why = choose_engine(scenario, engine, on_tick)
+    if eng == "vector":
+        return _simulate_vector(scenario, duration, progress, clocks, mcap_dir)
     sim = _Sim(scenario, duration, mcap_dir, clocks)
     wall = sim.run(progress, on_tick)
     return SimResult(sim.summary(), sim.t_s, sim.z, sim.zdot, sim.margins, wall, sim.agents)
@@ -313,16 +363,24 @@ def run_sim(
     duration_s: float | None = None,
     progress: bool = True,
     mcap: bool = True,
+    engine: str = "auto",
 ) -> SimResult:
     """:func:`simulate` into ``out_dir``: summary.json, timing.json, trajectory.npz and (with
     ``mcap``) the MCAP logs."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    res = simulate(scenario, duration_s, progress=progress, mcap_dir=out_dir if mcap else None)
+    res = simulate(
+        scenario, duration_s, progress=progress, mcap_dir=out_dir if mcap else None, engine=engine
+    )
     write_json(out_dir / "summary.json", res.summary)
     sim_s = res.summary["duration_s"]
     write_json(
         out_dir / "timing.json",
-        {"wall_s": res.wall_s, "sim_s": sim_s, "speed_x_realtime": sim_s / max(res.wall_s, 1e-9)},
+        {
+            "wall_s": res.wall_s,
+            "sim_s": sim_s,
+            "speed_x_realtime": sim_s / max(res.wall_s, 1e-9),
+            "engine": res.engine,
+        },
     )
     np.savez_compressed(
         out_dir / "trajectory.npz",

@@ -1,4 +1,4 @@
-"""Fixed-base manipulator from a URDF (pinocchio): plant and r-passive local controller.
+"""Fixed-base manipulator from a URDF (pinocchio): the r-passive local controller and builder.
 
 Cooperative coordinates (docs/design.md §1.1): z = world position [m] of the end-effector frame,
 ż = J(q) q̇ [m/s] with J the translational rows of the frame Jacobian expressed in the world
@@ -19,6 +19,9 @@ Local law (docs/design.md §1.5, acceleration form of paper Theorems 2–4)::
 With the true model, forward dynamics gives q̈ = q̈_des, hence z̈ = J q̈ + J̇ q̇ = z̈_des and
 η ṙ = τ_c − γ ż with r = ż + λ z: the agent is r-passive w.r.t. V = ½ η |r|² + ½ λ γ |z|²,
 S = γ |ż|² (eq. 38).  Because J (I − J⁺J) = 0 (eq. 30) the null-space term cannot change ż.
+The model loading lives in :mod:`rpbc_dist.agent_proc.arm_model`, the simulated plant (with
+its optional mismatch, docs/design.md §1.5a) in :mod:`rpbc_dist.agent_proc.arm_plant`; both
+are re-exported here.
 
 Notes
 -----
@@ -42,295 +45,52 @@ Notes
 
 from __future__ import annotations
 
-import importlib.metadata
-import os
-import sys
-from dataclasses import dataclass
-from pathlib import Path
+import math
 
 import numpy as np
 import pinocchio as pin
 
-from rpbc_dist.agent_proc.plant import LocalController, Plant, PlantState, TaskState
-from rpbc_dist.schemas.scenario import Placement, UrdfArmAgent
+from rpbc_dist.agent_proc.arm_model import (
+    GRAVITY_WORLD,
+    KNOWN_ROBOTS,
+    PANDA_TCP_OFFSET_M,
+    ArmModel,
+    RobotSpec,
+    example_robot_data_dir,
+    limited_dofs,
+    load_arm_model,
+    mid_range,
+    plant_model,
+)
+from rpbc_dist.agent_proc.arm_plant import UrdfArmPlant
+from rpbc_dist.agent_proc.plant import LocalController, PlantState, TaskState
+from rpbc_dist.schemas.scenario import UrdfArmAgent
+
+__all__ = [
+    "GRAVITY_WORLD",
+    "KNOWN_ROBOTS",
+    "PANDA_TCP_OFFSET_M",
+    "ArmModel",
+    "RobotSpec",
+    "UrdfArmController",
+    "UrdfArmPlant",
+    "build_urdf_arm",
+    "example_robot_data_dir",
+    "load_arm_model",
+    "mid_range",
+]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-#: world gravity [m/s²]; the world z axis points up
-GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
-#: Panda TCP offset along the hand z axis [m] (as ``panda_hand_tcp_joint`` in franka_description)
-PANDA_TCP_OFFSET_M = 0.1034
-_ERD_REL = Path("share") / "example-robot-data" / "robots"
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    """A robot shipped with example-robot-data."""
-
-    urdf: str  #: path relative to the ``robots`` folder
-    ee_frames: tuple[str, ...]  #: default end-effector frame candidates, first present wins
-    locked_joints: tuple[str, ...] = ()  #: joints fixed at their neutral position
-
-
-KNOWN_ROBOTS: dict[str, RobotSpec] = {
-    "panda": RobotSpec(
-        "panda_description/urdf/panda.urdf",
-        ("panda_hand_tcp",),
-        ("panda_finger_joint1", "panda_finger_joint2"),
-    ),
-    "ur5": RobotSpec("ur_description/urdf/ur5_robot.urdf", ("tool0", "ee_link")),
-    "ur10": RobotSpec("ur_description/urdf/ur10_robot.urdf", ("tool0", "ee_link")),
-    "xarm7": RobotSpec("xarm_description/urdf/xarm7.urdf", ("link_eef", "link7")),
-}
-
-
-# --------------------------------------------------------------------------- model loading
-def example_robot_data_dir() -> Path:
-    """The ``robots`` folder of the installed example-robot-data package.
-
-    Searched in order: ``$EXAMPLE_ROBOT_DATA_DIR``; the installed distribution's files
-    (``importlib.metadata``); the cmeel prefix that holds pinocchio; every ``cmeel.prefix`` under
-    ``sys.path`` and ``sys.prefix``; ``/opt/openrobots``.
-    """
-    candidates: list[Path] = []
-    env = os.environ.get("EXAMPLE_ROBOT_DATA_DIR")
-    if env:
-        candidates.append(Path(env))
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-        candidates.append(Path(str(dist.locate_file(Path("cmeel.prefix") / _ERD_REL))))
-    except importlib.metadata.PackageNotFoundError:
-        pass
-    pin_file = Path(pin.__file__).resolve()
-    # <prefix>/lib/pythonX.Y/site-packages/pinocchio/__init__.py
-    if len(pin_file.parents) > 4:
-        candidates.append(pin_file.parents[4] / _ERD_REL)
-    for p in [*sys.path, sys.prefix]:
-        if p:
-            candidates.append(Path(p) / "cmeel.prefix" / _ERD_REL)
-    candidates.append(Path("/opt/openrobots") / _ERD_REL)
-    for c in candidates:
-        if (c / "panda_description").is_dir():
-            return c
-    raise FileNotFoundError(
-        "example-robot-data robots folder not found; searched: "
-        + ", ".join(str(c) for c in candidates)
-    )
-
-
-def _frame_parent(frame: pin.Frame) -> int:
-    return int(frame.parentJoint if hasattr(frame, "parentJoint") else frame.parent)
-
-
-def _placement_se3(base: Placement) -> pin.SE3:
-    """World pose of the robot base from (xyz [m], rpy [rad]) (URDF convention R = Rz Ry Rx)."""
-    rot = pin.rpy.rpyToMatrix(*map(float, base.rpy))
-    return pin.SE3(rot, np.array(base.xyz, dtype=float))
-
-
-@dataclass
-class ArmModel:
-    """A pinocchio model with its end-effector frame and world placement of the base."""
-
-    name: str
-    model: pin.Model
-    ee_frame: str
-    ee_frame_id: int
-    base: pin.SE3  #: world pose of the base
-    urdf_path: Path
-
-    @property
-    def R_base(self) -> np.ndarray:
-        """Rotation of the base frame in the world frame (3 × 3)."""
-        return np.array(self.base.rotation)
-
-    @property
-    def p_base(self) -> np.ndarray:
-        """Position of the base frame's origin in the world frame [m]."""
-        return np.array(self.base.translation)
-
-
-def load_arm_model(
-    robot: str, ee_frame: str | None = None, base: Placement | None = None
-) -> ArmModel:
-    """Build the pinocchio model of ``robot`` (a known name or a URDF path).
-
-    Panda: the finger joints are locked (``buildReducedModel`` at the neutral finger position),
-    leaving the 7 arm joints.  Gravity is set to R_bᵀ g_w so that the base placement is physical.
-    """
-    base = base if base is not None else Placement()
-    spec = KNOWN_ROBOTS.get(robot)
-    if spec is not None:
-        urdf_path = example_robot_data_dir() / spec.urdf
-    else:
-        urdf_path = Path(robot).expanduser()
-        if not urdf_path.is_file():
-            raise ValueError(
-                f"robot {robot!r} is neither a known robot ({', '.join(sorted(KNOWN_ROBOTS))}) "
-                "nor an existing URDF file"
-            )
-        spec = RobotSpec(str(urdf_path), ())
-    model = pin.buildModelFromUrdf(str(urdf_path))
-
-    wanted = ee_frame if ee_frame is not None else (spec.ee_frames or (None,))[0]
-    if (
-        wanted == "panda_hand_tcp"
-        and not model.existFrame("panda_hand_tcp")
-        and model.existFrame("panda_hand")
-    ):
-        # Older panda URDFs lack the TCP frame: add it as an operational frame 0.1034 m along
-        # the hand's z axis from ``panda_hand`` (the hand → TCP transform of franka_description).
-        hand_id = model.getFrameId("panda_hand")
-        hand = model.frames[hand_id]
-        offset = pin.SE3(np.eye(3), np.array([0.0, 0.0, PANDA_TCP_OFFSET_M]))
-        model.addFrame(
-            pin.Frame(
-                "panda_hand_tcp",
-                _frame_parent(hand),
-                hand_id,
-                hand.placement * offset,
-                pin.FrameType.OP_FRAME,
-            )
-        )
-
-    if spec.locked_joints:
-        ids = [model.getJointId(j) for j in spec.locked_joints if model.existJointName(j)]
-        if ids:
-            model = pin.buildReducedModel(model, ids, pin.neutral(model))
-
-    rot_base = pin.rpy.rpyToMatrix(*map(float, base.rpy))
-    model.gravity = pin.Motion(rot_base.T @ GRAVITY_WORLD, np.zeros(3))
-
-    if ee_frame is None:
-        ee_frame = next((f for f in spec.ee_frames if model.existFrame(f)), None)
-        if ee_frame is None:  # last body frame of the model
-            bodies = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
-            ee_frame = bodies[-1] if bodies else model.frames[model.nframes - 1].name
-    if not model.existFrame(ee_frame):
-        raise ValueError(
-            f"ee_frame {ee_frame!r} not in {urdf_path.name}; frames: "
-            + ", ".join(f.name for f in model.frames)
-        )
-    return ArmModel(
-        name=robot,
-        model=model,
-        ee_frame=ee_frame,
-        ee_frame_id=model.getFrameId(ee_frame),
-        base=_placement_se3(base),
-        urdf_path=urdf_path,
-    )
-
-
-def _limited_dofs(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(idx_q, idx_v, lower, upper) of the 1-DoF joints (nq = nv = 1) with finite limits."""
-    iq, iv = [], []
-    for j in model.joints[1:]:
-        if j.nq == 1 and j.nv == 1:
-            lo, hi = model.lowerPositionLimit[j.idx_q], model.upperPositionLimit[j.idx_q]
-            if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
-                iq.append(j.idx_q)
-                iv.append(j.idx_v)
-    iq_a, iv_a = np.array(iq, dtype=int), np.array(iv, dtype=int)
-    return iq_a, iv_a, model.lowerPositionLimit[iq_a].copy(), model.upperPositionLimit[iq_a].copy()
-
-
-def mid_range(model: pin.Model) -> np.ndarray:
-    """q_mid: the joints' mid-range ½(lower + upper) [rad]; neutral where limits are infinite."""
-    q = pin.neutral(model)
-    iq, _, lo, hi = _limited_dofs(model)
-    q[iq] = 0.5 * (lo + hi)
-    return q
-
-
-# --------------------------------------------------------------------------- plant
-class UrdfArmPlant(Plant):
-    """Rigid-body arm M(q) q̈ + C(q, q̇) q̇ + g(q) = τ, semi-implicit Euler at ``dt`` [s].
-
-    ``step``: q̈ = ABA(q, q̇, τ);  q̇ ← q̇ + q̈ Δt;  q ← q ⊕ q̇ Δt (``pinocchio.integrate``).
-    Torques are clipped to ±``tau_limit`` [N m] (``events["torque_saturation"]``: ticks with a
-    clip).  A joint leaving [lower, upper] is clamped to the limit and its velocity into the limit
-    zeroed (``events["joint_limit"]``: ticks).  |q̇| above the model's velocity limit is only
-    counted (``events["velocity_limit"]``: ticks) — a real arm would trigger a reflex stop.
-    Non-positive or missing effort/velocity limits in the URDF mean "unlimited".
-    """
-
-    def __init__(
-        self,
-        model: pin.Model,
-        dt: float,
-        q0: np.ndarray,
-        tau_limit: np.ndarray | None = None,
-    ) -> None:
-        if not dt > 0.0:
-            raise ValueError(f"dt must be > 0, got {dt}")
-        self.model = model
-        self.data = model.createData()
-        self.dt = float(dt)
-        self.q = np.array(q0, dtype=float)
-        if self.q.shape != (model.nq,):
-            raise ValueError(f"q0 has length {self.q.size}, the model has nq = {model.nq}")
-        self.dq = np.zeros(model.nv)
-        self.tau = np.zeros(model.nv)
-        if tau_limit is None:
-            tau_limit = np.asarray(model.effortLimit, dtype=float)
-        lim = np.array(tau_limit, dtype=float)
-        self.tau_limit = np.where(lim > 0.0, lim, np.inf)
-        vlim = np.asarray(model.velocityLimit, dtype=float)
-        self.velocity_limit = np.where(vlim > 0.0, vlim, np.inf)
-        self._iq, self._iv, self._lo, self._hi = _limited_dofs(model)
-        self.events: dict[str, int] = {
-            "torque_saturation": 0,
-            "joint_limit": 0,
-            "velocity_limit": 0,
-        }
-
-    def restore(self, snap: dict[str, list[float]]) -> None:
-        """Resume at the joint state of a :meth:`snapshot` (q [rad], q̇ [rad/s])."""
-        self.q = np.array(snap["q"], dtype=float)
-        self.dq = np.array(snap["dq"], dtype=float)
-
-    def read(self) -> PlantState:
-        """Measured joint state q [rad], q̇ [rad/s] (copies)."""
-        return PlantState(self.q.copy(), self.dq.copy())
-
-    def apply(self, command: np.ndarray) -> None:
-        """Hold joint torques τ [N m] (clipped at ±tau_limit) for the next step."""
-        tau = np.asarray(command, dtype=float)
-        if tau.shape != (self.model.nv,):
-            raise ValueError(f"torque command has shape {tau.shape}, expected ({self.model.nv},)")
-        if not np.isfinite(tau).all():
-            raise ValueError(f"non-finite torque command {tau}")
-        clipped = np.clip(tau, -self.tau_limit, self.tau_limit)
-        if (clipped != tau).any():
-            self.events["torque_saturation"] += 1
-        self.tau = clipped
-
-    def step(self) -> None:
-        """Forward dynamics (pinocchio ABA) with the held torques over Δt, semi-implicit Euler;
-        joint, velocity and torque limits are enforced and counted."""
-        ddq = pin.aba(self.model, self.data, self.q, self.dq, self.tau)
-        dq = self.dq + ddq * self.dt
-        q = pin.integrate(self.model, self.q, dq * self.dt)
-        if self._iq.size:
-            qj = q[self._iq]
-            below, above = qj < self._lo, qj > self._hi
-            if below.any() or above.any():
-                self.events["joint_limit"] += 1
-                q[self._iq] = np.clip(qj, self._lo, self._hi)
-                vj = dq[self._iv]
-                dq[self._iv] = np.where(
-                    below, np.maximum(vj, 0.0), np.where(above, np.minimum(vj, 0.0), vj)
-                )
-        if (np.abs(dq) > self.velocity_limit).any():
-            self.events["velocity_limit"] += 1
-        self.q, self.dq = q, dq
 
 
 # --------------------------------------------------------------------------- controller
 class UrdfArmController(LocalController):
     """r-passive end-effector law η ṙ = τ_c − γ ż (docs/design.md §1.5) with a null-space subtask.
 
-    Kinematics (z, ż, J, J̇q̇) are computed once per distinct (q, q̇) and reused by
-    :meth:`task_state` and :meth:`command` in the same tick.
+    Kinematics (z, ż, J, J̇q̇) are computed by :meth:`task_state` and passed along to
+    :meth:`command` when it gets the same :class:`PlantState` object (the agent tick's order);
+    the state must not be modified in between.  Per tick the law works on the 3-element task
+    vectors in floats and solves the 3×3 system J Jᵀ y = x in closed form (adjugate).
     """
 
     axes: tuple[str, ...] = ("x", "y", "z")
@@ -353,21 +113,24 @@ class UrdfArmController(LocalController):
         self.fid = arm.ee_frame_id
         self.R = arm.R_base
         self.p = arm.p_base
+        # an identity base rotation and a zero offset are skipped (R @ x is exactly x then)
+        self._world = not (np.array_equal(self.R, np.eye(3)) and not self.p.any())
         self.lam, self.eta, self.gamma = float(lam), float(eta), float(gamma)
         self.kappa = float(kappa)
         self.q_mid = mid_range(self.model) if q_mid is None else np.array(q_mid, dtype=float)
         # per-DoF stiffness of the mid-range potential: k_jl on limited joints, 0 elsewhere
         self.k_null = np.zeros(self.model.nv)
-        _, iv, _, _ = _limited_dofs(self.model)
+        _, iv, _, _ = limited_dofs(self.model)
         self.k_null[iv] = float(joint_limit_gain)
+        self._neg_k = -self.k_null
         self._simple_q = self.model.nq == self.model.nv and all(
             j.nq == 1 for j in self.model.joints[1:]
         )
         self.sigma_min = float(sigma_min)
         self.damping_max = float(damping_max)
+        self._eps2 = self.sigma_min * self.sigma_min
         self.events: dict[str, int] = {"singularity_damping": 0}
-        self._key_q: np.ndarray | None = None
-        self._key_dq: np.ndarray | None = None
+        self._ps: PlantState | None = None
         self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ---------------------------------------------------------------- kinematics
@@ -375,40 +138,63 @@ class UrdfArmController(LocalController):
         self, q: np.ndarray, dq: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(z [m], ż [m/s], J [m/rad] (3×n), J̇q̇ [m/s²]), all in the world frame."""
-        if (
-            self._kin is not None
-            and np.array_equal(q, self._key_q)
-            and np.array_equal(dq, self._key_dq)
-        ):
-            return self._kin
-        m, d, fid, R = self.model, self.data, self.fid, self.R
+        m, d, fid = self.model, self.data, self.fid
         pin.computeJointJacobiansTimeVariation(m, d, q, dq)  # also forward kinematics (q, q̇)
-        J = R @ pin.getFrameJacobian(m, d, fid, _LWA)[:3]
-        dJdq = R @ (pin.getFrameJacobianTimeVariation(m, d, fid, _LWA)[:3] @ dq)
-        z = R @ pin.updateFramePlacement(m, d, fid).translation + self.p
-        zdot = J @ dq
-        self._key_q, self._key_dq = q.copy(), dq.copy()
-        self._kin = (z, zdot, J, dJdq)
-        return self._kin
+        J = pin.getFrameJacobian(m, d, fid, _LWA)[:3]
+        dJdq = pin.getFrameJacobianTimeVariation(m, d, fid, _LWA)[:3] @ dq
+        z = pin.updateFramePlacement(m, d, fid).translation
+        if self._world:
+            R = self.R
+            J, dJdq, z = R @ J, R @ dJdq, R @ z + self.p
+        return z, J @ dq, J, dJdq
+
+    def _kinematics_of(self, ps: PlantState) -> tuple:
+        if ps is not self._ps:
+            self._kin = self.kinematics(ps.q, ps.dq)
+            self._ps = ps
+        return self._kin  # type: ignore[return-value]
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """World translational Jacobian J(q) (3×n) [m/rad]."""
         return self.kinematics(np.asarray(q, float), np.zeros(self.model.nv))[2]
 
-    def _gram_inverse_solve(self, J: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """(J Jᵀ + ρ² I)⁻¹ x with ρ = 0 unless σ_min(J) < ``sigma_min`` (variable damping)."""
-        A = J @ J.T
-        s2 = np.linalg.eigvalsh(A)[0]
-        eps2 = self.sigma_min * self.sigma_min
-        if s2 < eps2:
-            self.events["singularity_damping"] += 1
-            rho2 = (1.0 - max(s2, 0.0) / eps2) * self.damping_max**2
-            A = A + rho2 * np.eye(A.shape[0])
-        return np.linalg.solve(A, x)
+    def _gram_adjugate(self, J: np.ndarray) -> tuple[list[float], float]:
+        """(adjugate of A = J Jᵀ + ρ² I as 9 floats, det A), ρ = 0 unless σ_min(J) <
+        ``sigma_min`` (variable damping; ``events["singularity_damping"]`` counts)."""
+        (a00, a01, a02), (_, a11, a12), (_, _, a22) = (J @ J.T).tolist()
+        c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        tr = a00 + a11 + a22
+        eps2 = self._eps2
+        # λ_min ≥ det / (λ_mid λ_max) ≥ 4 det / tr²: only near a singularity compute λ_min
+        if 4.0 * det < eps2 * tr * tr:
+            s2 = _min_eigenvalue_sym3(a00, a01, a02, a11, a12, a22)
+            if s2 < eps2:
+                self.events["singularity_damping"] += 1
+                rho2 = (1.0 - max(s2, 0.0) / eps2) * self.damping_max**2
+                a00, a11, a22 = a00 + rho2, a11 + rho2, a22 + rho2
+                c00, c01 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22
+                c02 = a01 * a12 - a02 * a11
+                det = a00 * c00 + a01 * c01 + a02 * c02
+        c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
+        return [c00, c01, c02, c01, c11, c12, c02, c12, c22], det
+
+    def _gram_solve(self, J: np.ndarray, x0: float, x1: float, x2: float) -> np.ndarray:
+        """(J Jᵀ + ρ² I)⁻¹ x, closed form."""
+        c, det = self._gram_adjugate(J)
+        inv = 1.0 / det
+        return np.array(
+            [
+                (c[0] * x0 + c[1] * x1 + c[2] * x2) * inv,
+                (c[3] * x0 + c[4] * x1 + c[5] * x2) * inv,
+                (c[6] * x0 + c[7] * x1 + c[8] * x2) * inv,
+            ]
+        )
 
     def pinv(self, J: np.ndarray) -> np.ndarray:
         """J⁺ (n×3) as used by :meth:`command`."""
-        return J.T @ self._gram_inverse_solve(J, np.eye(J.shape[0]))
+        c, det = self._gram_adjugate(J)
+        return J.T @ (np.array(c).reshape(3, 3) / det)
 
     def null_projector(self, q: np.ndarray) -> np.ndarray:
         """N = I − J⁺J (n×n) at q (eq. 30)."""
@@ -421,22 +207,36 @@ class UrdfArmController(LocalController):
             dqm = q - self.q_mid
         else:
             dqm = pin.difference(self.model, self.q_mid, q)
-        return -self.k_null * dqm - self.kappa * dq
+        return self._neg_k * dqm - self.kappa * dq
 
     # ---------------------------------------------------------------- LocalController
     def task_state(self, ps: PlantState) -> TaskState:
         """End-effector position z [m] and velocity ż = J q̇ [m/s] in the world frame."""
-        z, zdot, _, _ = self.kinematics(ps.q, ps.dq)
-        return TaskState(z.copy(), zdot.copy())
+        z, zdot, _, _ = self._kinematics_of(ps)
+        return TaskState(z, zdot.copy())
 
     def desired_joint_acceleration(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
         """q̈_des = J⁺(z̈_des − J̇q̇) + (I − J⁺J) a_null [rad/s²] (eqs. 26a, 32, 36)."""
         q, dq = ps.q, ps.dq
-        _, zdot, J, dJdq = self.kinematics(q, dq)
-        zdd = (np.asarray(tau_c, dtype=float) - self.gamma * zdot) / self.eta - self.lam * zdot
-        a0 = self.null_acceleration(q, dq)
+        _, zdot, J, dJdq = self._kinematics_of(ps)
+        if self._simple_q:  # a_null = −k_jl (q − q_mid) − κ q̇, as null_acceleration
+            a0 = self._neg_k * (q - self.q_mid) - self.kappa * dq
+        else:
+            a0 = self.null_acceleration(q, dq)
+        t0, t1, t2 = tau_c.tolist() if type(tau_c) is np.ndarray else map(float, tau_c)
+        v0, v1, v2 = zdot.tolist()
+        d0, d1, d2 = dJdq.tolist()
+        j0, j1, j2 = (J @ a0).tolist()
+        g, e, lam = self.gamma, self.eta, self.lam
+        # x = z̈_des − J̇q̇ − J a0 with z̈_des = (τ_c − γ ż)/η − λ ż (eq. 36), per component;
         # J⁺ x + (I − J⁺J) a0 = a0 + J⁺ (x − J a0): one 3×3 solve
-        return a0 + J.T @ self._gram_inverse_solve(J, zdd - dJdq - J @ a0)
+        y = self._gram_solve(
+            J,
+            (t0 - g * v0) / e - lam * v0 - d0 - j0,
+            (t1 - g * v1) / e - lam * v1 - d1 - j1,
+            (t2 - g * v2) / e - lam * v2 - d2 - j2,
+        )
+        return a0 + J.T @ y
 
     def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
         """Joint torques τ = M q̈_des + C q̇ + g [N m] (one RNEA call, eq. 29)."""
@@ -444,12 +244,36 @@ class UrdfArmController(LocalController):
         return pin.rnea(self.model, self.data, ps.q, ps.dq, ddq)
 
 
+def _min_eigenvalue_sym3(
+    a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
+) -> float:
+    """Smallest eigenvalue of a symmetric 3×3 matrix (trigonometric closed form, Smith 1961)."""
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    q = (a00 + a11 + a22) / 3.0
+    if p1 == 0.0:
+        return min(a00, a11, a22)
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
+    det_b = (
+        b00 * (b11 * b22 - a12 * a12)
+        - a01 * (a01 * b22 - a12 * a02)
+        + a02 * (a01 * a12 - b11 * a02)
+    )
+    r = max(-1.0, min(1.0, det_b / (2.0 * p**3)))
+    phi = math.acos(r) / 3.0
+    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+
+
 # --------------------------------------------------------------------------- builder
 def build_urdf_arm(
     cfg: UrdfArmAgent, dt: float, lam: float, seed: int
 ) -> tuple[UrdfArmPlant, UrdfArmController]:
-    """Plant and controller of a URDF arm agent (``seed`` unused: the arm model is noise-free)."""
-    del seed
+    """Plant and controller of a URDF arm agent.
+
+    The controller gets the nominal model; the plant integrates :func:`plant_model` of
+    ``cfg.plant`` (the same model object when nothing changes masses), and its noise streams
+    are seeded from (``seed``, ``cfg.id``).
+    """
     arm = load_arm_model(cfg.robot, cfg.ee_frame, cfg.base)
     model = arm.model
     if cfg.q0 is not None:
@@ -463,7 +287,19 @@ def build_urdf_arm(
         q0 = mid_range(model)
     effort = np.asarray(model.effortLimit, dtype=float)
     tau_limit = np.where(effort > 0.0, cfg.torque_limit_scale * effort, np.inf)
-    plant = UrdfArmPlant(model, dt, q0, tau_limit)
+    try:
+        plant = UrdfArmPlant(
+            plant_model(arm, cfg.plant),
+            dt,
+            q0,
+            tau_limit,
+            options=cfg.plant,
+            nominal_model=model,
+            seed=seed,
+            agent_id=cfg.id,
+        )
+    except ValueError as err:
+        raise ValueError(f"agent {cfg.id}: {err}") from None
     ctrl = UrdfArmController(
         arm,
         lam=lam,

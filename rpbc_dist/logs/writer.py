@@ -53,6 +53,7 @@ from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
+from rpbc_dist.logs.chunkindex import pack_chunk_indices
 from rpbc_dist.logs.encoding import to_json
 from rpbc_dist.logs.jsonschema import flatten_schema, infer_schema
 from rpbc_dist.logs.sampled import SampledTopic
@@ -86,10 +87,10 @@ class McapLog:
         path: output file (created/truncated; parent directories are created).
         metadata: MCAP metadata records, ``{name: {key: value}}`` (values are ``str()``-ed),
             written at the start of the file (so they survive a crash).
-        chunk_size: target chunk size in bytes (uncompressed).  1 MiB: the mcap library keeps
-            one chunk index (~500 B) per chunk in memory until the file is closed, so a
-            long-running process grows by that per chunk; with 1 MiB chunks and the 0.5 s flush
-            a process writes ≤ 2–3 chunks per second (≈ 4 MB/h, ``bench/bench_soak.py``).
+        chunk_size: target chunk size in bytes (uncompressed).  1 MiB: every chunk leaves an
+            index in memory until the file is closed (≈ 150 B packed,
+            :mod:`rpbc_dist.logs.chunkindex`), so fewer chunks mean less growth; with the 0.5 s
+            flush a process writes 2–3 chunks per second (``bench/bench_soak.py``).
         flush_interval_s: the writer closes the open chunk and flushes the file at least this
             often [s] while records arrive (bounds what a SIGKILL loses).
         compression: ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
@@ -126,6 +127,7 @@ class McapLog:
         self._writer = Writer(
             self._file, chunk_size=chunk_size, compression=COMPRESSION[compression]
         )
+        pack_chunk_indices(self._writer)  # bounded memory for files open for hours
         self._writer.start(profile=profile, library="rpbc_dist.logs.writer")
         for name, data in (metadata or {}).items():
             self._writer.add_metadata(str(name), {str(k): str(v) for k, v in data.items()})

@@ -49,6 +49,7 @@ def test_merge_host_clock_aligns_agent_and_netem(tmp_path: Path) -> None:
     assert seq[-1] == ("/agent-0/loop/summary", t0_agent + 200_000_000)
 
 
+@pytest.mark.slow
 def test_clocks_of_a_real_run(tmp_path_factory: pytest.TempPathFactory, tmp_path: Path) -> None:
     run = tiny_run(tmp_path_factory)
     rc, out = run_cli("info", "--json", str(run))

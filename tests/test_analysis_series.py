@@ -16,6 +16,7 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tiny_run(tmp_path_factory)
 
 
+@pytest.mark.slow
 def test_parallel_reading_gives_the_same_figures_data(run_dir: Path) -> None:
     sc = run_scenario(run_dir)
     seq = read_series(run_dir, sc, workers=1)

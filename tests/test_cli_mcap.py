@@ -128,6 +128,7 @@ def test_recover_rejects_non_mcap(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------ play
 
 
+@pytest.mark.slow
 def test_play_ctrl_c_is_clean_with_its_own_router(tmp_path: Path) -> None:
     f = small_file(tmp_path / "small.mcap", n=50)
     p = subprocess.Popen(

@@ -5,9 +5,12 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from rpbc_dist.runtime.session import free_tcp_port, tcp_endpoint
 
 
+@pytest.mark.slow
 def test_router_on_a_busy_port_is_invalid_input() -> None:
     ep = tcp_endpoint(free_tcp_port())
     first = subprocess.Popen(

@@ -295,6 +295,7 @@ def run_channel(cfg: dict, check_wave: bool = True) -> dict:
     }
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(channel_runs())
 def test_reservoir_and_playout_invariants_on_any_channel(cfg) -> None:

@@ -72,6 +72,7 @@ def _assert_pngs(paths: list[Path], out: Path) -> None:
         assert len(data) > 10_000, p  # a drawn figure, not an empty canvas
 
 
+@pytest.mark.slow
 def test_write_figures_on_a_real_run(run_dir: Path, tmp_path: Path) -> None:
     import matplotlib.image as mpimg
 

@@ -178,6 +178,7 @@ _CHILD = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_sigkill_loses_at_most_about_one_second(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
@@ -278,6 +279,7 @@ def _flood_worker(log: McapLog, w: int, n: int, sent: Counter, start: threading.
         sent[topic] += 1
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_flood_from_threads_every_stated_message_is_readable(tmp_path: Path) -> None:
     """4 threads × 30 000 records into one McapLog (shared topics, new topics and a schema

@@ -46,6 +46,7 @@ MAX_MISS_FRACTION = 0.30
 
 pytestmark = [
     pytest.mark.root,
+    pytest.mark.slow,
     pytest.mark.skipif(
         not hasattr(os, "geteuid") or os.geteuid() != 0, reason="network namespaces need root"
     ),

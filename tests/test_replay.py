@@ -114,6 +114,7 @@ def _analyze(run_dir: Path, *extra: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_analyze_check_passes_and_fails_on_a_missing_receiver_log(sim_run, tmp_path) -> None:
     import shutil
 
@@ -129,6 +130,7 @@ def test_analyze_check_passes_and_fails_on_a_missing_receiver_log(sim_run, tmp_p
     assert "no log of receiver 2" in bad.stderr and "0-2" in bad.stderr
 
 
+@pytest.mark.slow
 def test_analyze_check_fails_on_a_run_that_did_not_converge(tmp_path) -> None:
     out = tmp_path / "short"
     res = run_sim(parse_scenario({**LOSSY, "duration_s": 0.3}), out, progress=False)
@@ -146,6 +148,7 @@ def test_analyze_check_fails_on_a_run_that_did_not_converge(tmp_path) -> None:
     assert plain.returncode == 0  # without --check the verdict is reported, not an exit code
 
 
+@pytest.mark.slow
 def test_replay_of_a_distributed_run_with_drops_is_bit_exact(tmp_path: Path) -> None:
     import yaml
 

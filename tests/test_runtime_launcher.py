@@ -19,6 +19,8 @@ from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import encode, run_tag
 
+pytestmark = pytest.mark.slow  # real processes and a real router
+
 ROOT = Path(__file__).resolve().parents[1]
 
 TWO = """

@@ -26,6 +26,8 @@ from rpbc_dist.runtime.session import free_tcp_port
 from rpbc_dist.schemas.hosts import LAUNCHER
 from rpbc_dist.schemas.scenario import parse_scenario
 
+pytestmark = pytest.mark.slow  # real processes and a real router
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -31,6 +31,8 @@ from rpbc_dist.runtime.netem import build_override, query_status
 from rpbc_dist.runtime.session import client_config, close_session, free_tcp_port, open_session
 from rpbc_dist.schemas import keys
 
+pytestmark = pytest.mark.slow  # real processes and a real router
+
 PY = sys.executable
 D_MIN, D_MAX, P_LOSS = 0.05, 0.1, 0.2
 SCENARIO = f"""\

@@ -15,6 +15,8 @@ from test_figures import tiny_run  # tests/ is on sys.path (rootdir import mode)
 
 from rpbc_dist.runtime.play import play
 
+pytestmark = pytest.mark.slow  # real processes and a real router
+
 router = pytest.fixture(scope="module")(router_endpoint)
 
 

@@ -31,7 +31,7 @@ from rpbc_dist.runtime.session import (
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.packet import WavePacket, decode, encode, run_tag
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = [pytest.mark.timeout(90), pytest.mark.slow]  # real router processes
 
 
 @contextmanager

@@ -71,6 +71,7 @@ def _converged_independently(s: Scenario, res: SimResult) -> bool:
 
 
 # --------------------------------------------------------------------------- determinism
+@pytest.mark.slow
 def test_run_sim_is_deterministic(tmp_path: Path) -> None:
     s = _scenario(CIRCLE)
     a = run_sim(s, tmp_path / "a", duration_s=10.0, progress=False)

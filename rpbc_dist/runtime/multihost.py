@@ -330,12 +330,9 @@ class HostLauncher(Launcher):
             if c.exit_code is None and c.proc.poll() is not None:
                 c.exit_code = c.proc.returncode
                 c.died_at_s = now
-                normal = (
-                    c.exit_code == 0
-                    and is_agent(c.name)
-                    and now is not None
-                    and now >= self.duration - 0.5
-                )
+                # an agent exits 0 only when it finished or obeyed a (signed) stop command,
+                # which it may see before this launcher's own control callback does
+                normal = c.exit_code == 0 and is_agent(c.name)
                 if not normal and not self.stop_requested.is_set():
                     self.failed.append(c.name)
                     self._event("process_died", process=c.name, exit_code=c.exit_code, t=now)

@@ -60,11 +60,20 @@ def delay_spread_s(scenario: Scenario, src: int, dst: int) -> float | None:
     return spread
 
 
+MARGIN_PERIODS = 3
+"""Default playout margin in network periods: T_N/2 for the schedule lattice (docs/design.md
+§1.4b) plus the next packets, which carry a lost slot as redundancy — a slot is then
+reconstructed only when its packet and the next two are lost or late (measured with
+``rpbc-dist sweep paper_consensus --losses 0,0.4,0.5,0.8 --seeds 3 --set
+cmm.playout.margin_s=M``: meeting-point drift at 50 % loss 0.92 mm with one period, 0.50 mm
+with three, settling 1.04× longer)."""
+
+
 def channel_params(scenario: Scenario, src: int, dst: int, max_abs: float) -> ChannelParams:
     """What the receiver dst of channel src → dst needs: period, R, β and its playout."""
     T_N = 1.0 / scenario.network.rate_hz
     po = scenario.cmm.playout
-    margin = T_N if po.margin_s is None else po.margin_s
+    margin = MARGIN_PERIODS * T_N if po.margin_s is None else po.margin_s
     spread = delay_spread_s(scenario, src, dst)
     if po.depth_s != "auto":
         depth, known = float(po.depth_s), True

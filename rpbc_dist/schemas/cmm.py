@@ -30,7 +30,7 @@ class Playout(StrictModel):
         "when the network is emulated with bounded delays, else adaptive from 0",
     )
     margin_s: float | None = Field(
-        None, ge=0.0, description="slack added to the delay spread [s]; default one period"
+        None, ge=0.0, description="slack added to the delay spread [s]; default three periods"
     )
     adaptive: bool | None = Field(
         None,

@@ -31,7 +31,6 @@ from rpbc_dist.runtime.credentials import read_credentials
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
 from rpbc_dist.runtime.parentwatch import watch_parent
-from rpbc_dist.runtime.realtime import NETEM_PRIORITY
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
 
@@ -75,7 +74,6 @@ def cmd_netem(args: argparse.Namespace) -> int:
             congestion=args.congestion,
             limits=SetLimits(max_delay_s=args.max_delay),
             credentials=creds,
-            rt_priority=args.rt_priority,
         )
     except ValueError as exc:  # e.g. a delay trace file that cannot be read
         print_error("netem", f"{args.scenario}: {exc}")
@@ -149,14 +147,6 @@ def _add_netem(sub: Any) -> None:
         type=float,
         default=0.5,
         help="Python GIL switch interval in ms (default 0.5; Python's own is 5)",
-    )
-    p.add_argument(
-        "--rt-priority",
-        type=int,
-        default=NETEM_PRIORITY,
-        help=f"SCHED_FIFO priority of the scheduler thread, the other threads one lower "
-        f"(default {NETEM_PRIORITY}, above the agents'; 0: normal scheduling; needs root or "
-        "CAP_SYS_NICE, else falls back to normal)",
     )
     p.add_argument(
         "--max-delay",

@@ -7,7 +7,6 @@ from pathlib import Path
 from typing import Any
 
 from rpbc_dist.cli.common import EXIT_INVALID, print_error
-from rpbc_dist.runtime.realtime import ROUTER_PRIORITY
 from rpbc_dist.runtime.router import DEFAULT_LISTEN, serve_router
 from rpbc_dist.runtime.session import DEFAULT_LEASE_MS
 
@@ -21,7 +20,6 @@ def cmd_router(args: argparse.Namespace) -> int:
             lease_ms=args.lease_ms,
             verbose=args.verbose,
             parent_pid=args.parent_pid,
-            rt_priority=args.rt_priority,
         )
     except RuntimeError as exc:
         print_error("router", exc)
@@ -55,13 +53,5 @@ def add_commands(subparsers: Any) -> None:
         "--parent-pid",
         type=int,
         help="stop when this process (the launcher that started the router) is gone",
-    )
-    p.add_argument(
-        "--rt-priority",
-        type=int,
-        default=ROUTER_PRIORITY,
-        help=f"SCHED_FIFO priority of every thread (default {ROUTER_PRIORITY}, above the agents' "
-        "and the netem's; 0: normal scheduling; needs root or CAP_SYS_NICE, else falls back to "
-        "normal)",
     )
     p.set_defaults(func=cmd_router)

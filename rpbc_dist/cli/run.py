@@ -139,9 +139,8 @@ def add_commands(subparsers: Any) -> None:
         "--rt-priority",
         type=int,
         default=None,
-        help="SCHED_FIFO priority of the agents' control threads (default 10); the netem and "
-        "the router go above them (default 20 and 30; runtime/realtime.py). 0: normal "
-        "scheduling for all; needs root or CAP_SYS_NICE, else falls back to normal",
+        help="SCHED_FIFO priority of the agents' control threads (default: the agent's, 10; "
+        "0: normal scheduling; needs root or CAP_SYS_NICE, else falls back to normal)",
     )
     run.add_argument("-q", "--quiet", action="store_true", help="no live status")
     run.add_argument(

@@ -27,7 +27,6 @@ from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runtime.commands import CommandCodec, CommandError
 from rpbc_dist.runtime.credentials import ProcessCredentials, RunCredentials, write_private
 from rpbc_dist.runtime.deploy import acl_config, dump_json5
-from rpbc_dist.runtime.realtime import run_priorities
 from rpbc_dist.runtime.session import (
     ZENOH_CONFIG_ENV,
     client_config,
@@ -117,8 +116,6 @@ class Launcher:
         self.restart = int(restart)
         self.router_login = router_login
         self.rt_priority = rt_priority
-        #: SCHED_FIFO priorities: router, netem above the agents (runtime.realtime)
-        self.priorities = run_priorities(rt_priority)
         self.deaths: list[dict] = []
         self.restarted: list[dict] = []
         self.stop_source: str | None = None
@@ -201,7 +198,6 @@ class Launcher:
         router_env = self._write_secrets()
         self.endpoint = tcp_endpoint(free_tcp_port())
         args = ["--listen", self.endpoint, "-o", str(self.dir), "--parent-pid", str(os.getpid())]
-        args += ["--rt-priority", str(self.priorities["router"])]
         router = Child(keys.ROUTER, cli_command("router", *args), env=router_env)
         self._spawn(router)
         line = self._read_line(router, timeout_s=20.0)
@@ -262,9 +258,15 @@ class Launcher:
         return {ZENOH_CONFIG_ENV: str(d / "router.json5")}
 
     def _netem_child(self) -> Child:
-        extra = ["--credentials", "-", "--parent-pid", str(os.getpid())]
-        extra += ["--rt-priority", str(self.priorities["netem"])]
-        argv = cli_command("netem", str(self.path), *self._common(), *extra)
+        argv = cli_command(
+            "netem",
+            str(self.path),
+            *self._common(),
+            "--credentials",
+            "-",
+            "--parent-pid",
+            str(os.getpid()),
+        )
         return Child(
             keys.NETEM,
             argv,
@@ -273,7 +275,8 @@ class Launcher:
 
     def _agent_child(self, agent_id: int, rejoin: bool = False) -> Child:
         args = ["--duration", repr(self.duration), "--credentials", "-"]
-        args += ["--rt-priority", str(self.priorities["agent"])]
+        if self.rt_priority is not None:
+            args += ["--rt-priority", str(self.rt_priority)]
         if rejoin:
             args.append("--rejoin")
         argv = cli_command(

@@ -32,7 +32,6 @@ import zenoh
 
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.runtime.parentwatch import watch_parent
-from rpbc_dist.runtime.realtime import realtime_process
 from rpbc_dist.runtime.session import (
     DEFAULT_LEASE_MS,
     close_session,
@@ -120,7 +119,6 @@ def run_router(
     on_ready: Callable[[str], None] | None = None,
     lease_ms: int = DEFAULT_LEASE_MS,
     alive_pattern: str = ALIVE_PATTERN,
-    scheduling: str = "",
 ) -> bool:
     """Run a router-mode session on ``listen`` until ``stop_event`` is set.
 
@@ -131,7 +129,6 @@ def run_router(
         on_ready: called once with the endpoint actually listened on.
         lease_ms: announced lease, so clients detect a frozen router quickly.
         alive_pattern: liveliness key expression to monitor.
-        scheduling: how the process is scheduled (recorded in the log's metadata).
 
     Returns:
         ``True`` if the session closed cleanly, ``False`` if ``close()`` timed out (the caller
@@ -159,7 +156,6 @@ def run_router(
                         "pid": str(os.getpid()),
                         "lease_ms": str(lease_ms),
                         "started_unix_ns": str(time.time_ns()),
-                        "scheduling": scheduling,
                     }
                 },
             )
@@ -190,16 +186,10 @@ def serve_router(
     lease_ms: int = DEFAULT_LEASE_MS,
     verbose: bool = False,
     parent_pid: int | None = None,
-    rt_priority: int = 0,
 ) -> int:
     """The router process (``rpbc-dist router``): serve until SIGINT / SIGTERM, or until
     process ``parent_pid`` (the launcher that started it) is gone — a SIGKILLed launcher
     must not leave its router behind.
-
-    ``rt_priority`` > 0 puts every thread of the process in SCHED_FIFO at that priority
-    before the session opens (:func:`rpbc_dist.runtime.realtime.realtime_process`: above the
-    agents, so that they never keep it from routing); refused (no permission), the router runs
-    with normal scheduling and says so on stderr.
 
     Configures logging to stderr (presence lines with ``verbose``), writes the endpoint actually
     listened on as the only line of stdout, logs presence events to ``out_dir/router.mcap`` if
@@ -214,11 +204,6 @@ def serve_router(
         format="%(asctime)s router %(levelname)s %(message)s",
         stream=sys.stderr,
     )
-    scheduling = realtime_process(rt_priority)
-    if scheduling.startswith("normal"):
-        _log.warning("%s", scheduling)
-    else:
-        _log.info("scheduling: %s", scheduling)
     stop = threading.Event()
 
     def _on_signal(signum: int, _frame: Any) -> None:
@@ -233,9 +218,7 @@ def serve_router(
         sys.stdout.flush()
 
     log_path = out_dir / "router.mcap" if out_dir is not None else None
-    clean = run_router(
-        listen, log_path, stop, on_ready=_ready, lease_ms=lease_ms, scheduling=scheduling
-    )
+    clean = run_router(listen, log_path, stop, on_ready=_ready, lease_ms=lease_ms)
     if not clean:
         _log.warning("session close timed out; exiting hard")
         sys.stdout.flush()

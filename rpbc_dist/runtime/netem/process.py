@@ -42,7 +42,6 @@ from rpbc_dist.runtime.commands import CommandCodec, CommandError
 from rpbc_dist.runtime.credentials import ProcessCredentials
 from rpbc_dist.runtime.netem.control import NetemControl
 from rpbc_dist.runtime.netem.scheduler import ChanState, Scheduler
-from rpbc_dist.runtime.realtime import realtime_process
 from rpbc_dist.runtime.session import client_config, close_session, open_session
 from rpbc_dist.schemas import keys
 from rpbc_dist.schemas.scenario import Scenario
@@ -68,9 +67,6 @@ class NetemRouter:
         limits: bounds of run-time reconfiguration (``netem/set``).
         credentials: the netem's router login and the run's control public key: ``control``
             and ``netem/set`` messages must then be signed by a launcher (None: unsigned).
-        rt_priority: > 0: :meth:`start` puts the scheduler thread in SCHED_FIFO at this
-            priority and every other thread of the process one lower (above the agents: see
-            :mod:`rpbc_dist.runtime.realtime`); 0: normal scheduling.
 
     Use :meth:`start`, then :meth:`wait` / :meth:`request_stop`, then :meth:`close` (or just
     :meth:`run`).  Thread-safety: the Zenoh callbacks, the scheduler thread and the status
@@ -93,12 +89,8 @@ class NetemRouter:
         lease_ms: int | None = None,
         limits: SetLimits = DEFAULT_LIMITS,
         credentials: ProcessCredentials | None = None,
-        rt_priority: int = 0,
     ) -> None:
         self.scenario = scenario
-        self.rt_priority = rt_priority
-        #: how the process's threads are scheduled (set by :meth:`start`)
-        self.scheduling = "off"
         self.credentials = credentials
         #: opens ``control`` and ``netem/set`` messages: signed by a launcher, or (no
         #: credentials: --insecure) plain JSON
@@ -121,7 +113,7 @@ class NetemRouter:
         self.stop_event = threading.Event()
         self.lock = threading.Lock()
         self.cv = threading.Condition(self.lock)
-        self.scheduler = Scheduler(self.cv, self.t0_ns, rt_priority=rt_priority)
+        self.scheduler = Scheduler(self.cv, self.t0_ns)
         self.rejected: dict[str, int] = {}
         self.stop_reason = ""
         self.chans: dict[tuple[int, int], ChanState] = {
@@ -195,7 +187,6 @@ class NetemRouter:
                     "channels": ",".join(c.name for c in self.chans.values()),
                     "express": str(self.express),
                     "congestion": self.congestion,
-                    "scheduling": self.scheduling,
                 },
             },
         )
@@ -214,9 +205,6 @@ class NetemRouter:
         Raises:
             SessionOpenError: the router could not be reached before the deadline.
         """
-        if self.rt_priority > 0:
-            # before the log's writer thread and the session's threads exist: they inherit it
-            self.scheduling = realtime_process(max(1, self.rt_priority - 1))
         self.open_log()
         extra = self.credentials.zenoh_settings() if self.credentials is not None else {}
         config = (
@@ -234,11 +222,6 @@ class NetemRouter:
             c.publisher = z.declare_publisher(c.in_key, express=self.express, congestion_control=cc)
             self._entities.append(c.publisher)
         self.scheduler.start()
-        self.event(
-            "scheduling", f"process: {self.scheduling}; scheduler: {self.scheduler.scheduling}"
-        )
-        if "refused" in self.scheduling or "refused" in self.scheduler.scheduling:
-            _log.warning("real-time scheduling refused: %s", self.scheduler.scheduling)
         run = self.run_id
         self._entities += [
             z.declare_subscriber(keys.out_wildcard(run), self._on_packet),

@@ -1,24 +1,12 @@
 """The netem's heap scheduler: publishes every copy of every packet at its due time.
 
 Items are pushed (by the packet callback, under the router's lock) with their due time on the
-netem clock [s].  One thread sleeps on a condition variable until the earliest due time (it is
-notified only when a new item becomes the earliest) and then publishes, in one batch, every
-item that is due: ``actual − scheduled`` is a fraction of a millisecond
-(``bench/bench_netem.py``).  The heap key is (due time, push counter): the items of one channel
-leave in the order of their scheduled times, ties in arrival order.  Publication errors are
-counted per channel in an :class:`ErrorHistogram` behind the status percentiles.
-
-Waking on time: in SCHED_FIFO (``rt_priority`` > 0 and permitted,
-:mod:`rpbc_dist.runtime.realtime`) the kernel wakes the thread within tens of µs of the
-timeout (no timer slack, no wait for a time slice), so the thread simply sleeps until the due
-time.  With normal scheduling a wake-up may come 50 µs (timer slack) to milliseconds (a busy
-core) late, so the thread wakes :data:`SPIN_S` early and finishes with a short sleep and a
-busy spin — which costs up to :data:`FINE_SLACK_S` of CPU per due time, the reason the spin is
-not used in SCHED_FIFO, where it would take that CPU from the agents.
-
-A heap and not a timer wheel: pushing and popping one item costs ≈ 1 µs with thousands queued
-(≈ 2 % of the netem's per-packet CPU, which is the Zenoh callback, the channel model and the
-MCAP records); a wheel would also quantise the due times to its slots.
+netem clock [s].  One thread sleeps on a condition variable that is notified only when a new
+item becomes the earliest, wakes ``SPIN_S`` early and finishes with short sleeps and a spin, so
+that ``actual − scheduled`` is a fraction of a millisecond (``bench/bench_netem.py``).  The
+heap key is (due time, push counter): the items of one channel leave in the order of their
+scheduled times, ties in arrival order.  Publication errors are counted per channel in an
+:class:`ErrorHistogram` behind the status percentiles.
 """
 
 from __future__ import annotations
@@ -35,11 +23,9 @@ from typing import Any
 
 from rpbc_dist.logs.netem_layout import NetemLayout
 from rpbc_dist.netem.channel import Channel
-from rpbc_dist.runtime.realtime import realtime_thread
 
 SPIN_S = 0.0005
-"""Normal scheduling: the scheduler wakes from its condition wait this long before a due
-time [s] (SCHED_FIFO: it waits until the due time itself)."""
+"""The scheduler wakes from its condition wait this long before a due time [s]."""
 FINE_SLACK_S = 0.00008
 """Kernel wake-up latency of a short ``time.sleep`` (timer slack ≈ 50 µs) [s]."""
 HIST_BIN_S = 1e-5
@@ -150,18 +136,12 @@ class Scheduler:
 
     ``cv`` is the router's condition variable (its lock guards the heap and the channel
     models together); ``t0_ns`` the netem clock's origin (``time.monotonic_ns``);
-    ``rt_priority`` > 0: the thread asks for SCHED_FIFO at that priority (:attr:`scheduling`
-    says what it got); :attr:`layout` the MCAP layout (None: no log).
+    :attr:`layout` the MCAP layout (None: no log).
     """
 
-    def __init__(self, cv: threading.Condition, t0_ns: int, rt_priority: int = 0) -> None:
+    def __init__(self, cv: threading.Condition, t0_ns: int) -> None:
         self.cv = cv
         self.t0_ns = t0_ns
-        self.rt_priority = rt_priority
-        #: how the thread is scheduled ("" until it runs)
-        self.scheduling = ""
-        self._lead_s = SPIN_S
-        self._ready = threading.Event()
         self.heap: list[Item] = []
         self.layout: NetemLayout | None = None
         self.stats_lock = threading.Lock()
@@ -201,10 +181,9 @@ class Scheduler:
         return batch
 
     def start(self) -> None:
-        """Start the publishing thread (returns once it has set its scheduling)."""
+        """Start the publishing thread."""
         self._thread = threading.Thread(target=self._run, name="netem-sched", daemon=True)
         self._thread.start()
-        self._ready.wait(2.0)
 
     def stop(self, join_s: float = 1.0) -> int:
         """Stop the thread; still queued items are discarded (counted per channel).  Returns
@@ -222,22 +201,15 @@ class Scheduler:
         return discarded
 
     def _wait_due(self) -> tuple[float, list[Item]] | None:
-        """Wait (lock held) until the earliest item is less than the lead time away (0 in
-        SCHED_FIFO, :data:`SPIN_S` otherwise); then the due time and the items already due.
-        None once stopped."""
-        cv, heap, t0_ns, mono, lead = (
-            self.cv,
-            self.heap,
-            self.t0_ns,
-            time.monotonic_ns,
-            self._lead_s,
-        )
+        """Wait (lock held) until the earliest item is less than SPIN_S away; then the due
+        time and the items already due.  None once stopped."""
+        cv, heap, t0_ns, mono = self.cv, self.heap, self.t0_ns, time.monotonic_ns
         with cv:
             while not self._stop:
                 if not heap:
                     cv.wait(0.5)
                     continue
-                wait = heap[0][0] - (mono() - t0_ns) * 1e-9 - lead
+                wait = heap[0][0] - (mono() - t0_ns) * 1e-9 - SPIN_S
                 if wait <= 0:
                     break
                 cv.wait(wait)
@@ -247,10 +219,6 @@ class Scheduler:
 
     def _run(self) -> None:
         """Publish heap items at their due times (runs in its own thread)."""
-        self.scheduling = realtime_thread(self.rt_priority)
-        if self.scheduling.startswith("SCHED_FIFO"):
-            self._lead_s = 0.0
-        self._ready.set()
         t0_ns, mono, sleep = self.t0_ns, time.monotonic_ns, time.sleep
         while True:
             got = self._wait_due()
@@ -270,33 +238,11 @@ class Scheduler:
                 while mono() < due_ns:
                     pass
                 continue
-            try:
-                self.publish_batch(batch)
-            except Exception:  # pragma: no cover - never let the scheduler die
-                _log.exception("netem scheduler: cannot forward a packet")
-
-    def publish_batch(self, batch: list[Item]) -> None:
-        """Publish the due items of ``batch`` in order, each stamped when its ``put`` is
-        called (as :meth:`publish`); the counters are updated under one hold of
-        ``stats_lock`` per batch."""
-        t0_ns, mono, layout = self.t0_ns, time.monotonic_ns, self.layout
-        done = []
-        for item in batch:
-            c, data = item[2], item[3]
-            done.append(mono() - t0_ns)
-            if c.publisher is not None:
+            for item in batch:
                 try:
-                    c.publisher.put(data)
-                except Exception as exc:  # a closing session; never kill the scheduler
-                    _log.warning("publish on %s failed: %s", c.in_key, exc)
-        with self.stats_lock:
-            for item, t_ns in zip(batch, done):
-                c = item[2]
-                c.n_out += 1
-                c.errors.add(t_ns * 1e-9 - item[0])
-        if layout is not None:
-            for (t_due, _, c, _d, n, copy, t_in_ns), t_ns in zip(batch, done):
-                layout.forwarded(t_ns, c.src, c.dst, n, copy, t_in_ns, t_due, t_ns * 1e-9)
+                    self.publish(item, mono() - t0_ns)
+                except Exception:  # pragma: no cover - never let the scheduler die
+                    _log.exception("netem scheduler: cannot forward a packet")
 
     def publish(self, item: Item, t_ns: int) -> None:
         """Put ``item``'s payload on its channel's ``in`` key at netem time ``t_ns`` [ns],

@@ -160,6 +160,7 @@ def _netem(
             run,
             "-o",
             str(out),
+            "--insecure",  # the bench's own publishers carry no run credentials
             *extra_args,
         ],
         stdout=subprocess.PIPE,

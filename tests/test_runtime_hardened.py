@@ -105,14 +105,30 @@ def test_killed_arm_restarts_rejoins_and_the_formation_holds(tmp_path: Path) -> 
         assert r.ticks > 1000 and r.max_abs_diff == 0.0, (inc, r)
 
 
-def test_stopped_agent_skips_instead_of_bursting(tmp_path: Path) -> None:
-    """SIGSTOP one agent for 5 s: it resumes at the next network tick (the skipped ticks are
-    counted and logged), sends no burst of stale packets, and the run converges."""
+def _refused(endpoint: str) -> None:
+    """A client without the run's credentials cannot open a session on the run's router
+    (login + access control); one with a wrong password neither."""
+    for login in (
+        {},
+        {"transport/auth/usrpwd/user": "netem", "transport/auth/usrpwd/password": "wrong"},
+    ):
+        with pytest.raises(Exception):  # noqa: B017 (zenoh raises ZError)
+            z = open_session(client_config(endpoint, login), deadline_s=3)
+            close_session(z)
+
+
+def test_non_member_is_refused_and_a_stopped_agent_skips_instead_of_bursting(
+    tmp_path: Path,
+) -> None:
+    """With the default router a non-member is refused.  Then SIGSTOP one agent for 5 s: it
+    resumes at the next network tick (the skipped ticks are counted and logged), sends no
+    burst of stale packets, and the run converges."""
     sc = tmp_path / "ring3.yaml"
     sc.write_text(RING3.format(duration=20))
     out = tmp_path / "run"
     p = launch(sc, out)
     info = wait_file(out / "run.json", 60)
+    _refused(info["endpoint"])
     _wait_period(out, 1, 300)
     pid = info["pids"]["agent-1"]
     os.kill(pid, signal.SIGSTOP)
@@ -227,7 +243,7 @@ def test_flood_is_rejected_counted_and_the_log_stays_small(tmp_path: Path, who: 
     reason, only a sample is logged, no process fails or prints a traceback, every MCAP file
     is whole, the run converges with 0 violations."""
     sc = tmp_path / "ring3.yaml"
-    sc.write_text(RING3.format(duration=30))
+    sc.write_text(RING3.format(duration=22))
     out = tmp_path / "run"
     p = launch(sc, out, *(["--open-router"] if who == "outsider" else []))
     try:
@@ -257,65 +273,19 @@ def test_flood_is_rejected_counted_and_the_log_stays_small(tmp_path: Path, who: 
         assert rej[reason] > 0, (reason, rej)
     logged = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
     assert 0 < len(logged) < 5_000  # sampled, not one record per hostile packet
+    assert all("reason" in r[-1] for r in logged)
     assert (out / "agent-1.mcap").stat().st_size < 50e6
     for log in out.glob("*.log"):
         assert "Traceback" not in log.read_text(errors="replace"), log.name
     _assert_whole_mcaps(out)
+    if who == "outsider":  # an open router lets the unsigned commands reach every process
+        _assert_forged_commands_rejected(out, s)
 
 
-def test_non_member_is_refused_at_the_router(tmp_path: Path) -> None:
-    """With the default router (login + access control) a client without the run's
-    credentials cannot open a session; one with a wrong password neither."""
-    sc = tmp_path / "ring3.yaml"
-    sc.write_text(RING3.format(duration=10))
-    out = tmp_path / "run"
-    p = launch(sc, out)
-    try:
-        info = wait_file(out / "run.json", 60)
-        for login in (
-            {},
-            {"transport/auth/usrpwd/user": "netem", "transport/auth/usrpwd/password": "wrong"},
-        ):
-            with pytest.raises(Exception):  # noqa: B017 (zenoh raises ZError)
-                z = open_session(client_config(info["endpoint"], login), deadline_s=3)
-                close_session(z)
-        text = _finish(p, 120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 0, text
-    assert json.loads((out / "summary.json").read_text())["converged"] is True
-
-
-def test_forged_stop_and_netem_set_are_rejected(tmp_path: Path) -> None:
-    """A stop command and a netem reconfiguration that are not signed with the run's control
-    key are rejected and counted; the run goes on to its end and converges."""
-    sc = tmp_path / "ring3.yaml"
-    sc.write_text(RING3.format(duration=14))
-    out = tmp_path / "run"
-    p = launch(sc, out, "--open-router")
-    try:
-        info = wait_file(out / "run.json", 60)
-        _wait_period(out, 0, 200)
-        run = info["run_id"]
-        z = open_session(client_config(info["endpoint"]), deadline_s=10)
-        try:
-            for _ in range(3):
-                z.put(keys.control_key(run), json.dumps({"cmd": "stop", "run": run}).encode())
-                z.put(
-                    keys.netem_set_key(run),
-                    json.dumps({"run": run, "set": {"default.loss.p": 1.0}}).encode(),
-                )
-                time.sleep(0.3)
-        finally:
-            close_session(z)
-        text = _finish(p, 120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 0, text
-    s = json.loads((out / "summary.json").read_text())
-    assert s["interrupted"] is False and s["converged"] is True
+def _assert_forged_commands_rejected(out: Path, s: dict) -> None:
+    """The unsigned stop commands and netem reconfigurations (loss 1) of the flood (20 of
+    each, best effort: the router may drop some) were rejected and counted by every agent and
+    by the netem; the run went on to its end."""
     assert s["run_events"]["stopped_by"] in (None, "duration"), s["run_events"]
     for i in ("0", "1", "2"):
         assert sum(s["loop"][i]["commands_rejected"].values()) >= 3, s["loop"][i]

@@ -11,13 +11,9 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from packets import packet
 from runs import RING3, alive, launch, wait_file
 
 from rpbc_dist.logs.scan import read_records
-from rpbc_dist.runtime.session import client_config, close_session, open_session
-from rpbc_dist.schemas import keys
-from rpbc_dist.schemas.packet import encode, run_tag
 
 pytestmark = pytest.mark.slow  # real processes and a real router
 
@@ -90,55 +86,6 @@ def test_two_agent_run_converges_through_netem(tmp_path: Path) -> None:
     for lp in s["loop"].values():
         assert lp["misses"] is not None
     _assert_finished_mcaps(out)
-
-
-def test_bad_packets_are_rejected_counted_and_the_run_still_converges(tmp_path: Path) -> None:
-    """With an open router an outsider's packets reach the agent: every one is rejected by
-    reason (forged, well-formed ones by their authentication tag) and the run converges."""
-    sc = _write(tmp_path, TWO, duration=14, emulate="false")
-    out = tmp_path / "run"
-    p = launch(sc, out, "--open-router")
-    try:
-        info = wait_file(out / "run.json", 60)
-        _wait_started(out, 1)
-        run = info["run_id"]
-        z = open_session(client_config(info["endpoint"]), deadline_s=10)
-        try:
-            key = keys.in_key(run, 1, 0)
-            tag = run_tag(run)
-            good = packet(tag, 0, 1, 1, [(0.01, 0.02)])
-            bad = {
-                "garbage": b"\x02\xffgarbage-bytes",
-                "truncated": encode(good)[:-5],
-                "nan": encode(packet(tag, 0, 1, 10**6, [(math.nan, 0.0)])),
-                "wrong_id": encode(packet(tag, 5, 1, 10**6, [(0.0, 0.0)])),
-                "other_run": encode(packet(run_tag("other"), 0, 1, 10**6, [(0.0, 0.0)])),
-                "forged": encode(good),  # well formed, but without the channel's key
-            }
-            for _ in range(5):
-                for payload in bad.values():
-                    z.put(key, payload)
-                z.put(keys.in_key(run, 1, 7), encode(good))  # not a neighbour
-                time.sleep(0.2)
-        finally:
-            close_session(z)
-        stdout, _ = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 0, stdout.decode(errors="replace")
-    s = json.loads((out / "summary.json").read_text())
-    assert s["converged"] is True
-    assert s["passivity"]["violations"] == 0
-    rej = s["loop"]["1"]["packets_rejected"]
-    assert rej["size"] >= 10  # garbage + truncated
-    assert rej["src"] >= 10  # wrong header id + non-neighbour key
-    assert rej["run"] >= 5
-    # well formed but forged (and the NaN ones: authentication comes before any value is
-    # believed): the tag does not match the channel's key
-    assert rej["auth"] >= 10
-    rejected = list(read_records(out / "agent-1.mcap", topics={"/net/rejected"}))
-    assert len(rejected) >= 30 and all("reason" in r[-1] for r in rejected)
 
 
 def test_sigterm_to_launcher_leaves_no_process_and_finished_logs(tmp_path: Path) -> None:

@@ -160,6 +160,19 @@ def _netem_set(endpoint: str, run: str, *args: str) -> subprocess.CompletedProce
     )
 
 
+def _netem_set_local(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
+    """``rpbc-dist netem-set`` in this process, for input rejected before any network access:
+    (exit code, stderr)."""
+    from rpbc_dist.cli import main
+
+    capsys.readouterr()
+    try:
+        rc = main(["netem-set", "--run", "nobody", "--connect", "tcp/127.0.0.1:1", *args])
+    except SystemExit as exc:  # argparse
+        rc = exc.code
+    return int(rc or 0), capsys.readouterr().err
+
+
 def _read_mcap(path: Path) -> tuple[Any, dict[str, list[tuple[int, dict[str, Any]]]]]:
     """Indexed reader: (summary, {topic: [(log_time, obj)]})."""
     by_topic: dict[str, list[tuple[int, dict[str, Any]]]] = {}
@@ -413,16 +426,21 @@ def test_stop_on_control_message(tmp_path: Path, endpoint: str, session: zenoh.S
     assert stopping and stopping[0]["detail"] == "control stop"
 
 
-def test_netem_set_cli_errors(tmp_path: Path, endpoint: str) -> None:
+def test_netem_set_cli_errors(
+    tmp_path: Path, endpoint: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     # invalid model: rejected locally, before any network access
+    for args, want in [
+        (("--channel", "0-1", "--loss", "2"), "loss"),
+        (("--channel", "0-1", "--delay-min", "0.1"), "--delay-max"),
+        (("--channel", "0-1", "--json", "{bad"), "--json"),
+        (("--channel", "0_1", "--loss", "0"), ""),
+    ]:
+        rc, err = _netem_set_local(capsys, *args)
+        assert rc == 2 and want in err, (args, err)
+    # the same from the command line, once: exit code and message of the real process
     r = _netem_set("tcp/127.0.0.1:1", "nobody", "--channel", "0-1", "--loss", "2")
     assert r.returncode == 2 and "loss" in r.stderr
-    r = _netem_set("tcp/127.0.0.1:1", "nobody", "--channel", "0-1", "--delay-min", "0.1")
-    assert r.returncode == 2 and "--delay-max" in r.stderr
-    r = _netem_set("tcp/127.0.0.1:1", "nobody", "--channel", "0-1", "--json", "{bad")
-    assert r.returncode == 2 and "--json" in r.stderr
-    r = _netem_set("tcp/127.0.0.1:1", "nobody", "--channel", "0_1", "--loss", "0")
-    assert r.returncode == 2
     # no netem on this run: clear message, exit 1 after the timeout
     t0 = time.monotonic()
     r = _netem_set(endpoint, "nobody", "--channel", "0-1", "--loss", "0", "--timeout", "1.5")
@@ -591,8 +609,7 @@ def test_netem_set_verbs(tmp_path: Path, endpoint: str, session: zenoh.Session) 
         _stop(proc)
 
 
-def test_netem_set_verbs_reject_bad_input_locally() -> None:
-    ep, run = "tcp/127.0.0.1:1", "nobody"
+def test_netem_set_verbs_reject_bad_input_locally(capsys: pytest.CaptureFixture[str]) -> None:
     for args, want in [
         (("add", "--channel", "0-1", "--kind", "bernoulli", "--param", "p=0.1"), "--name"),
         (
@@ -619,8 +636,8 @@ def test_netem_set_verbs_reject_bad_input_locally() -> None:
         (("remove", "--name", "x"), "--channel"),
         (("add", "--channel", "0-1", "--name", "x", "--param", "novalue"), "KEY=VALUE"),
     ]:
-        r = _netem_set(ep, run, *args)
-        assert r.returncode == 2 and want in r.stderr, (args, r.stderr)
+        rc, err = _netem_set_local(capsys, *args)
+        assert rc == 2 and want in err, (args, err)
 
 
 def test_a_netem_with_credentials_obeys_only_signed_commands(

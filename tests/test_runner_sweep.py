@@ -129,6 +129,16 @@ def test_never_settled_marker_at_the_run_length(tmp_path: Path) -> None:
     assert (tmp_path / "s.png").stat().st_size > 10_000
 
 
+def test_a_grid_given_out_of_order_is_drawn_left_to_right(tmp_path: Path) -> None:
+    rows = [
+        {"family": "plant.mass_scale", "value": v, "converged": True, "settling_time_s": st,
+         "drift_m": 0.0, "final_formation_error_m": 1e-3, "final_leader_error_m": 0.0}
+        for v, st in ((1.0, 5.0), (0.8, 30.0), (0.9, 20.0), (1.2, 14.0))
+    ]  # fmt: skip
+    drawn = plot_sweep(rows, tmp_path / "s.png", "t", 40.0)
+    assert drawn["plant.mass_scale"]["line"] == [(0.8, 30.0), (0.9, 20.0), (1.0, 5.0), (1.2, 14.0)]
+
+
 @pytest.mark.slow
 def test_run_sweep_writes_csvs_png_and_timing(tmp_path: Path) -> None:
     base = parse_scenario(TRIO)

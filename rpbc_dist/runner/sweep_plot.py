@@ -121,7 +121,16 @@ def _panel(ax, fam: str, rows: list[dict], duration: float) -> dict:
     ax.set_ylabel("settling time [s]")
     ax.grid(alpha=0.3)
     _right_axis(ax, fam, rows, x)
-    return {k: [(float(x[n]), v) for n, v in pts] for k, pts in mk.items()}
+    drawn = {k: [(float(x[n]), v) for n, v in pts] for k, pts in mk.items()}
+    drawn["line"] = [(float(a), float(b)) for a, b in zip(x, y, strict=True)]
+    return drawn
+
+
+def _value_key(row: dict) -> tuple[int, float]:
+    """Order of a family's points along its axis: numbers ascending (a grid given as
+    1.0,0.8,0.9 is drawn left to right), other values as given."""
+    v = row["value"]
+    return (0, float(v)) if isinstance(v, int | float) and not isinstance(v, bool) else (1, 0.0)
 
 
 def plot_sweep(
@@ -141,7 +150,8 @@ def plot_sweep(
     fig, axs = plt.subplots(nrows, cols, figsize=(5.5 * cols, 4 * nrows), squeeze=False)
     drawn = {}
     for ax, fam in zip(axs.flat, fams):
-        drawn[fam] = _panel(ax, fam, [r for r in rows if r["family"] == fam], duration)
+        mine = sorted((r for r in rows if r["family"] == fam), key=_value_key)
+        drawn[fam] = _panel(ax, fam, mine, duration)
     for ax in list(axs.flat)[len(fams) :]:
         ax.set_visible(False)
     seeds = int(rows[0].get("seeds", 1)) if rows else 1

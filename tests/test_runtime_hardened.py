@@ -105,6 +105,10 @@ def test_killed_arm_restarts_rejoins_and_the_formation_holds(tmp_path: Path) -> 
         assert r.ticks > 1000 and r.max_abs_diff == 0.0, (inc, r)
 
 
+def _environ(pid: int) -> list[bytes]:
+    return Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+
+
 def _refused(endpoint: str) -> None:
     """A client without the run's credentials cannot open a session on the run's router
     (login + access control); one with a wrong password neither."""
@@ -131,6 +135,9 @@ def test_non_member_is_refused_and_a_stopped_agent_skips_instead_of_bursting(
     _refused(info["endpoint"])
     _wait_period(out, 1, 300)
     pid = info["pids"]["agent-1"]
+    if "MALLOC_ARENA_MAX" not in os.environ:  # the forwarders get two malloc arenas
+        assert b"MALLOC_ARENA_MAX=2" in _environ(info["pids"]["netem"])
+        assert not any(e.startswith(b"MALLOC_ARENA_MAX=") for e in _environ(pid))
     os.kill(pid, signal.SIGSTOP)
     time.sleep(5.0)
     os.kill(pid, signal.SIGCONT)

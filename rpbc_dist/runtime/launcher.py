@@ -53,11 +53,7 @@ __all__ = [
 STOP_GRACE_S = 5.0
 """How long the workers get to obey the stop command before SIGTERM."""
 FORWARDER_ENV = {"MALLOC_ARENA_MAX": "2"}
-"""Environment defaults of the router and the netem (the caller's environment wins).  glibc
-gives threads that allocate their own malloc arenas, and the netem (Zenoh's threads, the
-scheduler, the MCAP writer) grew its RSS by 12–20 MB/h fragmenting them; with two arenas
-2.8 MB/h (``bench/bench_soak.py``, README "Benchmarks").  The agents keep glibc's default: their
-growth did not change with it."""
+"""Router's and netem's env defaults (caller's wins): netem RSS growth 12–20 → 2.8 MB/h (soak)."""
 SECRETS_DIR = ".secrets"
 """Run-folder subdirectory (mode 0700) with the router's users and the launcher's credentials;
 removed when the run ends."""
@@ -151,8 +147,7 @@ class Launcher:
         """Start ``child``; its credentials (if any) go on its stdin as one JSON line."""
         child.log_path = self.dir / f"{child.name}.log"
         fh = open(child.log_path, "ab" if append_log else "wb")  # noqa: SIM115 - child-owned
-        extra = {} if is_agent(child.name) else FORWARDER_ENV
-        env = {**extra, **os.environ, **(child.env or {})}
+        env = {**({} if is_agent(child.name) else FORWARDER_ENV), **os.environ, **(child.env or {})}
         child.proc = subprocess.Popen(
             child.argv,
             stdout=fh if child.name != keys.ROUTER else subprocess.PIPE,

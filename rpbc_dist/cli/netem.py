@@ -31,6 +31,7 @@ from rpbc_dist.runtime.credentials import read_credentials
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
 from rpbc_dist.runtime.parentwatch import watch_parent
+from rpbc_dist.runtime.realtime import realtime_process
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
 
@@ -45,6 +46,8 @@ def cmd_netem(args: argparse.Namespace) -> int:
         format="%(asctime)s netem %(levelname)s %(message)s",
         stream=sys.stderr,
     )
+    if args.rt_priority > 0:  # first: every thread created later inherits it
+        print(f"rpbc-dist netem: scheduling {realtime_process(args.rt_priority)}", file=sys.stderr)
     try:
         run = keys.check_run_id(args.run)
     except ValueError as exc:
@@ -123,6 +126,13 @@ def _add_netem(sub: Any) -> None:
         "--parent-pid",
         type=int,
         help="stop when this process (the launcher that started the netem) is gone",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of all the netem's threads (default 0: normal scheduling; "
+        "needs root or CAP_SYS_NICE, else falls back to normal and says so)",
     )
     p.add_argument(
         "--open-deadline",

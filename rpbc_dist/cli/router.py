@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
 from rpbc_dist.cli.common import EXIT_INVALID, print_error
+from rpbc_dist.runtime.realtime import realtime_process
 from rpbc_dist.runtime.router import DEFAULT_LISTEN, serve_router
 from rpbc_dist.runtime.session import DEFAULT_LEASE_MS
 
 
 def cmd_router(args: argparse.Namespace) -> int:
     """Serve until SIGINT / SIGTERM; exit 2 if the router cannot start (e.g. port in use)."""
+    if args.rt_priority > 0:
+        print(f"rpbc-dist router: scheduling {realtime_process(args.rt_priority)}", file=sys.stderr)
     try:
         return serve_router(
             args.listen,
@@ -53,5 +57,12 @@ def add_commands(subparsers: Any) -> None:
         "--parent-pid",
         type=int,
         help="stop when this process (the launcher that started the router) is gone",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of all the router's threads (default 0: normal scheduling; "
+        "needs root or CAP_SYS_NICE, else falls back to normal and says so)",
     )
     p.set_defaults(func=cmd_router)

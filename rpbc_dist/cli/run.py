@@ -102,6 +102,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 restart=restart,
                 router_login=not args.open_router,
                 rt_priority=args.rt_priority,
+                forwarder_priority=args.forwarder_priority,
                 live_port=args.live,
                 live_host=args.live_host,
             )
@@ -141,6 +142,13 @@ def add_commands(subparsers: Any) -> None:
         default=None,
         help="SCHED_FIFO priority of the agents' control threads (default: the agent's, 10; "
         "0: normal scheduling; needs root or CAP_SYS_NICE, else falls back to normal)",
+    )
+    run.add_argument(
+        "--forwarder-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of the router's and the netem's threads (default 0: normal "
+        "scheduling; e.g. 20 puts them above the agents: for many agents, see the README)",
     )
     run.add_argument("-q", "--quiet", action="store_true", help="no live status")
     run.add_argument(

@@ -28,6 +28,7 @@ def run_experiment(
     restart: int = 0,
     router_login: bool = True,
     rt_priority: int | None = None,
+    forwarder_priority: int = 0,
     live_port: int | None = None,
     live_host: str = "127.0.0.1",
 ) -> tuple[dict, dict]:
@@ -39,6 +40,7 @@ def run_experiment(
     (``--restart on-failure:N``); ``router_login``: the router admits only the run's processes
     (user/password + access control; False: an open router, every process still authenticates
     packets and commands); ``rt_priority``: the agents' SCHED_FIFO priority (None: theirs);
+    ``forwarder_priority``: the router's and the netem's (0: normal scheduling);
     ``live_port``: also serve the Foxglove live view there (``rpbc-dist live``, bound to
     ``live_host``).
     """
@@ -54,6 +56,7 @@ def run_experiment(
         restart=restart,
         router_login=router_login,
         rt_priority=rt_priority,
+        forwarder_priority=forwarder_priority,
         **extra,
     )
     previous = {}

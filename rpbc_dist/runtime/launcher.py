@@ -113,11 +113,13 @@ class Launcher:
         restart: int = 0,
         router_login: bool = True,
         rt_priority: int | None = None,
+        forwarder_priority: int = 0,
     ) -> None:
         self.path = Path(scenario_path).resolve()
         self.restart = int(restart)
         self.router_login = router_login
         self.rt_priority = rt_priority
+        self.fwd_rt = ["--rt-priority", str(forwarder_priority)] if forwarder_priority else []
         self.deaths: list[dict] = []
         self.restarted: list[dict] = []
         self.stop_source: str | None = None
@@ -200,6 +202,7 @@ class Launcher:
         router_env = self._write_secrets()
         self.endpoint = tcp_endpoint(free_tcp_port())
         args = ["--listen", self.endpoint, "-o", str(self.dir), "--parent-pid", str(os.getpid())]
+        args += self.fwd_rt
         router = Child(keys.ROUTER, cli_command("router", *args), env=router_env)
         self._spawn(router)
         line = self._read_line(router, timeout_s=20.0)
@@ -260,15 +263,8 @@ class Launcher:
         return {ZENOH_CONFIG_ENV: str(d / "router.json5")}
 
     def _netem_child(self) -> Child:
-        argv = cli_command(
-            "netem",
-            str(self.path),
-            *self._common(),
-            "--credentials",
-            "-",
-            "--parent-pid",
-            str(os.getpid()),
-        )
+        extra = ["--credentials", "-", "--parent-pid", str(os.getpid()), *self.fwd_rt]
+        argv = cli_command("netem", str(self.path), *self._common(), *extra)
         return Child(
             keys.NETEM,
             argv,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import threading
 
-__all__ = ["realtime_loop"]
+__all__ = ["realtime_loop", "realtime_process"]
 
 
 def realtime_loop(priority: int) -> str:
@@ -35,3 +35,29 @@ def realtime_loop(priority: int) -> str:
         except (PermissionError, OSError, ValueError):
             pass
     return f"SCHED_FIFO {priority} (+{others} threads at {priority - 1})"
+
+
+def realtime_process(priority: int) -> str:
+    """Put every thread of this process in SCHED_FIFO ``priority`` (threads created later
+    inherit it), if allowed; returns what happened (for the log).
+
+    For the forwarders (router, netem: ``--rt-priority``; ``rpbc-dist run
+    --forwarder-priority``): every packet passes through both, so with many real-time agents
+    they must not wait behind them.  Call it first, before the Zenoh session and the log's
+    writer thread exist.  ``priority`` ≤ 0: normal scheduling.
+    """
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return "off"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as err:
+        return f"normal (SCHED_FIFO refused: {err.strerror})"
+    me, others = threading.get_native_id(), 0
+    for tid in os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else []:
+        try:
+            if int(tid) != me:
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+                others += 1
+        except (PermissionError, OSError, ValueError):
+            pass
+    return f"SCHED_FIFO {priority} ({others + 1} threads)"

@@ -350,3 +350,30 @@ def test_kinematics_passed_along_only_for_the_same_state_object() -> None:
     assert ctrl._kin is kin
     ctrl.command(PlantState(ps.q.copy(), ps.dq.copy()), tc)
     assert ctrl._kin is not kin
+
+
+@pytest.mark.parametrize("robot", ["panda", "ur5"])
+def test_kinematics_match_pinocchio_jacobians_and_their_time_variation(robot: str) -> None:
+    """z, ż = J q̇, J and J̇ q̇ from forward kinematics with q̈ = 0 equal the frame Jacobian
+    and its time variation (pinocchio's computeJointJacobiansTimeVariation), and J̇ q̇
+    matches a central difference of J along q̇."""
+    _, ctrl = _built(robot)
+    m, fid, lwa = ctrl.model, ctrl.fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    d = m.createData()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q, dq = pin.randomConfiguration(m), rng.normal(size=m.nv)
+        z, zdot, J, dJdq = ctrl.kinematics(q, dq)
+        pin.computeJointJacobiansTimeVariation(m, d, q, dq)
+        R, p = ctrl.R, ctrl.p
+        J_ref = R @ pin.getFrameJacobian(m, d, fid, lwa)[:3]
+        dJdq_ref = R @ (pin.getFrameJacobianTimeVariation(m, d, fid, lwa)[:3] @ dq)
+        z_ref = R @ pin.updateFramePlacement(m, d, fid).translation + p
+        np.testing.assert_allclose(J, J_ref, atol=1e-12)
+        np.testing.assert_allclose(zdot, J_ref @ dq, atol=1e-12)
+        np.testing.assert_allclose(dJdq, dJdq_ref, atol=1e-11)
+        np.testing.assert_allclose(z, z_ref, atol=1e-12)
+        h = 1e-6
+        Jp = ctrl.kinematics(pin.integrate(m, q, h * dq), dq)[2]
+        Jm = ctrl.kinematics(pin.integrate(m, q, -h * dq), dq)[2]
+        np.testing.assert_allclose(dJdq, (Jp - Jm) / (2 * h) @ dq, atol=1e-6)

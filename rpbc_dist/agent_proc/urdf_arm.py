@@ -131,6 +131,7 @@ class UrdfArmController(LocalController):
         self._eps2 = self.sigma_min * self.sigma_min
         self.events: dict[str, int] = {"singularity_damping": 0}
         self._ps: PlantState | None = None
+        self._zero_v = np.zeros(self.model.nv)
         self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # ---------------------------------------------------------------- kinematics
@@ -139,14 +140,15 @@ class UrdfArmController(LocalController):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(z [m], ż [m/s], J [m/rad] (3×n), J̇q̇ [m/s²]), all in the world frame."""
         m, d, fid = self.model, self.data, self.fid
-        pin.computeJointJacobiansTimeVariation(m, d, q, dq)  # also forward kinematics (q, q̇)
-        J = pin.getFrameJacobian(m, d, fid, _LWA)[:3]
-        dJdq = pin.getFrameJacobianTimeVariation(m, d, fid, _LWA)[:3] @ dq
+        J = pin.computeFrameJacobian(m, d, q, fid, _LWA)[:3]
+        pin.forwardKinematics(m, d, q, dq, self._zero_v)  # q̈ = 0: the acceleration is J̇q̇
         z = pin.updateFramePlacement(m, d, fid).translation
+        zdot = pin.getFrameVelocity(m, d, fid, _LWA).linear  # J q̇
+        dJdq = pin.getFrameClassicalAcceleration(m, d, fid, _LWA).linear  # J̇ q̇ (q̈ = 0)
         if self._world:
             R = self.R
-            J, dJdq, z = R @ J, R @ dJdq, R @ z + self.p
-        return z, J @ dq, J, dJdq
+            J, zdot, dJdq, z = R.dot(J), R.dot(zdot), R.dot(dJdq), R.dot(z) + self.p
+        return z, zdot, J, dJdq
 
     def _kinematics_of(self, ps: PlantState) -> tuple:
         if ps is not self._ps:
@@ -161,7 +163,7 @@ class UrdfArmController(LocalController):
     def _gram_adjugate(self, J: np.ndarray) -> tuple[list[float], float]:
         """(adjugate of A = J Jᵀ + ρ² I as 9 floats, det A), ρ = 0 unless σ_min(J) <
         ``sigma_min`` (variable damping; ``events["singularity_damping"]`` counts)."""
-        (a00, a01, a02), (_, a11, a12), (_, _, a22) = (J @ J.T).tolist()
+        (a00, a01, a02), (_, a11, a12), (_, _, a22) = J.dot(J.T).tolist()
         c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
         det = a00 * c00 + a01 * c01 + a02 * c02
         tr = a00 + a11 + a22
@@ -226,7 +228,7 @@ class UrdfArmController(LocalController):
         t0, t1, t2 = tau_c.tolist() if type(tau_c) is np.ndarray else map(float, tau_c)
         v0, v1, v2 = zdot.tolist()
         d0, d1, d2 = dJdq.tolist()
-        j0, j1, j2 = (J @ a0).tolist()
+        j0, j1, j2 = J.dot(a0).tolist()  # ndarray.dot: half the cost of @ on 3×7
         g, e, lam = self.gamma, self.eta, self.lam
         # x = z̈_des − J̇q̇ − J a0 with z̈_des = (τ_c − γ ż)/η − λ ż (eq. 36), per component;
         # J⁺ x + (I − J⁺J) a0 = a0 + J⁺ (x − J a0): one 3×3 solve
@@ -236,7 +238,7 @@ class UrdfArmController(LocalController):
             (t1 - g * v1) / e - lam * v1 - d1 - j1,
             (t2 - g * v2) / e - lam * v2 - d2 - j2,
         )
-        return a0 + J.T @ y
+        return a0 + y.dot(J)  # a0 + Jᵀ y
 
     def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
         """Joint torques τ = M q̈_des + C q̇ + g [N m] (one RNEA call, eq. 29)."""

@@ -413,7 +413,7 @@ class AgentProcess:
             drained,
             loop={"lateness_us": late_ns / 1e3, "misses": self.stats.misses},
         )
-        if k % TELEMETRY_EVERY == 0:
+        if k % TELEMETRY_EVERY == 0 and self.telemetry.matching_status.matching:  # a viewer
             self._publish_telemetry(t_run_ns, k, late_ns)
         if k % CHECKPOINT_EVERY == 0:
             self.ckpt.offer(

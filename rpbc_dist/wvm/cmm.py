@@ -127,6 +127,9 @@ class Cmm:
             self._m = m + 1
             return self._g * r + self._h
         tau = self._g_lead * r + self._h_lead
-        for e in self.edges.values():
-            tau[e.idx] += e.control_tick(r[e.idx])
+        for j, e in self.edges.items():
+            if self._full[j]:
+                tau += e.control_tick(r)
+            else:
+                tau[e.idx] += e.control_tick(r[e.idx])
         return tau

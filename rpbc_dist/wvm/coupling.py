@@ -30,6 +30,14 @@ class Coupling(ABC):
     ) -> tuple[np.ndarray, np.ndarray]:
         """(r^s, τ) solving the coupling and eq. (6) simultaneously."""
 
+    def solve_floats(
+        self, xs: list[float], ss: list[float], sigma: float, b: float, K: float
+    ) -> tuple[list[float], list[float]]:
+        """:meth:`solve` on lists of floats (an edge's per-tick path, 1 to 3 components);
+        this default goes through the arrays."""
+        r_s, tau = self.solve(np.array(xs), np.array(ss), sigma, b, K)
+        return r_s.tolist(), tau.tolist()
+
     @abstractmethod
     def potential(self, e: np.ndarray) -> float:
         """V(e) ≥ 0 with V(0) = 0 (eq. 14)."""
@@ -173,11 +181,16 @@ class NavigationCoupling(Coupling):
         """
         xs = x.tolist() if type(x) is np.ndarray else [float(v) for v in x]
         ss = s_in.tolist() if type(s_in) is np.ndarray else [float(v) for v in s_in]
+        r_s, tau = self.solve_floats(xs, ss, sigma, b, K)
+        return np.array(r_s), np.array(tau)
+
+    def solve_floats(self, xs, ss, sigma, b, K):
+        """:meth:`solve` in floats (the same operations, so the same bits)."""
         k = sigma * math.sqrt(2.0 * b)
         c = [b * xi + k * si for xi, si in zip(xs, ss)]
         cn = math.sqrt(sum(ci * ci for ci in c))
         if cn == 0.0:
-            return np.array(xs), np.zeros(len(xs))
+            return list(xs), [0.0] * len(xs)
         root = self._near_goal_root(cn, b, K)
         if root is None:
             rho = self._newton(cn, b, K)
@@ -185,7 +198,7 @@ class NavigationCoupling(Coupling):
         else:
             rho, p = root
         f, t = rho / cn, -K * p / cn
-        return np.array([xi - f * ci for xi, ci in zip(xs, c)]), np.array([t * ci for ci in c])
+        return [xi - f * ci for xi, ci in zip(xs, c)], [t * ci for ci in c]
 
     def _near_goal_root(self, cn: float, b: float, K: float) -> tuple[float, float] | None:
         """(ρ, ψ(ρ)) in closed form when the root lies where ψ = β^{−1/α} γ' exactly, else

@@ -32,7 +32,7 @@ from rpbc_dist.wvm.coupling import Coupling
 from rpbc_dist.wvm.ledger import EdgeLedger
 from rpbc_dist.wvm.playout import Playout, PlayoutConfig
 from rpbc_dist.wvm.reconstruction import POLICIES
-from rpbc_dist.wvm.scattering import compress_sums, packet_energy, startup_wave, wave_out
+from rpbc_dist.wvm.scattering import compress_sums, packet_energy, startup_wave
 
 #: shrink factor applied when float rounding would let a clipped wave exceed the reservoir
 _SAFETY = 1.0 - 1e-12
@@ -117,6 +117,7 @@ class EdgeSide:
         self.idx = np.asarray(idx, dtype=int)
         self.dim = len(self.idx)
         self.r_hat = np.asarray(r_hat, dtype=float)
+        self._r_hat_f = self.r_hat.tolist()
         self.sigma, self.b, self.K = float(sigma), float(b), float(K)
         self.channel = channel
         self.period_s = float(channel.period_s)
@@ -149,6 +150,11 @@ class EdgeSide:
         self.seq = 0
         self._sum = np.zeros(self.dim)
         self._sq = np.zeros(self.dim)
+        # the same sums in floats, from the coupled per-tick path (:meth:`control_tick`); in a
+        # period only one of the two pairs is non-zero, so their sum is exact
+        self._sum_f = [0.0] * self.dim
+        self._sq_f = [0.0] * self.dim
+        self._sqrt_2b = math.sqrt(2.0 * self.b)
         self._m = 0
         self._port = 0.0  # Σ τᵀ r^s over the period's control ticks
         self._ring: deque[np.ndarray] = deque(maxlen=channel.redundancy + 1)
@@ -320,9 +326,11 @@ class EdgeSide:
         m = self._m
         if m == 0:
             return None
-        s_send = compress_sums(self._sum, self._sq, m)
+        s_send = compress_sums(self._sum + self._sum_f, self._sq + self._sq_f, m)
         self._sum = np.zeros(self.dim)
         self._sq = np.zeros(self.dim)
+        self._sum_f = [0.0] * self.dim
+        self._sq_f = [0.0] * self.dim
         self._m = 0
         lg = self.ledger
         e = packet_energy(s_send, self.period_s)
@@ -366,15 +374,22 @@ class EdgeSide:
     # ------------------------------------------------------------------ control rate
     def control_tick(self, r_edge: np.ndarray) -> np.ndarray:
         """τ_ij for r_i on the edge's axes; accumulates s_out and τᵀr^s (any coupling)."""
-        x = r_edge + self.r_hat
-        if self.started:
-            r_s, tau = self.coupling.solve(x, self.s_in, self.sigma, self.b, self.K)
-            s_out = wave_out(r_s, tau, self.b, self.sigma)
-            self._port += float(tau @ r_s)
-        else:  # start-up rule: no pull, transmit the wave of r^s = x
-            tau = np.zeros(self.dim)
-            s_out = startup_wave(x, self.b, self.sigma)
+        if self.started:  # in floats: 1 to 3 components (the operations of wave_out)
+            xs = [r + h for r, h in zip(r_edge.tolist(), self._r_hat_f)]
+            sigma, b, q = self.sigma, self.b, self._sqrt_2b
+            r_s, tau = self.coupling.solve_floats(xs, self.s_in.tolist(), sigma, b, self.K)
+            sf, qf, port = self._sum_f, self._sq_f, 0.0
+            for i, (rs, t) in enumerate(zip(r_s, tau)):
+                s = sigma * (b * rs - t) / q  # s_out, eq. (5)
+                sf[i] += s
+                qf[i] += s * s
+                port += t * rs
+            self._port += port
+            self._m += 1
+            return np.array(tau)
+        # start-up rule: no pull, transmit the wave of r^s = x
+        s_out = startup_wave(r_edge + self.r_hat, self.b, self.sigma)
         self._sum += s_out
         self._sq += s_out * s_out
         self._m += 1
-        return tau
+        return np.zeros(self.dim)

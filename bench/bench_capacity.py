@@ -19,7 +19,9 @@ the plane, consensus, 100 Hz network, random-walk delays in [0.2, 0.4] s, 5 % Be
 * **netem p99**: the netem's added-delay error actual − scheduled (``/netem/out``), p99;
 * **summary**: whether ``summary.json`` was written;
 * **CPU**: the CPU time of every process over the run's steady part (``/proc/PID/task/*/
-  schedstat``), as a share of one core: agents (mean per agent), netem, router.
+  schedstat``), as a share of one core: agents (mean per agent), netem, router; and an
+  agent's split by thread: its control loop (main), its other Python threads (MCAP writer,
+  Zenoh callbacks) and Zenoh's runtime threads.
 
 A configuration *meets* the target when over the repeats the median of the misses is < 1 %,
 the median delivery is at least 1 − p − 1 % (no starvation), the median netem p99 is ≤ 2 ms and
@@ -89,19 +91,29 @@ agents:
     return head + "\n".join(rows) + "\n"
 
 
-def _cpu_ns(pid: int) -> int | None:
-    """CPU time of every thread of ``pid`` so far [ns] (None once it is gone)."""
-    total = 0
+def _cpu_ns(pid: int) -> dict[str, int] | None:
+    """CPU time of the threads of ``pid`` so far [ns], by kind (None once it is gone):
+    ``main`` (the control loop of an agent), ``python`` (the other Python threads: MCAP writer,
+    Zenoh callbacks), ``zenoh`` (Zenoh's runtime threads, named rx-/tx-/app-/net-/acc-)."""
+    kinds = {"main": 0, "python": 0, "zenoh": 0}
     try:
         for tid in os.listdir(f"/proc/{pid}/task"):
             try:
                 with open(f"/proc/{pid}/task/{tid}/schedstat") as fh:
-                    total += int(fh.read().split()[0])
+                    ns = int(fh.read().split()[0])
+                with open(f"/proc/{pid}/task/{tid}/comm") as fh:
+                    comm = fh.read().strip()
             except (OSError, ValueError, IndexError):
-                pass
+                continue
+            if int(tid) == pid:
+                kinds["main"] += ns
+            elif comm.split("-")[0] in ("rx", "tx", "app", "net", "acc"):
+                kinds["zenoh"] += ns
+            else:
+                kinds["python"] += ns
     except OSError:
         return None
-    return total
+    return kinds
 
 
 class CpuSampler(threading.Thread):
@@ -110,7 +122,7 @@ class CpuSampler(threading.Thread):
     def __init__(self, run_dir: Path) -> None:
         super().__init__(name="cpu-sampler", daemon=True)
         self.run_dir = run_dir
-        self.samples: list[tuple[float, dict[str, int]]] = []
+        self.samples: list[tuple[float, dict[str, dict[str, int]]]] = []
         self.t_ready: float | None = None
         self.stop = threading.Event()
 
@@ -143,8 +155,9 @@ class CpuSampler(threading.Thread):
             self.samples.append((time.monotonic(), {n: v for n, v in now.items() if v}))
             self.stop.wait(1.0)
 
-    def shares(self, duration_s: float) -> dict[str, float]:
-        """CPU share of one core per process over the steady part of the run."""
+    def shares(self, duration_s: float, kind: str | None = None) -> dict[str, float]:
+        """CPU share of one core per process over the steady part of the run (of its
+        threads of ``kind`` only, see :func:`_cpu_ns`; None: all)."""
         if self.t_ready is None or len(self.samples) < 2:
             return {}
         t_a, t_b = self.t_ready + 2.0, self.t_ready + duration_s - 1.0
@@ -152,7 +165,10 @@ class CpuSampler(threading.Thread):
         if len(inside) < 2:
             return {}
         (t0, c0), (t1, c1) = inside[0], inside[-1]
-        return {n: (c1[n] - c0[n]) * 1e-9 / (t1 - t0) for n in c1 if n in c0}
+        kinds = [kind] if kind else ["main", "python", "zenoh"]
+        return {
+            n: sum(c1[n][k] - c0[n][k] for k in kinds) * 1e-9 / (t1 - t0) for n in c1 if n in c0
+        }
 
 
 @dataclass
@@ -165,6 +181,8 @@ class RunResult:
     netem_p99_s: float | None = None
     summary: bool = False
     cpu: dict[str, float] = field(default_factory=dict)
+    #: an agent's CPU share by thread kind (main / python / zenoh), mean over the agents
+    agent_threads: dict[str, float] = field(default_factory=dict)
     note: str = ""
 
 
@@ -240,6 +258,10 @@ def run_once(
         sampler.join(2.0)
     res.summary = (run_dir / "summary.json").exists()
     res.cpu = sampler.shares(duration_s)
+    for kind in ("main", "python", "zenoh"):
+        per = [v for k, v in sampler.shares(duration_s, kind).items() if k.startswith("agent-")]
+        if per:
+            res.agent_threads[kind] = statistics.fmean(per)
     res.delivery = _delivery(run_dir, n, 1.0 / s.network.rate_hz, duration_s)
     res.netem_drop, res.netem_p99_s = _netem_figures(run_dir)
     return res
@@ -279,11 +301,12 @@ def meets(results: list[RunResult]) -> bool:
     )
 
 
+TKINDS = ("main", "python", "zenoh")
 HEADER = (
     f"{'N':>4s} {'rate':>6s} {'fwd':>4s} {'misses % min/med/max':>22s} "
     f"{'delivery min/med/max':>22s} "
     f"{'netem drop':>10s} {'netem p99 ms':>18s} {'summary':>8s} {'CPU agent/netem/router':>24s} "
-    f"{'meets':>5s}"
+    f"{'agent main/py/zenoh':>20s} {'meets':>5s}"
 )
 
 
@@ -300,12 +323,18 @@ def row(n: int, rate: int, fwd: int, results: list[RunResult]) -> str:
         cpu = f"{100 * ag:.1f}/{100 * ne:.1f}/{100 * ro:.1f} %"
     else:
         cpu = "-"
+    threads = [r.agent_threads for r in results if r.agent_threads]
+    split = (
+        "/".join(f"{100 * statistics.median(t[k] for t in threads):.1f}" for k in TKINDS) + " %"
+        if threads
+        else "-"
+    )
     return (
         f"{n:4d} {rate:6d} {fwd:4d} {_mmm([r.misses for r in results], 100):>22s} "
         f"{_mmm([r.delivery for r in results], 1, '{:.3f}'):>22s} "
         f"{_fmt(_median([r.netem_drop for r in results])):>10s} "
         f"{_mmm([r.netem_p99_s for r in results], 1e3):>18s} {summ:>8s} {cpu:>24s} "
-        f"{'yes' if meets(results) else 'no':>5s}"
+        f"{split:>20s} {'yes' if meets(results) else 'no':>5s}"
     )
 
 

@@ -35,12 +35,17 @@ from rpbc_dist.runner.summary import ChannelFigures, build_summary
 from rpbc_dist.runner.vector_agents import PointMasses, dynamics_contract
 from rpbc_dist.runner.vector_cmm import VecEdges
 from rpbc_dist.runner.vector_net import Buckets, VecNet
-from rpbc_dist.runner.vector_ops import _any, _max
+from rpbc_dist.runner.vector_ops import _any, _imax, _max, _starts
 from rpbc_dist.runner.vector_sync import sync_back
 from rpbc_dist.schemas.packet import PacketError, run_tag, sim_run_secret
 from rpbc_dist.schemas.scenario import PointMassAgent, Scenario, scenario_dir
 
 _PORT_CHUNK = 64  #: periods of port energies audited at once
+
+
+def _send_ns(seq: np.ndarray, T_N: float) -> np.ndarray:
+    """The netem's stamp [ns] of the send of sequence numbers ``seq`` (sent at (seq)·T_N)."""
+    return np.rint((seq * T_N) * 1e9).astype(np.int64)
 
 
 def unsupported(scenario: Scenario) -> str | None:
@@ -129,7 +134,7 @@ class VectorSim:
         self.Vs = np.empty((n1, N, self.pm.dim))
         self.margin = np.empty((n1, E))  # per receiving edge side
         self.credit_used = np.empty((n1, E))
-        self.n_sent = np.zeros(E, dtype=np.int64)
+        self.n_closed = 0  #: periods closed: packets sent per channel
         self.n_dropped = np.zeros(E, dtype=np.int64)
         self.n_dup = np.zeros(E, dtype=np.int64)
         self.n_delivered = np.zeros(E, dtype=np.int64)
@@ -154,7 +159,7 @@ class VectorSim:
         self._port_rows.append(ed.last)
         if len(self._port_rows) == _PORT_CHUNK:
             self._port_audit()
-        self.n_sent += 1
+        self.n_closed += 1
         fates = self.net.send(t)
         if log is not None:
             log.sent(k, t, fates)
@@ -189,35 +194,35 @@ class VectorSim:
         sc = key >> 3
         c = sc & self._cmask
         seq = sc >> self._cbits
-        t_ns = np.rint((seq * self.T_N) * 1e9).astype(np.int64)  # netem's stamp of the send
         counts = np.bincount(c, minlength=ed.E)
         self.n_delivered += counts
-        self.delay_parts.append((c, arr - t_ns * 1e-9))
+        self.delay_parts.append((c, seq, arr))  # delays: in figures()
         if self.default_clock:
             t_recv = np.rint(arr * 1e9).astype(np.int64)  # (t·(1 + 0.0) + 0.0)·1e9 = t·1e9
         else:
             t_recv = self.agent_ns(arr, ed.nbr[c])
-        if _max(counts) <= 1:
+        if _imax(counts) <= 1:
             status = ed.receive(c, seq, t_recv)
         else:
-            o = np.argsort(c, kind="stable")
-            starts = np.cumsum(counts) - counts
+            o = c.argsort(kind="stable")
             rank = np.empty(c.size, dtype=np.int64)
-            rank[o] = np.arange(c.size) - starts[c[o]]
+            rank[o] = np.arange(c.size) - _starts(counts)[c[o]]
             status = np.empty(c.size, dtype=np.int64)
-            for r in range(int(_max(rank)) + 1):
-                sel = np.nonzero(rank == r)[0]
+            for r in range(_imax(rank) + 1):
+                sel = (rank == r).nonzero()[0]
                 status[sel] = ed.receive(c[sel], seq[sel], t_recv[sel])
         if log is not None:
-            log.delivered(k, c, seq, copy, arr, t_ns, t_recv, status)
+            log.delivered(k, c, seq, copy, arr, _send_ns(seq, self.T_N), t_recv, status)
 
     def consume(self, k: int, t: float, log=None) -> None:
         """Network tick of every agent: playout takes the due slot; the CMMs fold."""
-        if self.default_clock:
-            t_ns = np.full(self.pm.N, int(round(t * 1e9)), dtype=np.int64)
+        if self.default_clock:  # one reading for all: a scalar broadcasts as the full array
+            t_all = int(round(t * 1e9))
+            played = self.edges.consume(t_all)
+            t_ns = np.full(self.pm.N, t_all, dtype=np.int64) if log is not None else None
         else:
             t_ns = self.agent_ns(t)
-        played = self.edges.consume(t_ns[self.edges.owner])
+            played = self.edges.consume(t_ns[self.edges.owner])
         self._fold()
         if log is not None:
             log.tick(k, t_ns, played)
@@ -271,7 +276,8 @@ class VectorSim:
         ed = self.edges
         if self.delay_parts:
             ch = np.concatenate([p[0] for p in self.delay_parts])
-            dl = np.concatenate([p[1] for p in self.delay_parts])
+            seq = np.concatenate([p[1] for p in self.delay_parts])
+            dl = np.concatenate([p[2] for p in self.delay_parts]) - _send_ns(seq, self.T_N) * 1e-9
             o = np.argsort(ch, kind="stable")
             ch, dl = ch[o], dl[o]
             bounds = np.searchsorted(ch, np.arange(ed.E + 1))
@@ -281,7 +287,7 @@ class VectorSim:
         for key, c in self.channel_keys():
             rx = ed.peer[c]
             out[key] = ChannelFigures(
-                sent=int(self.n_sent[c]),
+                sent=self.n_closed,
                 delivered=int(self.n_delivered[c]),
                 dropped=int(self.n_dropped[c]),
                 duplicated=int(self.n_dup[c]),

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _min
+from rpbc_dist.runner.vector_ops import _all, _any, _imin, _min
 from rpbc_dist.runner.vector_playout import VecPlayout
 from rpbc_dist.schemas.packet import wave_energies
 
@@ -73,7 +73,7 @@ class VecEdges:
         zi = lambda: np.zeros(E, dtype=np.int64)  # noqa: E731
         # ledger (EdgeLedger fields)
         self.sent, self.startup, self.port, self.arrived, self.used = z(), z(), z(), z(), z()
-        self.packets_sent, self.received, self.accepted, self.duplicate = zi(), zi(), zi(), zi()
+        self.received, self.accepted, self.duplicate = zi(), zi(), zi()
         self.late, self.rejected, self.played, self.lost, self.gaps = zi(), zi(), zi(), zi(), zi()
         self.clipped, self.decoupled = zi(), zi()
         # peer decoupling: consecutive ticks without a played slot, and the limit
@@ -88,7 +88,9 @@ class VecEdges:
         self._all_started = False
         self._m_scalar: int | None = None
         self._counted: list[np.ndarray] = []  # rows of warm rounds (received, accepted)
-        self.h_sent, self.h_startup = z(), z()  # E_cum and start-up energy of packet `highest`
+        # E_cum (the same array as cum_e: they are always set together) and start-up energy
+        # of packet `highest`
+        self.h_sent, self.h_startup = self.cum_e, z()
         #: EdgeSide.first_slot (first slot carried by the first packet booked), and the
         #: sender's E_cum and start-up energy through the slot before it (the audit's base)
         self.first_slot, self.base_sent, self.base_startup = zi(), z(), z()
@@ -109,7 +111,14 @@ class VecEdges:
         cfgs = [e.playout.cfg for e in es]
         span = max((c.depth_ns // max(c.period_ns, 1) for c in cfgs), default=0) + 16
         self.playout = VecPlayout(cfgs, dim, int(span))
+        self._st: np.ndarray | None = None  # fold_agents' stack, (N, 1 + deg, 2·dim)
+        self._st_G: np.ndarray | None = None  # the G written into it
         self.refold()
+
+    @property
+    def packets_sent(self) -> np.ndarray:
+        """Packets sent per edge side: one per closed period (the sequence number)."""
+        return np.full(self.E, self.seq, dtype=np.int64)
 
     def _coefficients(self, es: list) -> None:
         """Per-edge constants of the affine folding, computed as the per-agent code does."""
@@ -122,6 +131,15 @@ class VecEdges:
         self.P_s = np.array([k * ((e.b - e.K) * (e.K / (e.b + e.K)) + e.K) for k, e in zip(kk, es)])
         self.Q_s = np.array([k * (e.b - e.K) for k, e in zip(kk, es)])
         self.P0 = _col(es, lambda e: e.sigma * np.sqrt(0.5 * e.b))
+        # the started edges' constant products (the same operations as refold's)
+        self._c1c, self._bKc = self.c1[:, None], self.bK[:, None]
+        self._Kcc, self._Qc = self.Kc[:, None], self.Q_s[:, None]
+        r_hat = self.r_hat
+        self._PR, self._GR = self.P_s[:, None] * r_hat, self.G_s[:, None] * r_hat
+        self._AR, self._P2x = self.A[:, None] * r_hat, (2.0 * self.P_s)[:, None]
+        self._P2s, self._TAs = self.P_s * self.P_s, self.G_s * self.A
+        self._Gc, self._Ac = self.G_s[:, None], self.A[:, None]
+        self._Pc, self._P2c = self.P_s[:, None], self._P2s[:, None]
 
     def _slots(self, cores: list) -> None:
         """Edge sides by neighbour slot: slot d holds every agent's d-th edge side."""
@@ -139,25 +157,35 @@ class VecEdges:
 
     # ------------------------------------------------------------------ folding
     def refold(self) -> None:
-        """The affine coefficients of every edge side for the period (``Cmm._refold``)."""
-        st = self.started
-        C = (self.c1[:, None] * self.s_in) / self.bK[:, None]
-        if self._all_started or _all(st):
+        """The affine coefficients of every edge side for the period (``Cmm._refold``); with
+        every side started, the products of constants are the ones made at construction."""
+        C = (self._c1c * self.s_in) / self._bKc
+        if self._all_started or _all(self.started):
             self._all_started = True
-            A, G, P = self.A, self.G_s, self.P_s
-            H, Q = self.Kc[:, None] * C, self.Q_s[:, None] * C
-        else:
-            s2 = st[:, None]
-            A = np.where(st, self.A, 1.0)
-            G = np.where(st, self.G_s, 0.0)
-            P = np.where(st, self.P_s, self.P0)
-            H = np.where(s2, self.Kc[:, None] * C, 0.0)
-            Q = np.where(s2, self.Q_s[:, None] * C, 0.0)
-            C = np.where(s2, C, 0.0)
+            H, Q = self._Kcc * C, self._Qc * C
+            self.B = self._PR + Q
+            self.Hr = Hr = self._GR + H
+            Cr = self._AR + C
+            self.P, self.P2, self.C2 = self.P_s, self._P2s, self._P2x * self.B
+            self.Pc, self.P2c = self._Pc, self._P2c
+            self.TA = self._TAs
+            self.TB = self._Gc * Cr + Hr * self._Ac
+            self.TC = np.vecdot(Hr, Cr)
+            self.G = self.G_s
+            return
+        st = self.started
+        s2 = st[:, None]
+        A = np.where(st, self.A, 1.0)
+        G = np.where(st, self.G_s, 0.0)
+        P = np.where(st, self.P_s, self.P0)
+        H = np.where(s2, self._Kcc * C, 0.0)
+        Q = np.where(s2, self._Qc * C, 0.0)
+        C = np.where(s2, C, 0.0)
         self.B = P[:, None] * self.r_hat + Q
         self.Hr = G[:, None] * self.r_hat + H
         Cr = A[:, None] * self.r_hat + C
         self.P, self.P2, self.C2 = P, P * P, (2.0 * P)[:, None] * self.B
+        self.Pc, self.P2c = P[:, None], self.P2[:, None]
         self.TA = G * A
         self.TB = G[:, None] * Cr + self.Hr * A[:, None]
         self.TC = np.vecdot(self.Hr, Cr)
@@ -172,11 +200,16 @@ class VecEdges:
         deg = self.regular
         if deg:
             N, d = g.shape
-            st = np.empty((N, 1 + deg, 2 * d))
+            st = self._st
+            if st is None:
+                self._st = st = np.empty((N, 1 + deg, 2 * d))
+                self._tot = np.empty((N, 2 * d))
             st[:, 0, :d], st[:, 0, d:] = g, h
-            st[:, 1:, :d] = self.G.reshape(N, deg, 1)
+            if self.G is not self._st_G:  # G is one constant array once all sides started
+                st[:, 1:, :d] = self.G.reshape(N, deg, 1)
+                self._st_G = self.G
             st[:, 1:, d:] = self.Hr.reshape(N, deg, d)
-            tot = st.sum(axis=1)
+            tot = np.add.reduce(st, axis=1, out=self._tot)  # = st.sum(axis=1)
             g[:], h[:] = tot[:, :d], tot[:, d:]
             return
         for rows, owners in self.by_slot:
@@ -197,12 +230,11 @@ class VecEdges:
             me = m[o]
             mf = me[:, None]
         tau_rs = (self.TA * _sum_cols(S2e) + np.vecdot(self.TB, S1e)) + me * self.TC
-        ssum = 0.0 + (self.P[:, None] * S1e + mf * self.B)
-        ssq = 0.0 + ((self.P2[:, None] * S2e + self.C2 * S1e) + mf * (self.B * self.B))
+        ssum = 0.0 + (self.Pc * S1e + mf * self.B)
+        ssq = 0.0 + ((self.P2c * S2e + self.C2 * S1e) + mf * (self.B * self.B))
         s = np.sign(ssum) * np.sqrt(np.maximum(ssq, 0.0) / mf)
         e = 0.5 * np.vecdot(s, s) * self.T
         self.sent += e
-        self.packets_sent += 1
         startup = ~self.started
         if not self._all_started:
             self.startup += np.where(startup, e, 0.0)
@@ -211,9 +243,9 @@ class VecEdges:
         self.last = (e, self.e_in, port, startup)  # e_in is rebound, never changed in place
         self.s_send_last = s
         self.seq += 1
-        need = self.seq - int(_min(self.playout.oldest_needed())) + 2
-        if need >= self.Lh:
-            self._grow_history(need)
+        pl = self.playout  # the history must reach back to the oldest slot still needed
+        if _any((pl.top >= pl.next_slot) & (pl.next_slot <= self.seq + 2 - self.Lh)):
+            self._grow_history(self.seq - int(_min(pl.oldest_needed())) + 2)
         a = (self.seq & (self.Lh - 1)) * self.E
         self.hist[a : a + self.E] = s
         self.ecum_hist[a : a + self.E] = self.sent
@@ -319,6 +351,7 @@ class VecEdges:
                 return False
         self._warm = True
         self._wT, self._wdrift, self._wwin = int(pl.period[0]), int(pl.drift[0]), int(pl.window[0])
+        self._wT2 = self._wT // 2
         self._wlead = int(self.max_lead[0])
         return True
 
@@ -331,9 +364,10 @@ class VecEdges:
         transit = t_recv - seq * T
         o_e, nxt, hi = pl.o[e], pl.next_slot[e], self.highest[e]
         bad = transit < np.maximum(o_e, 0) - self._wlead
-        if (bad | (seq == hi) | (seq < nxt)).any() or self.seq - int(
-            _min(seq)
-        ) + self.R + 1 >= self.Lh:
+        bad |= seq == hi
+        bad |= seq < nxt
+        seq_min = _imin(seq)
+        if _any(bad) or self.seq - seq_min + self.R + 1 >= self.Lh:
             return None
         q = self._rows(c, seq)
         e_cum, su = self.ecum_hist.take(q), self.su_hist.take(q)
@@ -345,27 +379,25 @@ class VecEdges:
             seq_h = np.maximum(seq, hi)
         else:
             e_cum_h, su_h, seq_h = e_cum, su, seq
-        self.highest[e], self.cum_e[e], self.h_sent[e], self.h_startup[e] = (
-            seq_h,
-            e_cum_h,
-            e_cum_h,
-            su_h,
-        )
+        # (h_sent is cum_e)
+        self.highest[e], self.cum_e[e], self.h_startup[e] = seq_h, e_cum_h, su_h
         arrived = e_cum - self.cum_offset[e]
         self.arrived[e] = np.maximum(arrived, self.arrived[e])
         # Playout._observe, established channel, fixed depth
         age = np.maximum(0, t_recv - pl.t_last[e]) * self._wdrift // 1_000_000
         o_new = np.minimum(o_e + age, transit)
         off = o_new - pl.o_play[e]
-        mv = (off > T // 2) | (off < -T)
+        mv = off > self._wT2
+        mv |= off < -T
         if _any(mv):
             em = e[mv]
-            pl.o_play[em] += ((off[mv] + T // 2) // T) * T
+            pl.o_play[em] += ((off[mv] + self._wT2) // T) * T
         pl.o[e] = o_new
         pl.t_last[e] = t_recv
         if _any(pl.late_run):
             pl.late_run[e] = 0
-        pl._store(e, seq, np.minimum(seq, self.R + 1), nxt)
+        n = self.R + 1 if seq_min > self.R else np.minimum(seq, self.R + 1)
+        pl._store(e, seq, n, nxt)
         return np.zeros(len(e), dtype=np.int64)
 
     def counters(self) -> None:
@@ -381,24 +413,26 @@ class VecEdges:
         (or decouple from a silent peer), bound by the reservoir, hold (``EdgeSide.consume``).
         Returns the slot played (−1: none) per edge side."""
         slot, present = self.playout.take(t_ns)
-        wave = self.hist.take(self._rows(self.peer, np.maximum(slot, 0)), axis=0)
         self.played += present
-        if _all(present):
-            s = wave
-            self.s_last = wave.copy()
+        if _all(present):  # every slot due and buffered (slot ≥ 1)
+            s = self.hist.take(self._rows(self.peer, slot), axis=0)
+            self.s_last = s.copy()
             self.started = present
             if self._silent_any:
                 self.silent.fill(0)
                 self._silent_any = False
-        else:
-            st0 = self.started
-            rec = self._reconstruct()
-            s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
-            self.s_last = np.where(present[:, None], wave, self.s_last)
-            recon = st0 & ~present
-            self.gaps += recon & (slot < 0)
-            self.lost += recon & (slot >= 0)
-            self.started = self._decouple(s, st0 | present, present, recon)
+            self._bound(s)
+            self.refold()
+            return slot
+        wave = self.hist.take(self._rows(self.peer, np.maximum(slot, 0)), axis=0)
+        st0 = self.started
+        rec = self._reconstruct()
+        s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
+        self.s_last = np.where(present[:, None], wave, self.s_last)
+        recon = st0 & ~present
+        self.gaps += recon & (slot < 0)
+        self.lost += recon & (slot >= 0)
+        self.started = self._decouple(s, st0 | present, present, recon)
         self._bound(s)
         self.refold()
         return np.where(present, slot, -1)
@@ -433,7 +467,8 @@ class VecEdges:
         """Reservoir bound E_used ≤ E_arr + β (``EdgeSide._bound``)."""
         e = 0.5 * np.vecdot(s, s) * self.T
         avail = (self.arrived + self.credit) - self.used
-        clip = np.nonzero((e > avail) & (e > 0.0))[0]
+        over = e > avail
+        clip = (over & (e > 0.0)).nonzero()[0] if _any(over) else over[:0]
         if clip.size:
             self.clipped[clip] += 1
             f = np.sqrt(np.maximum(avail[clip], 0.0) / e[clip]) * _SAFETY

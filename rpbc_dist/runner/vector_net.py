@@ -28,7 +28,7 @@ import numpy as np
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.netem.delay import fold_into
 from rpbc_dist.netem.rng import channel_rng
-from rpbc_dist.runner.vector_ops import _all, _any, _max, _nz
+from rpbc_dist.runner.vector_ops import _any, _imax, _nz, _starts
 from rpbc_dist.schemas.scenario import Scenario
 
 #: impairment kinds evaluated as arrays (any other active kind keeps its Channel object)
@@ -144,18 +144,27 @@ class _Group:
                 imp.par["width"] = par["max_s"] - par["min_s"]
             self.imps.append(imp)
 
-    def send(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(delay [s], index of the first dropping impairment or −1) of every channel."""
-        n = len(self.rows)
-        delay = np.zeros(n)
-        cause = np.full(n, -1, dtype=np.int64)
+    def send(self, t: float) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | int]:
+        """(delay [s], drop mask or None, index of the first dropping impairment: an array, or
+        one int when a single impairment drops) of every channel.  The delay is the running
+        sum of the impairments' delays (``0.0 + d`` is ``d`` once added to the send time)."""
+        delay = drop = None
+        cause: np.ndarray | int = -1
         for q, imp in enumerate(self.imps):
-            drop, d = _apply(imp, t, self.all)
-            if drop is not None:
-                cause[(cause < 0) & drop] = q
+            dq, d = _apply(imp, t, self.all)
+            if dq is not None:
+                if drop is None:
+                    drop, cause = dq, q
+                else:
+                    if type(cause) is int:
+                        cause = np.where(drop, cause, -1)
+                    cause[(cause < 0) & dq] = q
+                    drop = drop | dq
             if d is not None:
-                delay = delay + d
-        return delay, cause
+                delay = d if delay is None else delay + d
+        if delay is None:
+            delay = np.zeros(len(self.rows))
+        return delay, drop, cause
 
 
 def _apply(imp: _Imp, t: float, rows: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -300,16 +309,19 @@ class VecNet:
             chans.append(self.trivial)
             arrs.append(t + np.zeros(self.trivial.size))
         for g in self.groups:
-            delay, cause = g.send(t)
-            ok = cause < 0
+            delay, drop, cause = g.send(t)
+            if drop is None or not _any(drop):
+                chans.append(g.rows)
+                arrs.append(t + delay)
+                continue
+            ok = ~drop
             chans.append(g.rows[ok])
             arrs.append(t + delay[ok])
-            if not _all(ok):
-                bad = ~ok
-                drops.append(g.rows[bad])
-                if self.want_causes:
-                    imps = g.imps
-                    causes += [(imps[q].name, _FAMILY[imps[q].kind]) for q in cause[bad].tolist()]
+            drops.append(g.rows[drop])
+            if self.want_causes:
+                imps = g.imps
+                qs = [cause] * len(drops[-1]) if type(cause) is int else cause[drop].tolist()
+                causes += [(imps[q].name, _FAMILY[imps[q].kind]) for q in qs]
         if self.sorted:
             chan = chans[0] if chans else np.zeros(0, dtype=np.int64)
             arrival = arrs[0] if arrs else np.zeros(0)
@@ -374,10 +386,12 @@ class Buckets:
         while _any(late):
             kk[late] += 1
             late = arrival > kk * T + _DELIVER_SLACK
-        early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
-        while _any(early):
-            kk[early] -= 1
-            early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
+        early = arrival <= (kk - 1) * T + _DELIVER_SLACK  # only where kk > k (below)
+        if _any(early):
+            early &= kk > k
+            while _any(early):
+                kk[early] -= 1
+                early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
         return kk
 
     def put(self, k: int, keys: np.ndarray, arrival: np.ndarray) -> None:
@@ -386,16 +400,17 @@ class Buckets:
         if keys.size == 0:
             return
         ticks = self.tick_of(k, arrival)
-        if int(_max(ticks)) - k >= self.W:
-            self._grow_rows(int(_max(ticks)) - k + 1)
+        top = _imax(ticks)
+        if top - k >= self.W:
+            self._grow_rows(top - k + 1)
         rows = ticks & (self.W - 1)
-        order = np.argsort(rows, kind="stable")
+        order = rows.argsort(kind="stable")
         rs = rows[order]
         counts = np.bincount(rows, minlength=self.W)
-        need = int(_max(self.fill + counts))
+        need = _imax(self.fill + counts)
         if need > self.cap:
             self._grow_cap(need)
-        start = np.cumsum(counts) - counts
+        start = _starts(counts)
         flat = rs * self.cap + self.fill[rs] + (np.arange(rs.size) - start[rs])
         self.keys.reshape(-1)[flat] = keys[order]
         self.arr.reshape(-1)[flat] = arrival[order]
@@ -426,7 +441,7 @@ class Buckets:
         self.n -= n
         # a row is filled in key order (send tick, then channel and copy): a stable sort by
         # arrival time gives the heap's (arrival, key) order
-        order = np.argsort(arr, kind="stable")
+        order = arr.argsort(kind="stable")
         return keys[order], arr[order]
 
     def __len__(self) -> int:

@@ -1,23 +1,27 @@
-"""Small array helpers of the vector engine: reductions called as ufunc reductions, without
-the Python layers of ``ndarray.any()`` / ``numpy.flatnonzero`` (about a microsecond each,
-which the engine pays hundreds of times per network period)."""
+"""Small array helpers of the vector engine: tests and reductions by the cheapest numpy call
+that gives the same answer (``ndarray.any()`` / ``numpy.flatnonzero`` / ``numpy.cumsum`` /
+``numpy.argsort`` cost 0.7–1.8 µs each through their Python layers; ``count_nonzero``, the
+ufunc methods and the ndarray methods 0.2–0.5 µs), which the engine pays hundreds of times per
+network period."""
 
 from __future__ import annotations
 
 import numpy as np
 
-_or = np.logical_or.reduce
-_and = np.logical_and.reduce
+_cnz = np.count_nonzero
+_maximum = np.maximum.reduce
+_minimum = np.minimum.reduce
+_SMALL = 48  #: integer arrays up to this size are reduced as Python lists
 
 
 def _any(a: np.ndarray) -> bool:
-    """Whether any element of ``a`` is true (any shape)."""
-    return bool(_or(a, axis=None))
+    """Whether any element of ``a`` is true (nonzero; any shape)."""
+    return _cnz(a) != 0
 
 
 def _all(a: np.ndarray) -> bool:
-    """Whether every element of ``a`` is true (any shape)."""
-    return bool(_and(a, axis=None))
+    """Whether every element of ``a`` is true (nonzero; any shape)."""
+    return _cnz(a) == a.size
 
 
 def _nz(a: np.ndarray) -> np.ndarray:
@@ -25,15 +29,26 @@ def _nz(a: np.ndarray) -> np.ndarray:
     return a.nonzero()[0]
 
 
-_maximum = np.maximum.reduce
-_minimum = np.minimum.reduce
-
-
 def _max(a: np.ndarray):
-    """The largest element of ``a`` (any shape, not empty)."""
+    """The largest element of ``a`` (any shape, not empty; NaN if any is NaN)."""
     return _maximum(a, axis=None)
 
 
 def _min(a: np.ndarray):
-    """The smallest element of ``a`` (any shape, not empty)."""
+    """The smallest element of ``a`` (any shape, not empty; NaN if any is NaN)."""
     return _minimum(a, axis=None)
+
+
+def _imax(a: np.ndarray) -> int:
+    """The largest element of the 1-D integer array ``a`` (not empty) as an int."""
+    return max(a.tolist()) if a.size <= _SMALL else int(_maximum(a))
+
+
+def _imin(a: np.ndarray) -> int:
+    """The smallest element of the 1-D integer array ``a`` (not empty) as an int."""
+    return min(a.tolist()) if a.size <= _SMALL else int(_minimum(a))
+
+
+def _starts(counts: np.ndarray) -> np.ndarray:
+    """Exclusive prefix sums of the 1-D integer array ``counts`` (``cumsum(counts) − counts``)."""
+    return np.add.accumulate(counts) - counts

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _max
+from rpbc_dist.runner.vector_ops import _all, _any, _imax, _starts
 from rpbc_dist.wvm.playout import PlayoutConfig
 
 
@@ -52,7 +52,10 @@ class VecPlayout:
         self.t_last, self.late_run, self.late_min = z(), z(), z()
         self.taken = np.zeros(n, dtype=bool)
         self.played, self.lost, self.skipped, self.gaps = z(), z(), z(), z()
-        self.late, self.buffered, self.resyncs = z(), z(), z()
+        self.late, self._buffered, self.resyncs = z(), z(), z()
+        self._new_rows: list[np.ndarray] = []  # channels of newly buffered slots (buffered)
+        self._steady = False  # every channel has had a packet and a due slot (take)
+        self._wmax = int(self.window.max()) - 1 if n else 0  # largest b − lo of _store
         self.cw = z()  # every slot in [next_slot, cw] is present
         self.top = z()  # highest slot ever stored
         self.L = _pow2(max(16, span_hint))
@@ -138,22 +141,30 @@ class VecPlayout:
             if not _any(some):
                 return
             e, lo, cw, a, b, cnt = e[some], lo[some], cw[some], a[some], b[some], cnt[some]
-        if int(_max(b - lo)) >= self.L:
-            self._grow(int(_max(b - lo)) + 1)
-        if int(_max(cnt)) == 1:  # the common case: one new slot per packet
+        if self._wmax >= self.L and _imax(b - lo) >= self.L:  # b − lo < window
+            self._grow(_imax(b - lo) + 1)
+        if _imax(cnt) == 1:  # the common case: one new slot per packet
             rows, slots = e, a
         else:
             rows = np.repeat(e, cnt)
-            first = np.cumsum(cnt) - cnt
+            first = _starts(cnt)
             slots = np.repeat(a - first, cnt) + np.arange(rows.size)
         flat = self.base[rows] + (slots & (self.L - 1))
         new = self.slot_id[flat] != slots
         self.slot_id[flat] = slots
-        self.buffered += np.bincount(rows[new], minlength=self.n)
+        self._new_rows.append(rows[new])
         self.top[e] = np.maximum(self.top[e], b)
         # the watermark: contiguous from next_slot
         ext = a <= np.maximum(cw, lo - 1) + 1
         self.cw[e[ext]] = b[ext]
+
+    @property
+    def buffered(self) -> np.ndarray:
+        """Slots buffered per channel (``Playout.buffered``), counted from the stored rows."""
+        if self._new_rows:
+            self._buffered += np.bincount(np.concatenate(self._new_rows), minlength=self.n)
+            self._new_rows = []
+        return self._buffered
 
     def _grow(self, span: int) -> None:
         L = _pow2(span * 2)
@@ -170,6 +181,16 @@ class VecPlayout:
         """Advance every channel at its local time ``t_ns``: (slot due or −1, its wave is in
         the buffer) — slot −1 is a gap (or before the first slot), a due slot without a wave
         is lost."""
+        if self._steady or self._is_steady():
+            k = (t_ns - self.o_play - self.depth) // self.period
+            nxt = self.next_slot
+            if _all(k >= nxt):  # every slot due: no gap, no first slot
+                self.skipped += k - nxt
+                self.next_slot = k + 1
+                present = self.slot_id[self.base + (k & (self.L - 1))] == k
+                self.played += present
+                self.lost += ~present
+                return k, present
         k = np.where(
             self.has_o, (t_ns - self.o_play - self.depth) // self.period, np.int64(-(1 << 62))
         )
@@ -190,6 +211,12 @@ class VecPlayout:
         self.played += present
         self.lost += due ^ present
         return slot, present
+
+    def _is_steady(self) -> bool:
+        """Whether every channel has had its first packet and its first due slot (both for
+        good: :meth:`take` may then skip the has_o and taken masks)."""
+        self._steady = _all(self.has_o) and _all(self.taken)
+        return self._steady
 
     def oldest_needed(self) -> np.ndarray:
         """Per channel, the lowest slot whose wave may still be played (next_slot when a slot

@@ -105,37 +105,50 @@ class PointMasses:
     def _period_fast(self) -> None:
         """:meth:`period` for equal M and no record: the same operations into preallocated
         buffers; the rows of r are kept and summed at the end (``sum(axis=0)`` over ticks is
-        the running sum from 0.0, and so is the sum of their squares)."""
+        the running sum from 0.0, and so is the sum of their squares).  The constants are
+        (N, dim) arrays (a scalar or column operand gives the same operation per element but
+        costs numpy more per call) and the outputs are passed positionally."""
         if not hasattr(self, "_bufs"):
-            self._consts = self._scalars()
+            c_tau, _c_v, _dtm, _dt = self._scalars()
+            lam = self.lam
+            self._one = type(lam) is float and lam == 1.0 and self.lam_z_o is None
+            self._one = self._one and type(c_tau) is float and c_tau == 1.0  # x·1.0 is x
+            full = lambda a: np.ascontiguousarray(np.broadcast_to(a, self.Z.shape))  # noqa: E731
+            self._consts = tuple(full(a) for a in (self.c_tau, self.c_v, self.dtm, self.dt))
+            self._lam_full = full(np.float64(lam))
             self._rows = np.empty((self.Mmax, *self.Z.shape))
             self._bufs = tuple(np.empty_like(self.Z) for _ in range(3))
         c_tau, c_v, dtm, dt = self._consts
-        Z, V, g, h, lam, lzo = self.Z, self.V, self.g, self.h, self.lam, self.lam_z_o
+        Z, V, g, h = self.Z, self.V, self.g, self.h
         t1, t2, t3 = self._bufs
         mul, add, sub = np.multiply, np.add, np.subtract
-        one_lam = type(lam) is float and lam == 1.0  # x·1.0 is x, bit for bit
-        one_tau = type(c_tau) is float and c_tau == 1.0
-        for r in self._rows:
-            if one_lam:
-                add(V, Z, out=r)
-            else:
-                mul(Z, lam, out=t1)
-                add(V, t1, out=r)
-            if lzo is not None:
-                sub(r, lzo, out=r)
-            mul(g, r, out=t1)
-            add(t1, h, out=t1)  # τ_c
-            mul(c_v, V, out=t3)
-            if one_tau:
-                sub(t1, t3, out=t2)  # u
-            else:
-                mul(c_tau, t1, out=t2)
-                sub(t2, t3, out=t2)  # u
-            mul(t2, dtm, out=t2)
-            add(V, t2, out=V)
-            mul(V, dt, out=t3)
-            add(Z, t3, out=Z)
+        if self._one:  # λ = 1, m/η = 1, no origin
+            for r in self._rows:
+                add(V, Z, r)
+                mul(g, r, t1)
+                add(t1, h, t1)  # τ_c
+                mul(c_v, V, t3)
+                sub(t1, t3, t2)  # u
+                mul(t2, dtm, t2)
+                add(V, t2, V)
+                mul(V, dt, t3)
+                add(Z, t3, Z)
+        else:
+            lam, lzo = self._lam_full, self.lam_z_o
+            for r in self._rows:
+                mul(Z, lam, t1)
+                add(V, t1, r)
+                if lzo is not None:
+                    sub(r, lzo, r)
+                mul(g, r, t1)
+                add(t1, h, t1)  # τ_c
+                mul(c_v, V, t3)
+                mul(c_tau, t1, t2)
+                sub(t2, t3, t2)  # u
+                mul(t2, dtm, t2)
+                add(V, t2, V)
+                mul(V, dt, t3)
+                add(Z, t3, Z)
         rows = self._rows
         self.S1 = rows.sum(axis=0)
         self.S2 = (rows * rows).sum(axis=0)

@@ -207,10 +207,12 @@ class VectorSim:
             o = c.argsort(kind="stable")
             rank = np.empty(c.size, dtype=np.int64)
             rank[o] = np.arange(c.size) - _starts(counts)[c[o]]
-            status = np.empty(c.size, dtype=np.int64)
-            for r in range(_imax(rank) + 1):
-                sel = (rank == r).nonzero()[0]
-                status[sel] = ed.receive(c[sel], seq[sel], t_recv[sel])
+            status = ed.receive_tick(c, seq, t_recv, o, rank)
+            if status is None:  # round by round
+                status = np.empty(c.size, dtype=np.int64)
+                for r in range(_imax(rank) + 1):
+                    sel = (rank == r).nonzero()[0]
+                    status[sel] = ed.receive(c[sel], seq[sel], t_recv[sel])
         if log is not None:
             log.delivered(k, c, seq, copy, arr, _send_ns(seq, self.T_N), t_recv, status)
 

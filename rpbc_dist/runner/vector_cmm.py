@@ -26,8 +26,9 @@ import math
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _imin, _min
+from rpbc_dist.runner.vector_ops import _all, _any, _min
 from rpbc_dist.runner.vector_playout import VecPlayout
+from rpbc_dist.runner.vector_warm import receive_round, receive_tick
 from rpbc_dist.schemas.packet import wave_energies
 
 _SAFETY = 1.0 - 1e-12  #: as rpbc_dist.wvm.edge._SAFETY
@@ -356,49 +357,16 @@ class VecEdges:
         return True
 
     def _receive_warm(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray):
-        """:meth:`receive` for a round in which every packet is accepted and on time (the
-        steady state); None, with nothing changed, when one is not (the general path then
-        takes the round)."""
-        pl, e = self.playout, self.peer[c]
-        T = self._wT
-        transit = t_recv - seq * T
-        o_e, nxt, hi = pl.o[e], pl.next_slot[e], self.highest[e]
-        bad = transit < np.maximum(o_e, 0) - self._wlead
-        bad |= seq == hi
-        bad |= seq < nxt
-        seq_min = _imin(seq)
-        if _any(bad) or self.seq - seq_min + self.R + 1 >= self.Lh:
-            return None
-        q = self._rows(c, seq)
-        e_cum, su = self.ecum_hist.take(q), self.su_hist.take(q)
-        self._counted.append(e)
-        up = seq > hi
-        if not _all(up):
-            e_cum_h = np.where(up, e_cum, self.cum_e[e])
-            su_h = np.where(up, su, self.h_startup[e])
-            seq_h = np.maximum(seq, hi)
-        else:
-            e_cum_h, su_h, seq_h = e_cum, su, seq
-        # (h_sent is cum_e)
-        self.highest[e], self.cum_e[e], self.h_startup[e] = seq_h, e_cum_h, su_h
-        arrived = e_cum - self.cum_offset[e]
-        self.arrived[e] = np.maximum(arrived, self.arrived[e])
-        # Playout._observe, established channel, fixed depth
-        age = np.maximum(0, t_recv - pl.t_last[e]) * self._wdrift // 1_000_000
-        o_new = np.minimum(o_e + age, transit)
-        off = o_new - pl.o_play[e]
-        mv = off > self._wT2
-        mv |= off < -T
-        if _any(mv):
-            em = e[mv]
-            pl.o_play[em] += ((off[mv] + self._wT2) // T) * T
-        pl.o[e] = o_new
-        pl.t_last[e] = t_recv
-        if _any(pl.late_run):
-            pl.late_run[e] = 0
-        n = self.R + 1 if seq_min > self.R else np.minimum(seq, self.R + 1)
-        pl._store(e, seq, n, nxt)
-        return np.zeros(len(e), dtype=np.int64)
+        """:func:`~rpbc_dist.runner.vector_warm.receive_round` (None: not a warm round)."""
+        return receive_round(self, c, seq, t_recv)
+
+    def receive_tick(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray, order, rank):
+        """Every packet of one tick, several on some channels, when all are plain accepted
+        ones (:func:`~rpbc_dist.runner.vector_warm.receive_tick`); None, with nothing
+        changed, when not (then :meth:`receive` takes them round by round)."""
+        if self._warm or self._is_warm():
+            return receive_tick(self, c, seq, t_recv, order, rank)
+        return None
 
     def counters(self) -> None:
         """Add the warm rounds' received/accepted counts (kept as lists of rows)."""

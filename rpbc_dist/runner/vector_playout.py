@@ -158,6 +158,35 @@ class VecPlayout:
         ext = a <= np.maximum(cw, lo - 1) + 1
         self.cw[e[ext]] = b[ext]
 
+    def store_runs(self, e, seq, n_waves, lo, first: np.ndarray, last: np.ndarray) -> bool:
+        """:meth:`_store` of runs of packets, channel by channel (``first``: mask of each run's
+        first packet, ``last``: index of each run's last packet; sequence numbers increase
+        within a run), at once when every packet extends its channel's watermark — then a
+        run's slot ranges are disjoint and each begins past the one before; False, with
+        nothing changed, otherwise (store them round by round)."""
+        b = np.minimum(seq, lo + self.window[e] - 1)
+        cw = self.cw[e]  # the watermark before each packet: the previous one's b in a run
+        cw[1:] = np.where(first[1:], cw[1:], b[:-1])
+        a = np.maximum(np.maximum(seq - n_waves + 1, lo), cw + 1)
+        ok = a <= np.maximum(cw, lo - 1) + 1
+        ok &= b >= a
+        if not _all(ok) or (self._wmax >= self.L and _imax(b - lo) >= self.L):
+            return False
+        cnt = b - a + 1
+        if _imax(cnt) == 1:
+            rows, slots = e, a
+        else:
+            rows = np.repeat(e, cnt)
+            slots = np.repeat(a - _starts(cnt), cnt) + np.arange(rows.size)
+        flat = self.base[rows] + (slots & (self.L - 1))
+        new = self.slot_id[flat] != slots
+        self.slot_id[flat] = slots
+        self._new_rows.append(rows[new])
+        eg, bl = e[last], b[last]
+        self.top[eg] = np.maximum(self.top[eg], bl)
+        self.cw[eg] = bl
+        return True
+
     @property
     def buffered(self) -> np.ndarray:
         """Slots buffered per channel (``Playout.buffered``), counted from the stored rows."""

@@ -123,9 +123,8 @@ class VectorSim:
         return np.rint(x).astype(np.int64)
 
     def _fold(self) -> None:
-        g, h = self.pm.g_lead.copy(), self.pm.h_lead.copy()
-        self.edges.fold_agents(g, h)
-        self.pm.g, self.pm.h = g, h
+        """The agents' τ_c = g ∘ r + h for the coming period (leader terms plus edges)."""
+        self.pm.g, self.pm.h = self.edges.fold(self.pm.g_lead, self.pm.h_lead)
 
     def _stats_init(self) -> None:
         E, n1, N = self.edges.E, self.n_periods + 1, self.pm.N
@@ -167,7 +166,8 @@ class VectorSim:
         c = fates.chan
         if not self.net.sorted and _any(fates.copy):
             np.add.at(self.n_dup, c[fates.copy > 0], 1)
-        self.buckets.put(k, ((k << self._cbits | c) << 3) | fates.copy, fates.arrival)
+        key = (c << 3) | (k << (self._cbits + 3))  # ((k << cbits | c) << 3) | copy
+        self.buckets.put(k, key if self.net.sorted else key | fates.copy, fates.arrival)
 
     def _port_audit(self) -> None:
         """:meth:`PortAudit.period` for the buffered periods of every port, as arrays."""
@@ -190,10 +190,8 @@ class VectorSim:
             return
         ed = self.edges
         key, arr = got
-        copy = key & 7
-        sc = key >> 3
-        c = sc & self._cmask
-        seq = sc >> self._cbits
+        c = (key >> 3) & self._cmask
+        seq = key >> (self._cbits + 3)
         counts = np.bincount(c, minlength=ed.E)
         self.n_delivered += counts
         self.delay_parts.append((c, seq, arr))  # delays: in figures()
@@ -214,7 +212,7 @@ class VectorSim:
                     sel = (rank == r).nonzero()[0]
                     status[sel] = ed.receive(c[sel], seq[sel], t_recv[sel])
         if log is not None:
-            log.delivered(k, c, seq, copy, arr, _send_ns(seq, self.T_N), t_recv, status)
+            log.delivered(k, c, seq, key & 7, arr, _send_ns(seq, self.T_N), t_recv, status)
 
     def consume(self, k: int, t: float, log=None) -> None:
         """Network tick of every agent: playout takes the due slot; the CMMs fold."""

@@ -112,7 +112,10 @@ class VecEdges:
         cfgs = [e.playout.cfg for e in es]
         span = max((c.depth_ns // max(c.period_ns, 1) for c in cfgs), default=0) + 16
         self.playout = VecPlayout(cfgs, dim, int(span))
+        self.played = self.playout.played  # the ledger's and the playout's count, as one
         self._st: np.ndarray | None = None  # fold_agents' stack, (N, 1 + deg, 2·dim)
+        self._fg: tuple | None = None  # fold's stacks and outputs of g and h
+        self._fh: tuple | None = None
         self._st_G: np.ndarray | None = None  # the G written into it
         self.refold()
 
@@ -191,6 +194,31 @@ class VecEdges:
         self.TB = G[:, None] * Cr + self.Hr * A[:, None]
         self.TC = np.vecdot(self.Hr, Cr)
         self.G = G
+
+    def fold(self, g_lead: np.ndarray, h_lead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(g, h) of every agent: :meth:`fold_agents` of the leader terms (which do not
+        change during a run).  With equal degrees into two persistent arrays (rewritten in
+        place): g only when G changed (it is one constant array once every side started),
+        each as the one reduction over the neighbour axis of (N, 1 + deg, ·)."""
+        deg = self.regular
+        if not deg:
+            g, h = g_lead.copy(), h_lead.copy()
+            self.fold_agents(g, h)
+            return g, h
+        if self._fg is None:
+            N, d = g_lead.shape
+            self._fg = (np.empty((N, 1 + deg, d)), np.empty((N, d)))
+            self._fh = (np.empty((N, 1 + deg, d)), np.empty((N, d)))
+            self._fg[0][:, 0], self._fh[0][:, 0] = g_lead, h_lead
+            self._fg_G = None
+        (sg, g), (sh, h) = self._fg, self._fh
+        if self.G is not self._fg_G:
+            sg[:, 1:] = self.G.reshape(*g.shape[:1], deg, 1)
+            np.add.reduce(sg, axis=1, out=g)
+            self._fg_G = self.G
+        sh[:, 1:] = self.Hr.reshape(*h.shape[:1], deg, -1)
+        np.add.reduce(sh, axis=1, out=h)
+        return g, h
 
     def fold_agents(self, g: np.ndarray, h: np.ndarray) -> None:
         """τ_c = g ∘ r + h: add every edge's (G, H') to the leader terms, in neighbour order.
@@ -380,8 +408,7 @@ class VecEdges:
         """Network tick of every edge side at its local time: take the due slot, reconstruct
         (or decouple from a silent peer), bound by the reservoir, hold (``EdgeSide.consume``).
         Returns the slot played (−1: none) per edge side."""
-        slot, present = self.playout.take(t_ns)
-        self.played += present
+        slot, present = self.playout.take(t_ns)  # counts `played` (one array with ours)
         if _all(present):  # every slot due and buffered (slot ≥ 1)
             s = self.hist.take(self._rows(self.peer, slot), axis=0)
             self.s_last = s.copy()

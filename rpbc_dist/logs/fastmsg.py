@@ -6,13 +6,15 @@ Python calls, the largest part of :class:`~rpbc_dist.logs.writer.McapLog`'s cost
 :func:`message_adder` returns a function that does exactly what it does — the same statistics
 (message count and time range, per-channel counts), the same chunk bookkeeping (time range,
 message index entry at the record's offset, message count), the same record bytes, the same
-chunk-size test — with the record header packed at once, so files are byte-identical.  The
+chunk-size test — with the record header packed at once, and each chunk's message indexes
+packed at once when the chunk is closed, so files are byte-identical.  The
 state it updates is private to the library; when it is not found as expected (another library
 version), the library's own ``add_message`` is returned.
 """
 
 from __future__ import annotations
 
+import itertools
 import struct
 from collections.abc import Callable
 from io import BytesIO
@@ -27,6 +29,19 @@ __all__ = ["message_adder"]
 _MESSAGE = struct.Struct("<BQHIQQ")
 _OPCODE = 0x05
 _FIXED = 2 + 4 + 8 + 8  #: record length without the data
+_INDEX = struct.Struct("<BQHI")  #: opcode, record length, channel id, records length
+_INDEX_OPCODE = 0x07
+
+
+class _Index(MessageIndex):
+    """A chunk's message index of one channel whose record is packed at once (the bytes of
+    ``MessageIndex.write``: channel id, records length, then per message its log time and
+    offset)."""
+
+    def write(self, stream) -> None:
+        n = len(self.records)
+        stream.write(_INDEX.pack(_INDEX_OPCODE, 6 + 16 * n, self.channel_id, 16 * n))
+        stream.write(struct.pack(f"<{2 * n}Q", *itertools.chain.from_iterable(self.records)))
 
 
 def message_adder(writer: Writer) -> Callable[[int, int, bytes, int, int], None]:
@@ -66,7 +81,7 @@ def message_adder(writer: Writer) -> Callable[[int, int, bytes, int, int], None]
         buf = cb.record_writer._buffer  # a new BytesIO after each chunk
         index = cb.message_indices.get(channel_id)
         if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id, [])
+            index = cb.message_indices[channel_id] = _Index(channel_id, [])
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
         header = pack(_OPCODE, _FIXED + len(data), channel_id, sequence, log_time, publish_time)

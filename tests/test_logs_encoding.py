@@ -54,3 +54,24 @@ def test_unencodable_values_raise() -> None:
         deep = [deep]
     with pytest.raises(ValueError):
         sanitize(deep)
+
+
+def test_to_json_is_json_dumps() -> None:
+    """The bytes of json.dumps (compact, strict) for records like the logs' own; a cycle is
+    refused as too deep."""
+    rec = {
+        "period": 7,
+        "t": 0.07,
+        "z": [0.1, -2.5e-17, 3.0],
+        "ledger": {"1": {"sent": 1e-300, "delay_ns": None, "ok": True, "name": "é\n"}},
+        "data": b"\x01\x02\x03",
+        "n": np.int64(-4),
+        "f": np.float64(0.1),
+    }
+    dumps = json.dumps(rec, default=json_default, allow_nan=False, separators=(",", ":"))
+    assert to_json(rec) == dumps.encode("utf-8")
+    assert to_json([1, {"a": 2.5}]) == b'[1,{"a":2.5}]' and to_json("x") == b'"x"'
+    cyc: dict = {}
+    cyc["me"] = cyc
+    with pytest.raises(ValueError):
+        to_json(cyc)

@@ -12,12 +12,15 @@
 from __future__ import annotations
 
 import base64
+import binascii
 import dataclasses
 import json
 import math
 from typing import Any
 
 __all__ = ["b64_field", "json_default", "sanitize", "to_json"]
+
+_b64 = binascii.b2a_base64
 
 
 def json_default(o: Any) -> Any:
@@ -26,6 +29,8 @@ def json_default(o: Any) -> Any:
     Raises:
         TypeError: ``o`` has no JSON representation.
     """
+    if type(o) is bytes:  # raw packets and state blocks: base64.b64encode without a copy
+        return _b64(o, newline=False).decode("ascii")
     if isinstance(o, bytes | bytearray | memoryview):
         return base64.b64encode(bytes(o)).decode("ascii")
     tolist = getattr(o, "tolist", None)  # numpy arrays and scalars
@@ -62,18 +67,39 @@ def sanitize(o: Any, depth: int = 0) -> Any:
 
 
 _STRICT = json.JSONEncoder(default=json_default, allow_nan=False, separators=(",", ":"))
+#: the C encoder ``_STRICT.encode`` builds on every call, built once (no circular-reference
+#: markers: a cycle ends in RecursionError, and :func:`sanitize` then raises ValueError)
+_C_ENCODE = (
+    None
+    if json.encoder.c_make_encoder is None
+    else json.encoder.c_make_encoder(
+        None,
+        json_default,
+        json.encoder.encode_basestring_ascii,
+        None,
+        ":",
+        ",",
+        False,
+        False,
+        False,
+    )
+)
 
 
 def to_json(obj: Any) -> bytes:
-    """Compact UTF-8 JSON of ``obj``, non-finite floats as ``null`` (fast path without them).
+    """Compact UTF-8 JSON of ``obj``, non-finite floats as ``null`` (fast path without them):
+    the bytes of ``json.dumps(obj, default=json_default, allow_nan=False,
+    separators=(",", ":"))``.
 
     Raises:
         TypeError: something in ``obj`` has no JSON representation.
         ValueError: nested too deeply.
     """
     try:
+        if _C_ENCODE is not None and type(obj) is dict:
+            return "".join(_C_ENCODE(obj, 0)).encode("utf-8")
         return _STRICT.encode(obj).encode("utf-8")
-    except ValueError:  # NaN/inf somewhere
+    except (ValueError, RecursionError):  # NaN/inf somewhere (or a cycle: sanitize says so)
         return _STRICT.encode(sanitize(obj)).encode("utf-8")
 
 

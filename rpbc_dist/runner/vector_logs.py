@@ -99,6 +99,7 @@ class VecLogs:
         self.layout = {f: [k * dim, (k + 1) * dim] for k, f in enumerate(_FIELDS)}
         self.M = vs.pm.M.tolist()
         self.dt = [c.dt for c in vs.cores]
+        self._M_arr, self._dt_arr = vs.pm.M.copy(), np.array(self.dt)
         self.credit = ed.credit.tolist()
 
     # ------------------------------------------------------------------ packets
@@ -223,7 +224,14 @@ class VecLogs:
                     "arrived": L["arrived"][e],
                     "used": L["used"][e],
                     "credit": self.credit[e],
-                    **{f: L[f][e] for f in _COUNTS},
+                    "highest_seq": L["highest_seq"][e],
+                    "played": L["played"][e],
+                    "lost": L["lost"][e],
+                    "gaps": L["gaps"][e],
+                    "late": L["late"][e],
+                    "duplicate": L["duplicate"][e],
+                    "rejected": L["rejected"][e],
+                    "clipped": L["clipped"][e],
                     "skipped": skipped[e],
                     "delay_ns": delay[e],
                     "depth_ns": depth[e],
@@ -267,10 +275,11 @@ class VecLogs:
     def states(self, k: int, rec: np.ndarray) -> None:
         """``/agent/state``: the period's control ticks of every agent, one block each."""
         vs = self.vs
+        t0_all = vs.agent_ns((k * self._M_arr) * self._dt_arr).tolist()  # clocks at tick k·M
         for n, lg in enumerate(self.alog):
             m = self.M[n]
             tick0 = k * m
-            t0_ns = int(vs.agent_ns(tick0 * self.dt[n], np.array([n]))[0])
+            t0_ns = t0_all[n]
             fields = {"tick0": tick0, "count": m, "t0": tick0 * self.dt[n], "layout": self.layout}
             lg.log_bytes(AGENT_STATE, rec[:m, n, :].tobytes(), t0_ns, sequence=tick0, fields=fields)
 
@@ -282,4 +291,3 @@ class VecLogs:
 
 
 _FIELDS = ("q", "dq", "z", "zdot", "r", "tau_c", "command")
-_COUNTS = ("highest_seq", "played", "lost", "gaps", "late", "duplicate", "rejected", "clipped")

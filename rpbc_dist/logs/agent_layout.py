@@ -211,15 +211,21 @@ class AgentLogger:
         self._m = 0
 
 
-def scenario_metadata(scenario: Scenario, run: str, proc: str, extra: dict | None = None) -> dict:
+def scenario_metadata(
+    scenario: Scenario,
+    run: str,
+    proc: str,
+    extra: dict | None = None,
+    scenario_json: str | None = None,
+) -> dict:
     """The metadata records of a process's MCAP file: ``scenario`` (name, seed, the scenario as
-    JSON) and ``run`` (run id, process name, pid, plus ``extra``)."""
+    JSON) and ``run`` (run id, process name, pid, plus ``extra``).  ``scenario_json``: the
+    scenario's ``model_dump_json(by_alias=True)`` if already made (a runner writing many
+    files)."""
+    if scenario_json is None:
+        scenario_json = scenario.model_dump_json(by_alias=True)
     return {
-        "scenario": {
-            "name": scenario.name,
-            "seed": str(scenario.seed),
-            "json": scenario.model_dump_json(by_alias=True),
-        },
+        "scenario": {"name": scenario.name, "seed": str(scenario.seed), "json": scenario_json},
         "run": {"run_id": run, "process": proc, "pid": str(os.getpid()), **(extra or {})},
     }
 

@@ -72,14 +72,15 @@ class VecLogs:
         s, ed = vs.s, vs.edges
         self.ids = [c.id for c in vs.cores]
         self.alog: list[McapLog] = []
+        sj = s.model_dump_json(by_alias=True)  # once for every file
         for c in vs.cores:
             meta = scenario_metadata(
-                s, vs.run_id, keys.agent_name(c.id), {"agent_id": str(c.id), "runner": "sim"}
+                s, vs.run_id, keys.agent_name(c.id), {"agent_id": str(c.id), "runner": "sim"}, sj
             )
             lg = McapLog(d / keys.agent_file(c.id), metadata=meta)
             lg.register(AGENT_POSE, FOXGLOVE_POSE_SCHEMA, name=POSE_SCHEMA_NAME)
             self.alog.append(lg)
-        meta = scenario_metadata(s, vs.run_id, keys.NETEM, {"runner": "sim"})
+        meta = scenario_metadata(s, vs.run_id, keys.NETEM, {"runner": "sim"}, sj)
         self.nlog_file = McapLog(d / "netem.mcap", metadata=meta)
         self.nlog = NetemLayout(self.nlog_file)
         for src, dst in s.directed_channels():

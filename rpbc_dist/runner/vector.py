@@ -35,12 +35,13 @@ from rpbc_dist.runner.summary import ChannelFigures, build_summary
 from rpbc_dist.runner.vector_agents import PointMasses, dynamics_contract
 from rpbc_dist.runner.vector_cmm import VecEdges
 from rpbc_dist.runner.vector_net import Buckets, VecNet
-from rpbc_dist.runner.vector_ops import _any, _imax, _max, _starts
+from rpbc_dist.runner.vector_ops import F1E9, _any, _imax, _max, _starts
 from rpbc_dist.runner.vector_sync import sync_back
 from rpbc_dist.schemas.packet import PacketError, run_tag, sim_run_secret
 from rpbc_dist.schemas.scenario import PointMassAgent, Scenario, scenario_dir
 
 _PORT_CHUNK = 64  #: periods of port energies audited at once
+_I3 = np.array(3)
 
 
 def _send_ns(seq: np.ndarray, T_N: float) -> np.ndarray:
@@ -100,6 +101,7 @@ class VectorSim:
         # send-order key of a copy: (tick, channel, copy) packed as bits
         self._cbits = max(1, int(self.edges.E - 1).bit_length())
         self._cmask = (1 << self._cbits) - 1
+        self._cmask0, self._sbits0 = np.array(self._cmask), np.array(self._cbits + 3)
         self.buckets = Buckets(self.T_N, int(self.net.max_delay_s / self.T_N) + 2)
         self._clocks(clocks or {})
         self._fold()
@@ -166,7 +168,7 @@ class VectorSim:
         c = fates.chan
         if not self.net.sorted and _any(fates.copy):
             np.add.at(self.n_dup, c[fates.copy > 0], 1)
-        key = (c << 3) | (k << (self._cbits + 3))  # ((k << cbits | c) << 3) | copy
+        key = (c << _I3) | (k << (self._cbits + 3))  # ((k << cbits | c) << 3) | copy
         self.buckets.put(k, key if self.net.sorted else key | fates.copy, fates.arrival)
 
     def _port_audit(self) -> None:
@@ -190,13 +192,13 @@ class VectorSim:
             return
         ed = self.edges
         key, arr = got
-        c = (key >> 3) & self._cmask
-        seq = key >> (self._cbits + 3)
+        c = (key >> _I3) & self._cmask0
+        seq = key >> self._sbits0
         counts = np.bincount(c, minlength=ed.E)
         self.n_delivered += counts
         self.delay_parts.append((c, seq, arr))  # delays: in figures()
         if self.default_clock:
-            t_recv = np.rint(arr * 1e9).astype(np.int64)  # (t·(1 + 0.0) + 0.0)·1e9 = t·1e9
+            t_recv = np.rint(arr * F1E9).astype(np.int64)  # (t·(1 + 0.0) + 0.0)·1e9 = t·1e9
         else:
             t_recv = self.agent_ns(arr, ed.nbr[c])
         if _imax(counts) <= 1:

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _min
+from rpbc_dist.runner.vector_ops import F0, F05, _all, _any, _min
 from rpbc_dist.runner.vector_playout import VecPlayout
 from rpbc_dist.runner.vector_warm import receive_round, receive_tick
 from rpbc_dist.schemas.packet import wave_energies
@@ -63,6 +63,7 @@ class VecEdges:
         self.peer = np.array([idx[(j, cores[n].id)] for n, j, _e in sides], dtype=np.int64)
         es = [e for _n, _j, e in sides]
         self.T = es[0].period_s if es else 0.0
+        self._T0 = np.array(self.T)
         self.R = es[0].channel.redundancy if es else 0
         self.policy = es[0]._policy.__name__ if es else "wvm"
         self.r_hat = np.array([e.r_hat for e in es]).reshape(E, dim)
@@ -104,6 +105,7 @@ class VecEdges:
         # the sender's history by sequence number q, row (q mod Lh)·E + channel: s_send,
         # E_cum and the start-up energy sent through q
         self.Lh = 1 << int(self.R + max_delay_periods + 8).bit_length()
+        self._Lh1, self._E0 = np.array(self.Lh - 1), np.array(E)  # 0-d operands of _rows
         self.hist = np.zeros((self.Lh * E, dim))
         self.ecum_hist = np.zeros(self.Lh * E)
         self.su_hist = np.zeros(self.Lh * E)
@@ -253,21 +255,22 @@ class VecEdges:
         S1e, S2e = S1.take(o, axis=0), S2.take(o, axis=0)
         if self._m_scalar is None:
             self._m_scalar = int(m[0]) if (m == m[0]).all() else 0
+            self._m0 = np.array(float(self._m_scalar))
         if self._m_scalar:
-            me = mf = self._m_scalar  # an int, as the per-agent code's m
+            me = mf = self._m0  # the per-agent code's int m, as the float it is used as
         else:
             me = m[o]
             mf = me[:, None]
         tau_rs = (self.TA * _sum_cols(S2e) + np.vecdot(self.TB, S1e)) + me * self.TC
-        ssum = 0.0 + (self.Pc * S1e + mf * self.B)
-        ssq = 0.0 + ((self.P2c * S2e + self.C2 * S1e) + mf * (self.B * self.B))
-        s = np.sign(ssum) * np.sqrt(np.maximum(ssq, 0.0) / mf)
-        e = 0.5 * np.vecdot(s, s) * self.T
+        ssum = F0 + (self.Pc * S1e + mf * self.B)
+        ssq = F0 + ((self.P2c * S2e + self.C2 * S1e) + mf * (self.B * self.B))
+        s = np.sign(ssum) * np.sqrt(np.maximum(ssq, F0) / mf)
+        e = F05 * np.vecdot(s, s) * self._T0
         self.sent += e
         startup = ~self.started
         if not self._all_started:
             self.startup += np.where(startup, e, 0.0)
-        port = ((-(0.0 + tau_rs)) * self.T) / me
+        port = ((-(F0 + tau_rs)) * self._T0) / me
         self.port += port
         self.last = (e, self.e_in, port, startup)  # e_in is rebound, never changed in place
         self.s_send_last = s
@@ -294,11 +297,11 @@ class VecEdges:
             for o, n in zip(old, new):
                 n[b : b + E] = o[a : a + E]
         self.hist, self.ecum_hist, self.su_hist = new
-        self.Lh = Lh
+        self.Lh, self._Lh1 = Lh, np.array(Lh - 1)
 
     def _rows(self, c: np.ndarray, seq: np.ndarray) -> np.ndarray:
         """History rows of sequence numbers ``seq`` of channels ``c``."""
-        return (seq & (self.Lh - 1)) * self.E + c
+        return (seq & self._Lh1) * self._E0 + c
 
     def packet_waves(self, c: int, seq: int) -> np.ndarray:
         """The wave block of packet ``seq`` of channel ``c`` as a decoded packet holds it."""
@@ -379,9 +382,11 @@ class VecEdges:
             if (a != a[0]).any():
                 return False
         self._warm = True
-        self._wT, self._wdrift, self._wwin = int(pl.period[0]), int(pl.drift[0]), int(pl.window[0])
-        self._wT2 = self._wT // 2
-        self._wlead = int(self.max_lead[0])
+        # the common playout constants as 0-d operands (vector_ops)
+        T = int(pl.period[0])
+        self._wT, self._wT2, self._wTn = np.array(T), np.array(T // 2), np.array(-T)
+        self._wdrift, self._wlead = np.array(int(pl.drift[0])), np.array(int(self.max_lead[0]))
+        self._R1 = np.array(self.R + 1)
         return True
 
     def _receive_warm(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray):
@@ -460,7 +465,7 @@ class VecEdges:
 
     def _bound(self, s: np.ndarray) -> None:
         """Reservoir bound E_used ≤ E_arr + β (``EdgeSide._bound``)."""
-        e = 0.5 * np.vecdot(s, s) * self.T
+        e = F05 * np.vecdot(s, s) * self._T0
         avail = (self.arrived + self.credit) - self.used
         over = e > avail
         clip = (over & (e > 0.0)).nonzero()[0] if _any(over) else over[:0]

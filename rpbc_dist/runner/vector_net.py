@@ -28,7 +28,7 @@ import numpy as np
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.netem.delay import fold_into
 from rpbc_dist.netem.rng import channel_rng
-from rpbc_dist.runner.vector_ops import _any, _imax, _nz, _starts
+from rpbc_dist.runner.vector_ops import F05, I1, _any, _imax, _nz, _starts
 from rpbc_dist.schemas.scenario import Scenario
 
 #: impairment kinds evaluated as arrays (any other active kind keeps its Channel object)
@@ -42,6 +42,7 @@ _FAMILY = {
 }
 _BLOCK = 1024  #: uniforms drawn per refill (the stream does not depend on it)
 _DELIVER_SLACK = 1e-12  #: a copy arriving by t + this is delivered at tick t (as the heap's)
+_SLACK0 = np.array(_DELIVER_SLACK)
 
 
 def _passive(e) -> bool:
@@ -189,7 +190,7 @@ def _random_walk(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
         return _random_walk_first(imp, t, rows)
     t_prev = st["t"]
     dt = max(t - t_prev, 0.0)
-    T = st["T"] + (p["two_slope"] * dt) * (imp.streams.draw_all() - 0.5)
+    T = st["T"] + (p["two_slope"] * dt) * (imp.streams.draw_all() - F05)
     out = _nz((T > hi) | (T < lo))
     if out.size:
         T[out] = _fold(T[out], lo[out], hi[out])
@@ -370,7 +371,9 @@ class Buckets:
 
     def __init__(self, T_N: float, max_delay_periods: int) -> None:
         self.T_N = T_N
+        self._T0 = np.array(T_N)
         self.W = 1 << int(max_delay_periods + 3).bit_length()
+        self._W1 = np.array(self.W - 1)
         self.cap = 64
         self.keys = np.zeros((self.W, self.cap), dtype=np.int64)
         self.arr = np.zeros((self.W, self.cap))
@@ -380,18 +383,18 @@ class Buckets:
     def tick_of(self, k: int, arrival: np.ndarray) -> np.ndarray:
         """The first tick ≥ k at which each arrival is delivered: arrival ≤ tick·T_N + 1e-12,
         evaluated exactly as the heap runner does (``tick * T_N`` in floats)."""
-        T = self.T_N
-        kk = np.maximum(np.ceil((arrival - _DELIVER_SLACK) / T).astype(np.int64), k)
-        late = arrival > kk * T + _DELIVER_SLACK
+        T, S = self._T0, _SLACK0
+        kk = np.maximum(np.ceil((arrival - S) / T).astype(np.int64), k)
+        late = arrival > kk * T + S
         while _any(late):
             kk[late] += 1
-            late = arrival > kk * T + _DELIVER_SLACK
-        early = arrival <= (kk - 1) * T + _DELIVER_SLACK  # only where kk > k (below)
+            late = arrival > kk * T + S
+        early = arrival <= (kk - I1) * T + S  # only where kk > k (below)
         if _any(early):
             early &= kk > k
             while _any(early):
                 kk[early] -= 1
-                early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
+                early = (kk > k) & (arrival <= (kk - I1) * T + S)
         return kk
 
     def put(self, k: int, keys: np.ndarray, arrival: np.ndarray) -> None:
@@ -403,7 +406,7 @@ class Buckets:
         top = _imax(ticks)
         if top - k >= self.W:
             self._grow_rows(top - k + 1)
-        rows = ticks & (self.W - 1)
+        rows = ticks & self._W1
         order = rows.argsort(kind="stable")
         rs = rows[order]
         counts = np.bincount(rows, minlength=self.W)

@@ -13,6 +13,11 @@ _maximum = np.maximum.reduce
 _minimum = np.minimum.reduce
 _SMALL = 48  #: integer arrays up to this size are reduced as Python lists
 
+#: 0-d operands: numpy takes ≈ 0.2 µs longer per call for a Python scalar operand than for a
+#: 0-d array of the same value (the same operation, element by element)
+F0, F05, F1E9 = np.array(0.0), np.array(0.5), np.array(1e9)
+I0, I1 = np.array(0), np.array(1)
+
 
 def _any(a: np.ndarray) -> bool:
     """Whether any element of ``a`` is true (nonzero; any shape)."""

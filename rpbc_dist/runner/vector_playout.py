@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _imax, _starts
+from rpbc_dist.runner.vector_ops import I1, _all, _any, _imax, _starts
 from rpbc_dist.wvm.playout import PlayoutConfig
 
 
@@ -59,6 +59,8 @@ class VecPlayout:
         self.cw = z()  # every slot in [next_slot, cw] is present
         self.top = z()  # highest slot ever stored
         self.L = _pow2(max(16, span_hint))
+        self._L1 = np.array(self.L - 1)  # 0-d operands (vector_ops)
+        self._win1 = self.window - 1
         self.base = np.arange(n, dtype=np.int64) * self.L
         self.slot_id = np.full(n * self.L, -1, dtype=np.int64)
 
@@ -133,9 +135,9 @@ class VecPlayout:
         if lo is None:
             lo = self.next_slot[e]
         cw = self.cw[e]
-        a = np.maximum(np.maximum(seq - n_waves + 1, lo), cw + 1)
-        b = np.minimum(seq, lo + self.window[e] - 1)
-        cnt = b - a + 1
+        a = np.maximum(np.maximum(seq - n_waves + I1, lo), cw + I1)
+        b = np.minimum(seq, lo + self._win1[e])
+        cnt = b - a + I1
         some = cnt > 0
         if not _all(some):
             if not _any(some):
@@ -149,13 +151,13 @@ class VecPlayout:
             rows = np.repeat(e, cnt)
             first = _starts(cnt)
             slots = np.repeat(a - first, cnt) + np.arange(rows.size)
-        flat = self.base[rows] + (slots & (self.L - 1))
+        flat = self.base[rows] + (slots & self._L1)
         new = self.slot_id[flat] != slots
         self.slot_id[flat] = slots
         self._new_rows.append(rows[new])
         self.top[e] = np.maximum(self.top[e], b)
         # the watermark: contiguous from next_slot
-        ext = a <= np.maximum(cw, lo - 1) + 1
+        ext = a <= np.maximum(cw, lo - I1) + I1
         self.cw[e[ext]] = b[ext]
 
     def store_runs(self, e, seq, n_waves, lo, first: np.ndarray, last: np.ndarray) -> bool:
@@ -164,21 +166,21 @@ class VecPlayout:
         within a run), at once when every packet extends its channel's watermark — then a
         run's slot ranges are disjoint and each begins past the one before; False, with
         nothing changed, otherwise (store them round by round)."""
-        b = np.minimum(seq, lo + self.window[e] - 1)
+        b = np.minimum(seq, lo + self._win1[e])
         cw = self.cw[e]  # the watermark before each packet: the previous one's b in a run
         cw[1:] = np.where(first[1:], cw[1:], b[:-1])
-        a = np.maximum(np.maximum(seq - n_waves + 1, lo), cw + 1)
-        ok = a <= np.maximum(cw, lo - 1) + 1
+        a = np.maximum(np.maximum(seq - n_waves + I1, lo), cw + I1)
+        ok = a <= np.maximum(cw, lo - I1) + I1
         ok &= b >= a
         if not _all(ok) or (self._wmax >= self.L and _imax(b - lo) >= self.L):
             return False
-        cnt = b - a + 1
+        cnt = b - a + I1
         if _imax(cnt) == 1:
             rows, slots = e, a
         else:
             rows = np.repeat(e, cnt)
             slots = np.repeat(a - _starts(cnt), cnt) + np.arange(rows.size)
-        flat = self.base[rows] + (slots & (self.L - 1))
+        flat = self.base[rows] + (slots & self._L1)
         new = self.slot_id[flat] != slots
         self.slot_id[flat] = slots
         self._new_rows.append(rows[new])
@@ -202,7 +204,7 @@ class VecPlayout:
         r, p = np.nonzero(old >= self.next_slot[:, None])
         s = old[r, p]
         ids[r * L + (s & (L - 1))] = s
-        self.L, self.slot_id = L, ids
+        self.L, self.slot_id, self._L1 = L, ids, np.array(L - 1)
         self.base = np.arange(self.n, dtype=np.int64) * L
 
     # ------------------------------------------------------------------ network tick
@@ -215,8 +217,8 @@ class VecPlayout:
             nxt = self.next_slot
             if _all(k >= nxt):  # every slot due: no gap, no first slot
                 self.skipped += k - nxt
-                self.next_slot = k + 1
-                present = self.slot_id[self.base + (k & (self.L - 1))] == k
+                self.next_slot = k + I1
+                present = self.slot_id[self.base + (k & self._L1)] == k
                 self.played += present
                 self.lost += ~present
                 return k, present

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _imax, _imin
+from rpbc_dist.runner.vector_ops import I0, _all, _any, _imax, _imin
+
+_MEGA = np.array(1_000_000)  #: drift_ppm · Δt [ns] // 10⁶: the ageing [ns]
 
 
 def _book(ed, c: np.ndarray, e: np.ndarray, seq: np.ndarray, hi: np.ndarray) -> None:
@@ -47,7 +49,7 @@ def receive_round(ed, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray) -> np.
     T = ed._wT
     transit = t_recv - seq * T
     o_e, nxt, hi = pl.o[e], pl.next_slot[e], ed.highest[e]
-    bad = transit < np.maximum(o_e, 0) - ed._wlead
+    bad = transit < np.maximum(o_e, I0) - ed._wlead
     bad |= seq == hi
     bad |= seq < nxt
     seq_min = _imin(seq)
@@ -56,11 +58,11 @@ def receive_round(ed, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray) -> np.
     ed._counted.append(e)
     _book(ed, c, e, seq, hi)
     # Playout._observe, established channel, fixed depth
-    age = np.maximum(0, t_recv - pl.t_last[e]) * ed._wdrift // 1_000_000
+    age = np.maximum(I0, t_recv - pl.t_last[e]) * ed._wdrift // _MEGA
     o_new = np.minimum(o_e + age, transit)
     off = o_new - pl.o_play[e]
     mv = off > ed._wT2
-    mv |= off < -T
+    mv |= off < ed._wTn
     if _any(mv):
         em = e[mv]
         pl.o_play[em] += ((off[mv] + ed._wT2) // T) * T
@@ -68,7 +70,7 @@ def receive_round(ed, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray) -> np.
     pl.t_last[e] = t_recv
     if _any(pl.late_run):
         pl.late_run[e] = 0
-    n = ed.R + 1 if seq_min > ed.R else np.minimum(seq, ed.R + 1)
+    n = ed._R1 if seq_min > ed.R else np.minimum(seq, ed.R + 1)
     pl._store(e, seq, n, nxt)
     return np.zeros(len(e), dtype=np.int64)
 
@@ -86,13 +88,13 @@ def _observe(ed, eg, start, sizes, transit, t_recv, ranks: int):
             sel = (sizes > r).nonzero()[0]
         idx = start[sel] + r
         x, tr, og = transit[idx], t_recv[idx], o[sel]
-        if _any(x < np.maximum(og, 0) - ed._wlead):
+        if _any(x < np.maximum(og, I0) - ed._wlead):
             return None
-        age = np.maximum(0, tr - tl[sel]) * ed._wdrift // 1_000_000
+        age = np.maximum(I0, tr - tl[sel]) * ed._wdrift // _MEGA
         on = np.minimum(og + age, x)
         off = on - op[sel]
         mv = off > T2
-        mv |= off < -T
+        mv |= off < ed._wTn
         if _any(mv):
             m = sel[mv]
             op[m] += ((off[mv] + T2) // T) * T
@@ -134,9 +136,9 @@ def receive_tick(ed, c, seq, t_recv, order: np.ndarray, rank: np.ndarray) -> np.
     pl.o[eg], pl.o_play[eg], pl.t_last[eg] = lattice
     if _any(pl.late_run):
         pl.late_run[eg] = 0
-    nw = ed.R + 1 if seq_min > ed.R else np.minimum(qs, ed.R + 1)
+    nw = ed._R1 if seq_min > ed.R else np.minimum(qs, ed.R + 1)
     if not pl.store_runs(es, qs, nw, lo, first, last):
         for r in range(_imax(sizes)):
             sel = (rs == r).nonzero()[0]
-            pl._store(es[sel], qs[sel], nw if type(nw) is int else nw[sel], lo[sel])
+            pl._store(es[sel], qs[sel], nw if nw.ndim == 0 else nw[sel], lo[sel])
     return np.zeros(n, dtype=np.int64)

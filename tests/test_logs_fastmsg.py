@@ -23,7 +23,7 @@ def _file(fast: bool) -> bytes:
     rng = random.Random(4)
     for n in range(2000):  # times out of order, empty and long payloads: several chunks
         t = 10**9 + rng.randrange(-(10**6), 10**8)
-        data = bytes(rng.randrange(256) for _ in range(rng.choice((0, 5, 300))))
+        data = rng.randbytes(rng.choice((0, 5, 300)))
         add(rng.choice(cids), t, data, t + rng.randrange(10**6), n)
     w.finish()
     return out.getvalue()

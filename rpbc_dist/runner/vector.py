@@ -236,10 +236,11 @@ class VectorSim:
         self.Vs[k] = self.pm.V
         ed = self.edges  # by receiving edge side e (channel peer[e]); h_* are 0.0 before
         # credited from the first slot the receiver booked (x − 0.0 is x: no base, no change)
-        sent = ed.h_sent - ed.base_sent
-        startup = ed.h_startup - ed.base_startup
-        self.margin[k] = sent - ed.used
-        self.credit_used[k] = ed.used - (sent - startup)
+        sub = np.subtract
+        sent = sub(ed.h_sent, ed.base_sent)
+        startup = sub(ed.h_startup, ed.base_startup)
+        sub(sent, ed.used, self.margin[k])
+        sub(ed.used, sub(sent, startup, startup), self.credit_used[k])
 
     # ------------------------------------------------------------------ the run
     def run(self, progress: bool, log=None) -> float:

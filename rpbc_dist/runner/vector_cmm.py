@@ -26,8 +26,9 @@ import math
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _min
+from rpbc_dist.runner.vector_ops import F0, F05, _all, _any, _min
 from rpbc_dist.runner.vector_playout import VecPlayout
+from rpbc_dist.runner.vector_warm import receive_round, receive_tick
 from rpbc_dist.schemas.packet import wave_energies
 
 _SAFETY = 1.0 - 1e-12  #: as rpbc_dist.wvm.edge._SAFETY
@@ -62,6 +63,7 @@ class VecEdges:
         self.peer = np.array([idx[(j, cores[n].id)] for n, j, _e in sides], dtype=np.int64)
         es = [e for _n, _j, e in sides]
         self.T = es[0].period_s if es else 0.0
+        self._T0 = np.array(self.T)
         self.R = es[0].channel.redundancy if es else 0
         self.policy = es[0]._policy.__name__ if es else "wvm"
         self.r_hat = np.array([e.r_hat for e in es]).reshape(E, dim)
@@ -73,7 +75,7 @@ class VecEdges:
         zi = lambda: np.zeros(E, dtype=np.int64)  # noqa: E731
         # ledger (EdgeLedger fields)
         self.sent, self.startup, self.port, self.arrived, self.used = z(), z(), z(), z(), z()
-        self.packets_sent, self.received, self.accepted, self.duplicate = zi(), zi(), zi(), zi()
+        self.received, self.accepted, self.duplicate = zi(), zi(), zi()
         self.late, self.rejected, self.played, self.lost, self.gaps = zi(), zi(), zi(), zi(), zi()
         self.clipped, self.decoupled = zi(), zi()
         # peer decoupling: consecutive ticks without a played slot, and the limit
@@ -88,7 +90,9 @@ class VecEdges:
         self._all_started = False
         self._m_scalar: int | None = None
         self._counted: list[np.ndarray] = []  # rows of warm rounds (received, accepted)
-        self.h_sent, self.h_startup = z(), z()  # E_cum and start-up energy of packet `highest`
+        # E_cum (the same array as cum_e: they are always set together) and start-up energy
+        # of packet `highest`
+        self.h_sent, self.h_startup = self.cum_e, z()
         #: EdgeSide.first_slot (first slot carried by the first packet booked), and the
         #: sender's E_cum and start-up energy through the slot before it (the audit's base)
         self.first_slot, self.base_sent, self.base_startup = zi(), z(), z()
@@ -101,6 +105,7 @@ class VecEdges:
         # the sender's history by sequence number q, row (q mod Lh)·E + channel: s_send,
         # E_cum and the start-up energy sent through q
         self.Lh = 1 << int(self.R + max_delay_periods + 8).bit_length()
+        self._Lh1, self._E0 = np.array(self.Lh - 1), np.array(E)  # 0-d operands of _rows
         self.hist = np.zeros((self.Lh * E, dim))
         self.ecum_hist = np.zeros(self.Lh * E)
         self.su_hist = np.zeros(self.Lh * E)
@@ -109,7 +114,17 @@ class VecEdges:
         cfgs = [e.playout.cfg for e in es]
         span = max((c.depth_ns // max(c.period_ns, 1) for c in cfgs), default=0) + 16
         self.playout = VecPlayout(cfgs, dim, int(span))
+        self.played = self.playout.played  # the ledger's and the playout's count, as one
+        self._st: np.ndarray | None = None  # fold_agents' stack, (N, 1 + deg, 2·dim)
+        self._fg: tuple | None = None  # fold's stacks and outputs of g and h
+        self._fh: tuple | None = None
+        self._st_G: np.ndarray | None = None  # the G written into it
         self.refold()
+
+    @property
+    def packets_sent(self) -> np.ndarray:
+        """Packets sent per edge side: one per closed period (the sequence number)."""
+        return np.full(self.E, self.seq, dtype=np.int64)
 
     def _coefficients(self, es: list) -> None:
         """Per-edge constants of the affine folding, computed as the per-agent code does."""
@@ -122,6 +137,15 @@ class VecEdges:
         self.P_s = np.array([k * ((e.b - e.K) * (e.K / (e.b + e.K)) + e.K) for k, e in zip(kk, es)])
         self.Q_s = np.array([k * (e.b - e.K) for k, e in zip(kk, es)])
         self.P0 = _col(es, lambda e: e.sigma * np.sqrt(0.5 * e.b))
+        # the started edges' constant products (the same operations as refold's)
+        self._c1c, self._bKc = self.c1[:, None], self.bK[:, None]
+        self._Kcc, self._Qc = self.Kc[:, None], self.Q_s[:, None]
+        r_hat = self.r_hat
+        self._PR, self._GR = self.P_s[:, None] * r_hat, self.G_s[:, None] * r_hat
+        self._AR, self._P2x = self.A[:, None] * r_hat, (2.0 * self.P_s)[:, None]
+        self._P2s, self._TAs = self.P_s * self.P_s, self.G_s * self.A
+        self._Gc, self._Ac = self.G_s[:, None], self.A[:, None]
+        self._Pc, self._P2c = self.P_s[:, None], self._P2s[:, None]
 
     def _slots(self, cores: list) -> None:
         """Edge sides by neighbour slot: slot d holds every agent's d-th edge side."""
@@ -139,29 +163,64 @@ class VecEdges:
 
     # ------------------------------------------------------------------ folding
     def refold(self) -> None:
-        """The affine coefficients of every edge side for the period (``Cmm._refold``)."""
-        st = self.started
-        C = (self.c1[:, None] * self.s_in) / self.bK[:, None]
-        if self._all_started or _all(st):
+        """The affine coefficients of every edge side for the period (``Cmm._refold``); with
+        every side started, the products of constants are the ones made at construction."""
+        C = (self._c1c * self.s_in) / self._bKc
+        if self._all_started or _all(self.started):
             self._all_started = True
-            A, G, P = self.A, self.G_s, self.P_s
-            H, Q = self.Kc[:, None] * C, self.Q_s[:, None] * C
-        else:
-            s2 = st[:, None]
-            A = np.where(st, self.A, 1.0)
-            G = np.where(st, self.G_s, 0.0)
-            P = np.where(st, self.P_s, self.P0)
-            H = np.where(s2, self.Kc[:, None] * C, 0.0)
-            Q = np.where(s2, self.Q_s[:, None] * C, 0.0)
-            C = np.where(s2, C, 0.0)
+            H, Q = self._Kcc * C, self._Qc * C
+            self.B = self._PR + Q
+            self.Hr = Hr = self._GR + H
+            Cr = self._AR + C
+            self.P, self.P2, self.C2 = self.P_s, self._P2s, self._P2x * self.B
+            self.Pc, self.P2c = self._Pc, self._P2c
+            self.TA = self._TAs
+            self.TB = self._Gc * Cr + Hr * self._Ac
+            self.TC = np.vecdot(Hr, Cr)
+            self.G = self.G_s
+            return
+        st = self.started
+        s2 = st[:, None]
+        A = np.where(st, self.A, 1.0)
+        G = np.where(st, self.G_s, 0.0)
+        P = np.where(st, self.P_s, self.P0)
+        H = np.where(s2, self._Kcc * C, 0.0)
+        Q = np.where(s2, self._Qc * C, 0.0)
+        C = np.where(s2, C, 0.0)
         self.B = P[:, None] * self.r_hat + Q
         self.Hr = G[:, None] * self.r_hat + H
         Cr = A[:, None] * self.r_hat + C
         self.P, self.P2, self.C2 = P, P * P, (2.0 * P)[:, None] * self.B
+        self.Pc, self.P2c = P[:, None], self.P2[:, None]
         self.TA = G * A
         self.TB = G[:, None] * Cr + self.Hr * A[:, None]
         self.TC = np.vecdot(self.Hr, Cr)
         self.G = G
+
+    def fold(self, g_lead: np.ndarray, h_lead: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(g, h) of every agent: :meth:`fold_agents` of the leader terms (which do not
+        change during a run).  With equal degrees into two persistent arrays (rewritten in
+        place): g only when G changed (it is one constant array once every side started),
+        each as the one reduction over the neighbour axis of (N, 1 + deg, ·)."""
+        deg = self.regular
+        if not deg:
+            g, h = g_lead.copy(), h_lead.copy()
+            self.fold_agents(g, h)
+            return g, h
+        if self._fg is None:
+            N, d = g_lead.shape
+            self._fg = (np.empty((N, 1 + deg, d)), np.empty((N, d)))
+            self._fh = (np.empty((N, 1 + deg, d)), np.empty((N, d)))
+            self._fg[0][:, 0], self._fh[0][:, 0] = g_lead, h_lead
+            self._fg_G = None
+        (sg, g), (sh, h) = self._fg, self._fh
+        if self.G is not self._fg_G:
+            sg[:, 1:] = self.G.reshape(*g.shape[:1], deg, 1)
+            np.add.reduce(sg, axis=1, out=g)
+            self._fg_G = self.G
+        sh[:, 1:] = self.Hr.reshape(*h.shape[:1], deg, -1)
+        np.add.reduce(sh, axis=1, out=h)
+        return g, h
 
     def fold_agents(self, g: np.ndarray, h: np.ndarray) -> None:
         """τ_c = g ∘ r + h: add every edge's (G, H') to the leader terms, in neighbour order.
@@ -172,11 +231,16 @@ class VecEdges:
         deg = self.regular
         if deg:
             N, d = g.shape
-            st = np.empty((N, 1 + deg, 2 * d))
+            st = self._st
+            if st is None:
+                self._st = st = np.empty((N, 1 + deg, 2 * d))
+                self._tot = np.empty((N, 2 * d))
             st[:, 0, :d], st[:, 0, d:] = g, h
-            st[:, 1:, :d] = self.G.reshape(N, deg, 1)
+            if self.G is not self._st_G:  # G is one constant array once all sides started
+                st[:, 1:, :d] = self.G.reshape(N, deg, 1)
+                self._st_G = self.G
             st[:, 1:, d:] = self.Hr.reshape(N, deg, d)
-            tot = st.sum(axis=1)
+            tot = np.add.reduce(st, axis=1, out=self._tot)  # = st.sum(axis=1)
             g[:], h[:] = tot[:, :d], tot[:, d:]
             return
         for rows, owners in self.by_slot:
@@ -191,29 +255,29 @@ class VecEdges:
         S1e, S2e = S1.take(o, axis=0), S2.take(o, axis=0)
         if self._m_scalar is None:
             self._m_scalar = int(m[0]) if (m == m[0]).all() else 0
+            self._m0 = np.array(float(self._m_scalar))
         if self._m_scalar:
-            me = mf = self._m_scalar  # an int, as the per-agent code's m
+            me = mf = self._m0  # the per-agent code's int m, as the float it is used as
         else:
             me = m[o]
             mf = me[:, None]
         tau_rs = (self.TA * _sum_cols(S2e) + np.vecdot(self.TB, S1e)) + me * self.TC
-        ssum = 0.0 + (self.P[:, None] * S1e + mf * self.B)
-        ssq = 0.0 + ((self.P2[:, None] * S2e + self.C2 * S1e) + mf * (self.B * self.B))
-        s = np.sign(ssum) * np.sqrt(np.maximum(ssq, 0.0) / mf)
-        e = 0.5 * np.vecdot(s, s) * self.T
+        ssum = F0 + (self.Pc * S1e + mf * self.B)
+        ssq = F0 + ((self.P2c * S2e + self.C2 * S1e) + mf * (self.B * self.B))
+        s = np.sign(ssum) * np.sqrt(np.maximum(ssq, F0) / mf)
+        e = F05 * np.vecdot(s, s) * self._T0
         self.sent += e
-        self.packets_sent += 1
         startup = ~self.started
         if not self._all_started:
             self.startup += np.where(startup, e, 0.0)
-        port = ((-(0.0 + tau_rs)) * self.T) / me
+        port = ((-(F0 + tau_rs)) * self._T0) / me
         self.port += port
         self.last = (e, self.e_in, port, startup)  # e_in is rebound, never changed in place
         self.s_send_last = s
         self.seq += 1
-        need = self.seq - int(_min(self.playout.oldest_needed())) + 2
-        if need >= self.Lh:
-            self._grow_history(need)
+        pl = self.playout  # the history must reach back to the oldest slot still needed
+        if _any((pl.top >= pl.next_slot) & (pl.next_slot <= self.seq + 2 - self.Lh)):
+            self._grow_history(self.seq - int(_min(pl.oldest_needed())) + 2)
         a = (self.seq & (self.Lh - 1)) * self.E
         self.hist[a : a + self.E] = s
         self.ecum_hist[a : a + self.E] = self.sent
@@ -233,11 +297,11 @@ class VecEdges:
             for o, n in zip(old, new):
                 n[b : b + E] = o[a : a + E]
         self.hist, self.ecum_hist, self.su_hist = new
-        self.Lh = Lh
+        self.Lh, self._Lh1 = Lh, np.array(Lh - 1)
 
     def _rows(self, c: np.ndarray, seq: np.ndarray) -> np.ndarray:
         """History rows of sequence numbers ``seq`` of channels ``c``."""
-        return (seq & (self.Lh - 1)) * self.E + c
+        return (seq & self._Lh1) * self._E0 + c
 
     def packet_waves(self, c: int, seq: int) -> np.ndarray:
         """The wave block of packet ``seq`` of channel ``c`` as a decoded packet holds it."""
@@ -318,55 +382,24 @@ class VecEdges:
             if (a != a[0]).any():
                 return False
         self._warm = True
-        self._wT, self._wdrift, self._wwin = int(pl.period[0]), int(pl.drift[0]), int(pl.window[0])
-        self._wlead = int(self.max_lead[0])
+        # the common playout constants as 0-d operands (vector_ops)
+        T = int(pl.period[0])
+        self._wT, self._wT2, self._wTn = np.array(T), np.array(T // 2), np.array(-T)
+        self._wdrift, self._wlead = np.array(int(pl.drift[0])), np.array(int(self.max_lead[0]))
+        self._R1 = np.array(self.R + 1)
         return True
 
     def _receive_warm(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray):
-        """:meth:`receive` for a round in which every packet is accepted and on time (the
-        steady state); None, with nothing changed, when one is not (the general path then
-        takes the round)."""
-        pl, e = self.playout, self.peer[c]
-        T = self._wT
-        transit = t_recv - seq * T
-        o_e, nxt, hi = pl.o[e], pl.next_slot[e], self.highest[e]
-        bad = transit < np.maximum(o_e, 0) - self._wlead
-        if (bad | (seq == hi) | (seq < nxt)).any() or self.seq - int(
-            _min(seq)
-        ) + self.R + 1 >= self.Lh:
-            return None
-        q = self._rows(c, seq)
-        e_cum, su = self.ecum_hist.take(q), self.su_hist.take(q)
-        self._counted.append(e)
-        up = seq > hi
-        if not _all(up):
-            e_cum_h = np.where(up, e_cum, self.cum_e[e])
-            su_h = np.where(up, su, self.h_startup[e])
-            seq_h = np.maximum(seq, hi)
-        else:
-            e_cum_h, su_h, seq_h = e_cum, su, seq
-        self.highest[e], self.cum_e[e], self.h_sent[e], self.h_startup[e] = (
-            seq_h,
-            e_cum_h,
-            e_cum_h,
-            su_h,
-        )
-        arrived = e_cum - self.cum_offset[e]
-        self.arrived[e] = np.maximum(arrived, self.arrived[e])
-        # Playout._observe, established channel, fixed depth
-        age = np.maximum(0, t_recv - pl.t_last[e]) * self._wdrift // 1_000_000
-        o_new = np.minimum(o_e + age, transit)
-        off = o_new - pl.o_play[e]
-        mv = (off > T // 2) | (off < -T)
-        if _any(mv):
-            em = e[mv]
-            pl.o_play[em] += ((off[mv] + T // 2) // T) * T
-        pl.o[e] = o_new
-        pl.t_last[e] = t_recv
-        if _any(pl.late_run):
-            pl.late_run[e] = 0
-        pl._store(e, seq, np.minimum(seq, self.R + 1), nxt)
-        return np.zeros(len(e), dtype=np.int64)
+        """:func:`~rpbc_dist.runner.vector_warm.receive_round` (None: not a warm round)."""
+        return receive_round(self, c, seq, t_recv)
+
+    def receive_tick(self, c: np.ndarray, seq: np.ndarray, t_recv: np.ndarray, order, rank):
+        """Every packet of one tick, several on some channels, when all are plain accepted
+        ones (:func:`~rpbc_dist.runner.vector_warm.receive_tick`); None, with nothing
+        changed, when not (then :meth:`receive` takes them round by round)."""
+        if self._warm or self._is_warm():
+            return receive_tick(self, c, seq, t_recv, order, rank)
+        return None
 
     def counters(self) -> None:
         """Add the warm rounds' received/accepted counts (kept as lists of rows)."""
@@ -380,25 +413,26 @@ class VecEdges:
         """Network tick of every edge side at its local time: take the due slot, reconstruct
         (or decouple from a silent peer), bound by the reservoir, hold (``EdgeSide.consume``).
         Returns the slot played (−1: none) per edge side."""
-        slot, present = self.playout.take(t_ns)
-        wave = self.hist.take(self._rows(self.peer, np.maximum(slot, 0)), axis=0)
-        self.played += present
-        if _all(present):
-            s = wave
-            self.s_last = wave.copy()
+        slot, present = self.playout.take(t_ns)  # counts `played` (one array with ours)
+        if _all(present):  # every slot due and buffered (slot ≥ 1)
+            s = self.hist.take(self._rows(self.peer, slot), axis=0)
+            self.s_last = s.copy()
             self.started = present
             if self._silent_any:
                 self.silent.fill(0)
                 self._silent_any = False
-        else:
-            st0 = self.started
-            rec = self._reconstruct()
-            s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
-            self.s_last = np.where(present[:, None], wave, self.s_last)
-            recon = st0 & ~present
-            self.gaps += recon & (slot < 0)
-            self.lost += recon & (slot >= 0)
-            self.started = self._decouple(s, st0 | present, present, recon)
+            self._bound(s)
+            self.refold()
+            return slot
+        wave = self.hist.take(self._rows(self.peer, np.maximum(slot, 0)), axis=0)
+        st0 = self.started
+        rec = self._reconstruct()
+        s = np.where(present[:, None], wave, np.where(st0[:, None], rec, 0.0))
+        self.s_last = np.where(present[:, None], wave, self.s_last)
+        recon = st0 & ~present
+        self.gaps += recon & (slot < 0)
+        self.lost += recon & (slot >= 0)
+        self.started = self._decouple(s, st0 | present, present, recon)
         self._bound(s)
         self.refold()
         return np.where(present, slot, -1)
@@ -431,9 +465,10 @@ class VecEdges:
 
     def _bound(self, s: np.ndarray) -> None:
         """Reservoir bound E_used ≤ E_arr + β (``EdgeSide._bound``)."""
-        e = 0.5 * np.vecdot(s, s) * self.T
+        e = F05 * np.vecdot(s, s) * self._T0
         avail = (self.arrived + self.credit) - self.used
-        clip = np.nonzero((e > avail) & (e > 0.0))[0]
+        over = e > avail
+        clip = (over & (e > 0.0)).nonzero()[0] if _any(over) else over[:0]
         if clip.size:
             self.clipped[clip] += 1
             f = np.sqrt(np.maximum(avail[clip], 0.0) / e[clip]) * _SAFETY

@@ -28,7 +28,7 @@ import numpy as np
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.netem.delay import fold_into
 from rpbc_dist.netem.rng import channel_rng
-from rpbc_dist.runner.vector_ops import _all, _any, _max, _nz
+from rpbc_dist.runner.vector_ops import F05, I1, _any, _imax, _nz, _starts
 from rpbc_dist.schemas.scenario import Scenario
 
 #: impairment kinds evaluated as arrays (any other active kind keeps its Channel object)
@@ -42,6 +42,7 @@ _FAMILY = {
 }
 _BLOCK = 1024  #: uniforms drawn per refill (the stream does not depend on it)
 _DELIVER_SLACK = 1e-12  #: a copy arriving by t + this is delivered at tick t (as the heap's)
+_SLACK0 = np.array(_DELIVER_SLACK)
 
 
 def _passive(e) -> bool:
@@ -144,18 +145,27 @@ class _Group:
                 imp.par["width"] = par["max_s"] - par["min_s"]
             self.imps.append(imp)
 
-    def send(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(delay [s], index of the first dropping impairment or −1) of every channel."""
-        n = len(self.rows)
-        delay = np.zeros(n)
-        cause = np.full(n, -1, dtype=np.int64)
+    def send(self, t: float) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | int]:
+        """(delay [s], drop mask or None, index of the first dropping impairment: an array, or
+        one int when a single impairment drops) of every channel.  The delay is the running
+        sum of the impairments' delays (``0.0 + d`` is ``d`` once added to the send time)."""
+        delay = drop = None
+        cause: np.ndarray | int = -1
         for q, imp in enumerate(self.imps):
-            drop, d = _apply(imp, t, self.all)
-            if drop is not None:
-                cause[(cause < 0) & drop] = q
+            dq, d = _apply(imp, t, self.all)
+            if dq is not None:
+                if drop is None:
+                    drop, cause = dq, q
+                else:
+                    if type(cause) is int:
+                        cause = np.where(drop, cause, -1)
+                    cause[(cause < 0) & dq] = q
+                    drop = drop | dq
             if d is not None:
-                delay = delay + d
-        return delay, cause
+                delay = d if delay is None else delay + d
+        if delay is None:
+            delay = np.zeros(len(self.rows))
+        return delay, drop, cause
 
 
 def _apply(imp: _Imp, t: float, rows: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -180,7 +190,7 @@ def _random_walk(imp: _Imp, t: float, rows: np.ndarray) -> np.ndarray:
         return _random_walk_first(imp, t, rows)
     t_prev = st["t"]
     dt = max(t - t_prev, 0.0)
-    T = st["T"] + (p["two_slope"] * dt) * (imp.streams.draw_all() - 0.5)
+    T = st["T"] + (p["two_slope"] * dt) * (imp.streams.draw_all() - F05)
     out = _nz((T > hi) | (T < lo))
     if out.size:
         T[out] = _fold(T[out], lo[out], hi[out])
@@ -300,16 +310,19 @@ class VecNet:
             chans.append(self.trivial)
             arrs.append(t + np.zeros(self.trivial.size))
         for g in self.groups:
-            delay, cause = g.send(t)
-            ok = cause < 0
+            delay, drop, cause = g.send(t)
+            if drop is None or not _any(drop):
+                chans.append(g.rows)
+                arrs.append(t + delay)
+                continue
+            ok = ~drop
             chans.append(g.rows[ok])
             arrs.append(t + delay[ok])
-            if not _all(ok):
-                bad = ~ok
-                drops.append(g.rows[bad])
-                if self.want_causes:
-                    imps = g.imps
-                    causes += [(imps[q].name, _FAMILY[imps[q].kind]) for q in cause[bad].tolist()]
+            drops.append(g.rows[drop])
+            if self.want_causes:
+                imps = g.imps
+                qs = [cause] * len(drops[-1]) if type(cause) is int else cause[drop].tolist()
+                causes += [(imps[q].name, _FAMILY[imps[q].kind]) for q in qs]
         if self.sorted:
             chan = chans[0] if chans else np.zeros(0, dtype=np.int64)
             arrival = arrs[0] if arrs else np.zeros(0)
@@ -358,7 +371,9 @@ class Buckets:
 
     def __init__(self, T_N: float, max_delay_periods: int) -> None:
         self.T_N = T_N
+        self._T0 = np.array(T_N)
         self.W = 1 << int(max_delay_periods + 3).bit_length()
+        self._W1 = np.array(self.W - 1)
         self.cap = 64
         self.keys = np.zeros((self.W, self.cap), dtype=np.int64)
         self.arr = np.zeros((self.W, self.cap))
@@ -368,16 +383,18 @@ class Buckets:
     def tick_of(self, k: int, arrival: np.ndarray) -> np.ndarray:
         """The first tick ≥ k at which each arrival is delivered: arrival ≤ tick·T_N + 1e-12,
         evaluated exactly as the heap runner does (``tick * T_N`` in floats)."""
-        T = self.T_N
-        kk = np.maximum(np.ceil((arrival - _DELIVER_SLACK) / T).astype(np.int64), k)
-        late = arrival > kk * T + _DELIVER_SLACK
+        T, S = self._T0, _SLACK0
+        kk = np.maximum(np.ceil((arrival - S) / T).astype(np.int64), k)
+        late = arrival > kk * T + S
         while _any(late):
             kk[late] += 1
-            late = arrival > kk * T + _DELIVER_SLACK
-        early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
-        while _any(early):
-            kk[early] -= 1
-            early = (kk > k) & (arrival <= (kk - 1) * T + _DELIVER_SLACK)
+            late = arrival > kk * T + S
+        early = arrival <= (kk - I1) * T + S  # only where kk > k (below)
+        if _any(early):
+            early &= kk > k
+            while _any(early):
+                kk[early] -= 1
+                early = (kk > k) & (arrival <= (kk - I1) * T + S)
         return kk
 
     def put(self, k: int, keys: np.ndarray, arrival: np.ndarray) -> None:
@@ -386,16 +403,17 @@ class Buckets:
         if keys.size == 0:
             return
         ticks = self.tick_of(k, arrival)
-        if int(_max(ticks)) - k >= self.W:
-            self._grow_rows(int(_max(ticks)) - k + 1)
-        rows = ticks & (self.W - 1)
-        order = np.argsort(rows, kind="stable")
+        top = _imax(ticks)
+        if top - k >= self.W:
+            self._grow_rows(top - k + 1)
+        rows = ticks & self._W1
+        order = rows.argsort(kind="stable")
         rs = rows[order]
         counts = np.bincount(rows, minlength=self.W)
-        need = int(_max(self.fill + counts))
+        need = _imax(self.fill + counts)
         if need > self.cap:
             self._grow_cap(need)
-        start = np.cumsum(counts) - counts
+        start = _starts(counts)
         flat = rs * self.cap + self.fill[rs] + (np.arange(rs.size) - start[rs])
         self.keys.reshape(-1)[flat] = keys[order]
         self.arr.reshape(-1)[flat] = arrival[order]
@@ -426,7 +444,7 @@ class Buckets:
         self.n -= n
         # a row is filled in key order (send tick, then channel and copy): a stable sort by
         # arrival time gives the heap's (arrival, key) order
-        order = np.argsort(arr, kind="stable")
+        order = arr.argsort(kind="stable")
         return keys[order], arr[order]
 
     def __len__(self) -> int:

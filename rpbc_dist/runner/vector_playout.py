@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rpbc_dist.runner.vector_ops import _all, _any, _max
+from rpbc_dist.runner.vector_ops import I1, _all, _any, _imax, _starts
 from rpbc_dist.wvm.playout import PlayoutConfig
 
 
@@ -52,10 +52,15 @@ class VecPlayout:
         self.t_last, self.late_run, self.late_min = z(), z(), z()
         self.taken = np.zeros(n, dtype=bool)
         self.played, self.lost, self.skipped, self.gaps = z(), z(), z(), z()
-        self.late, self.buffered, self.resyncs = z(), z(), z()
+        self.late, self._buffered, self.resyncs = z(), z(), z()
+        self._new_rows: list[np.ndarray] = []  # channels of newly buffered slots (buffered)
+        self._steady = False  # every channel has had a packet and a due slot (take)
+        self._wmax = int(self.window.max()) - 1 if n else 0  # largest b − lo of _store
         self.cw = z()  # every slot in [next_slot, cw] is present
         self.top = z()  # highest slot ever stored
         self.L = _pow2(max(16, span_hint))
+        self._L1 = np.array(self.L - 1)  # 0-d operands (vector_ops)
+        self._win1 = self.window - 1
         self.base = np.arange(n, dtype=np.int64) * self.L
         self.slot_id = np.full(n * self.L, -1, dtype=np.int64)
 
@@ -130,30 +135,67 @@ class VecPlayout:
         if lo is None:
             lo = self.next_slot[e]
         cw = self.cw[e]
-        a = np.maximum(np.maximum(seq - n_waves + 1, lo), cw + 1)
-        b = np.minimum(seq, lo + self.window[e] - 1)
-        cnt = b - a + 1
+        a = np.maximum(np.maximum(seq - n_waves + I1, lo), cw + I1)
+        b = np.minimum(seq, lo + self._win1[e])
+        cnt = b - a + I1
         some = cnt > 0
         if not _all(some):
             if not _any(some):
                 return
             e, lo, cw, a, b, cnt = e[some], lo[some], cw[some], a[some], b[some], cnt[some]
-        if int(_max(b - lo)) >= self.L:
-            self._grow(int(_max(b - lo)) + 1)
-        if int(_max(cnt)) == 1:  # the common case: one new slot per packet
+        if self._wmax >= self.L and _imax(b - lo) >= self.L:  # b − lo < window
+            self._grow(_imax(b - lo) + 1)
+        if _imax(cnt) == 1:  # the common case: one new slot per packet
             rows, slots = e, a
         else:
             rows = np.repeat(e, cnt)
-            first = np.cumsum(cnt) - cnt
+            first = _starts(cnt)
             slots = np.repeat(a - first, cnt) + np.arange(rows.size)
-        flat = self.base[rows] + (slots & (self.L - 1))
+        flat = self.base[rows] + (slots & self._L1)
         new = self.slot_id[flat] != slots
         self.slot_id[flat] = slots
-        self.buffered += np.bincount(rows[new], minlength=self.n)
+        self._new_rows.append(rows[new])
         self.top[e] = np.maximum(self.top[e], b)
         # the watermark: contiguous from next_slot
-        ext = a <= np.maximum(cw, lo - 1) + 1
+        ext = a <= np.maximum(cw, lo - I1) + I1
         self.cw[e[ext]] = b[ext]
+
+    def store_runs(self, e, seq, n_waves, lo, first: np.ndarray, last: np.ndarray) -> bool:
+        """:meth:`_store` of runs of packets, channel by channel (``first``: mask of each run's
+        first packet, ``last``: index of each run's last packet; sequence numbers increase
+        within a run), at once when every packet extends its channel's watermark — then a
+        run's slot ranges are disjoint and each begins past the one before; False, with
+        nothing changed, otherwise (store them round by round)."""
+        b = np.minimum(seq, lo + self._win1[e])
+        cw = self.cw[e]  # the watermark before each packet: the previous one's b in a run
+        cw[1:] = np.where(first[1:], cw[1:], b[:-1])
+        a = np.maximum(np.maximum(seq - n_waves + I1, lo), cw + I1)
+        ok = a <= np.maximum(cw, lo - I1) + I1
+        ok &= b >= a
+        if not _all(ok) or (self._wmax >= self.L and _imax(b - lo) >= self.L):
+            return False
+        cnt = b - a + I1
+        if _imax(cnt) == 1:
+            rows, slots = e, a
+        else:
+            rows = np.repeat(e, cnt)
+            slots = np.repeat(a - _starts(cnt), cnt) + np.arange(rows.size)
+        flat = self.base[rows] + (slots & self._L1)
+        new = self.slot_id[flat] != slots
+        self.slot_id[flat] = slots
+        self._new_rows.append(rows[new])
+        eg, bl = e[last], b[last]
+        self.top[eg] = np.maximum(self.top[eg], bl)
+        self.cw[eg] = bl
+        return True
+
+    @property
+    def buffered(self) -> np.ndarray:
+        """Slots buffered per channel (``Playout.buffered``), counted from the stored rows."""
+        if self._new_rows:
+            self._buffered += np.bincount(np.concatenate(self._new_rows), minlength=self.n)
+            self._new_rows = []
+        return self._buffered
 
     def _grow(self, span: int) -> None:
         L = _pow2(span * 2)
@@ -162,7 +204,7 @@ class VecPlayout:
         r, p = np.nonzero(old >= self.next_slot[:, None])
         s = old[r, p]
         ids[r * L + (s & (L - 1))] = s
-        self.L, self.slot_id = L, ids
+        self.L, self.slot_id, self._L1 = L, ids, np.array(L - 1)
         self.base = np.arange(self.n, dtype=np.int64) * L
 
     # ------------------------------------------------------------------ network tick
@@ -170,6 +212,16 @@ class VecPlayout:
         """Advance every channel at its local time ``t_ns``: (slot due or −1, its wave is in
         the buffer) — slot −1 is a gap (or before the first slot), a due slot without a wave
         is lost."""
+        if self._steady or self._is_steady():
+            k = (t_ns - self.o_play - self.depth) // self.period
+            nxt = self.next_slot
+            if _all(k >= nxt):  # every slot due: no gap, no first slot
+                self.skipped += k - nxt
+                self.next_slot = k + I1
+                present = self.slot_id[self.base + (k & self._L1)] == k
+                self.played += present
+                self.lost += ~present
+                return k, present
         k = np.where(
             self.has_o, (t_ns - self.o_play - self.depth) // self.period, np.int64(-(1 << 62))
         )
@@ -190,6 +242,12 @@ class VecPlayout:
         self.played += present
         self.lost += due ^ present
         return slot, present
+
+    def _is_steady(self) -> bool:
+        """Whether every channel has had its first packet and its first due slot (both for
+        good: :meth:`take` may then skip the has_o and taken masks)."""
+        self._steady = _all(self.has_o) and _all(self.taken)
+        return self._steady
 
     def oldest_needed(self) -> np.ndarray:
         """Per channel, the lowest slot whose wave may still be played (next_slot when a slot

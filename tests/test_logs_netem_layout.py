@@ -9,10 +9,12 @@ import math
 from fractions import Fraction
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from rpbc_dist.logs.netem_layout import SCHEMAS, NetemLayout
+from rpbc_dist.logs.encoding import to_json
+from rpbc_dist.logs.netem_layout import SCHEMAS, NetemLayout, in_json, out_json
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.netem.channel import Channel
 from rpbc_dist.runtime.netem.process import NetemRouter
@@ -160,3 +162,38 @@ def test_packet_records(tmp_path: Path) -> None:
     assert out["delay_s"] == 0.5004 - 2_000 * 1e-9 and out["error_s"] == pytest.approx(0.0004)
     assert by["/netem/rejected"][0]["len"] == 5000
     assert set(SCHEMAS) >= set(by)
+
+
+def _in_dict(t_in_ns, src, dst, n, data):  # the /netem/in record as a dict (the reference)
+    return {"data": data, "len": len(data), "src": src, "dst": dst, "n": n, "t_in": t_in_ns * 1e-9}
+
+
+def _out_dict(src, dst, n, copy, t_in_ns, sched, actual):
+    t_in = t_in_ns * 1e-9
+    return {
+        "src": src,
+        "dst": dst,
+        "n": n,
+        "copy": copy,
+        "t_in": t_in,
+        "scheduled_s": sched,
+        "actual_s": actual,
+        "delay_s": actual - t_in,
+        "error_s": actual - sched,
+    }
+
+
+def test_per_packet_encoders_equal_to_json_of_the_dict() -> None:
+    """in_json / out_json (the fast templates) give exactly the bytes to_json gives for the
+    record's dict: for ordinary values, odd floats, non-finite values and non-plain types."""
+    rng = np.random.default_rng(5)
+    floats = [0.0, -0.0, 1e-300, 1e300, 1.7976931348623157e308, 0.1, 12345.678901234567]
+    floats += [float(x) for x in rng.normal(0, 1e3, 200)] + [math.inf, -math.inf, math.nan]
+    odd = [np.float64(0.25), 3, True]  # float subclass, int, bool where a float goes
+    for k, f in enumerate(floats + odd):
+        t_ns = [0, 1, 10**18, 2**64 + 7, -5, int(rng.integers(0, 10**12))][k % 6]
+        src, dst, n = [(0, 1, k), (True, 2, k), (np.int64(3), 0, 2**70)][k % 3]
+        data = [b"", bytes(range(256)) * 3, bytearray(b"\x00\xff"), b"x" * 61][k % 4]
+        assert in_json(t_ns, src, dst, n, data) == to_json(_in_dict(t_ns, src, dst, n, data))
+        for args in ((src, dst, n, k % 3, t_ns, f, f + 1e-4), (0, 1, n, 0, t_ns, 0.5, f)):
+            assert out_json(*args) == to_json(_out_dict(*args)), args

@@ -5,6 +5,9 @@
   written as **base64** strings (declared in the schema as ``{"type": "string",
   "contentEncoding": "base64"}``, which Foxglove decodes to a byte array); :func:`b64_field`
   decodes them back;
+* a :class:`Deferred` record is encoded by its own function (a hot path that knows its record's
+  exact JSON, e.g. :mod:`rpbc_dist.logs.netem_layout`, queues a function and its arguments
+  instead of a dict: cheaper to build, and cheaper to encode in the writer thread);
 * numpy arrays / scalars are converted with ``tolist()`` / ``item()``; pydantic models with
   ``model_dump(mode="json")``; dataclasses with :func:`dataclasses.asdict`; sets to lists.
 """
@@ -15,9 +18,10 @@ import base64
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from typing import Any
 
-__all__ = ["b64_field", "json_default", "sanitize", "to_json"]
+__all__ = ["Deferred", "b64_field", "json_default", "sanitize", "to_json"]
 
 
 def json_default(o: Any) -> Any:
@@ -75,6 +79,25 @@ def to_json(obj: Any) -> bytes:
         return _STRICT.encode(obj).encode("utf-8")
     except ValueError:  # NaN/inf somewhere
         return _STRICT.encode(sanitize(obj)).encode("utf-8")
+
+
+class Deferred:
+    """A record whose JSON bytes are ``fn(*args)``, computed in the writer thread.
+
+    ``fn`` must be pure and return exactly what :func:`to_json` returns for the dict the record
+    stands for (so that a file does not depend on which path wrote it); ``args`` are plain
+    immutable values (ints, floats, str, bytes).
+    """
+
+    __slots__ = ("fn", "args")
+
+    def __init__(self, fn: Callable[..., bytes], args: tuple[Any, ...]) -> None:
+        self.fn = fn
+        self.args = args
+
+    def encode(self) -> bytes:
+        """The record's JSON bytes."""
+        return self.fn(*self.args)
 
 
 def b64_field(value: str) -> bytes:

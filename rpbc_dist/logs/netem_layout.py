@@ -27,13 +27,22 @@ Wall-clock-dependent in the runtime: ``t_in`` and every log time; for ``/netem/o
 time (the publication instant), ``actual_s`` (that instant in s), ``delay_s`` and ``error_s``.
 The sim fills them from virtual time: ``actual_s = scheduled_s``, ``error_s = 0``, log time =
 round(scheduled_s · 1e9).
+
+Encoding: the two per-packet records (``/netem/in``, ``/netem/out``) are queued as
+:class:`~rpbc_dist.logs.encoding.Deferred` records — a tuple of plain values, encoded in the
+writer thread by :func:`in_json` / :func:`out_json`, which return exactly the bytes
+:func:`~rpbc_dist.logs.encoding.to_json` gives for the record's dict (a %-template for exact
+``int`` / finite ``float`` / ``bytes`` values, the dict through ``to_json`` otherwise), at about a
+third of the cost and without building a dict in the packet path.
 """
 
 from __future__ import annotations
 
+from binascii import b2a_base64
 from collections.abc import Sequence
 from typing import Any
 
+from rpbc_dist.logs.encoding import Deferred, to_json
 from rpbc_dist.logs.writer import McapLog
 from rpbc_dist.schemas.topics import (
     EVENTS,
@@ -51,6 +60,65 @@ SCHEMAS: dict[str, dict[str, Any]] = NETEM_SCHEMAS
 
 REJECTED_DATA_BYTES = 1024
 """At most this many bytes of a rejected payload are logged (``len`` gives the full size)."""
+
+
+_IN_FMT = b'{"data":"%s","len":%d,"src":%d,"dst":%d,"n":%d,"t_in":%a}'
+_OUT_FMT = (
+    b'{"src":%d,"dst":%d,"n":%d,"copy":%d,"t_in":%a,"scheduled_s":%a,"actual_s":%a,'
+    b'"delay_s":%a,"error_s":%a}'
+)
+
+
+def in_json(t_in_ns: int, src: int, dst: int, n: int, data: bytes) -> bytes:
+    """The JSON of the ``/netem/in`` record of packet ``n`` of ``src → dst`` (``data``: its
+    bytes, received at ``t_in_ns`` [ns]); equal to ``to_json`` of the record's dict."""
+    t_in = t_in_ns * 1e-9
+    if (
+        type(data) is bytes
+        and type(src) is int
+        and type(dst) is int
+        and type(n) is int
+        and type(t_in) is float
+        and t_in - t_in == 0.0  # finite (inf − inf and nan − nan are nan)
+    ):
+        return _IN_FMT % (b2a_base64(data, newline=False), len(data), src, dst, n, t_in)
+    return to_json({"data": data, "len": len(data), "src": src, "dst": dst, "n": n, "t_in": t_in})
+
+
+def out_json(
+    src: int, dst: int, n: int, copy: int, t_in_ns: int, scheduled_s: float, actual_s: float
+) -> bytes:
+    """The JSON of the ``/netem/out`` record (arguments as :meth:`NetemLayout.forwarded`);
+    equal to ``to_json`` of the record's dict."""
+    t_in = t_in_ns * 1e-9
+    delay_s = actual_s - t_in
+    error_s = actual_s - scheduled_s
+    if (
+        type(src) is int
+        and type(dst) is int
+        and type(n) is int
+        and type(copy) is int
+        and type(t_in) is float
+        and type(scheduled_s) is float
+        and type(actual_s) is float
+        # all five finite: a non-finite x gives x − x = nan, and nan poisons the sum
+        and (t_in - t_in) + (scheduled_s - scheduled_s) + (delay_s - delay_s) + (error_s - error_s)
+        == 0.0
+    ):
+        return _OUT_FMT % (src, dst, n, copy, t_in, scheduled_s, actual_s, delay_s, error_s)
+    return to_json(
+        {
+            "src": src,
+            "dst": dst,
+            "n": n,
+            "copy": copy,
+            "t_in": t_in,
+            "scheduled_s": scheduled_s,
+            "actual_s": actual_s,
+            "delay_s": delay_s,
+            "error_s": error_s,
+        }
+    )
 
 
 class NetemLayout:
@@ -81,13 +149,11 @@ class NetemLayout:
         channel, from 0): ``/netem/in``, then ``/netem/drop`` if ``arrivals`` is empty
         (``reason``, ``dropped_by`` from the channel's fate), else one ``/netem/dup`` per copy
         after the first (``arrivals`` [s]: the scheduled times of its copies)."""
-        t_in = t_in_ns * 1e-9
         log = self.log.log
-        log(
-            NETEM_IN,
-            {"data": data, "len": len(data), "src": src, "dst": dst, "n": n, "t_in": t_in},
-            t_in_ns,
-        )
+        log(NETEM_IN, Deferred(in_json, (t_in_ns, src, dst, n, data)), t_in_ns)
+        if arrivals and len(arrivals) == 1:
+            return
+        t_in = t_in_ns * 1e-9
         if not arrivals:
             log(
                 NETEM_DROP,
@@ -122,20 +188,9 @@ class NetemLayout:
     ) -> None:
         """Copy ``copy`` of packet ``n`` of ``src → dst`` left at ``actual_s`` [s] (log time
         ``t_ns`` [ns]), scheduled for ``scheduled_s`` [s]: ``/netem/out``."""
-        t_in = t_in_ns * 1e-9
         self.log.log(
             NETEM_OUT,
-            {
-                "src": src,
-                "dst": dst,
-                "n": n,
-                "copy": copy,
-                "t_in": t_in,
-                "scheduled_s": scheduled_s,
-                "actual_s": actual_s,
-                "delay_s": actual_s - t_in,
-                "error_s": actual_s - scheduled_s,
-            },
+            Deferred(out_json, (src, dst, n, copy, t_in_ns, scheduled_s, actual_s)),
             t_ns,
         )
 

@@ -54,7 +54,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from rpbc_dist.logs.chunkindex import pack_chunk_indices
-from rpbc_dist.logs.encoding import to_json
+from rpbc_dist.logs.encoding import Deferred, to_json
 from rpbc_dist.logs.jsonschema import flatten_schema, infer_schema
 from rpbc_dist.logs.sampled import SampledTopic
 
@@ -171,8 +171,11 @@ class McapLog:
     ) -> bool:
         """Queue one JSON record (non-blocking, O(1)). Returns ``False`` if it was dropped.
 
-        ``obj`` must not be mutated afterwards. ``publish_time_ns`` defaults to ``log_time_ns``.
-        Times are ns on the caller's clock (clamped to the u64 range when written).
+        ``obj`` is a mapping (encoded by :func:`~rpbc_dist.logs.encoding.to_json`) or a
+        :class:`~rpbc_dist.logs.encoding.Deferred` (encoded by its own function); either is
+        encoded in the writer thread and must not be mutated afterwards.  ``publish_time_ns``
+        defaults to ``log_time_ns``.  Times are ns on the caller's clock (clamped to the u64
+        range when written).
         """
         q = self._q
         if self._closed or (self._max_queue is not None and len(q) >= self._max_queue):
@@ -338,7 +341,7 @@ class McapLog:
             cid = self._channels.get(topic) if type(topic) is str else None
             if cid is None:
                 cid = self._channel(topic, obj)
-            data = to_json(obj)
+            data = obj.fn(*obj.args) if type(obj) is Deferred else to_json(obj)
             t_log, t_pub, seq = self._header(t_log, t_pub, seq)
         except Exception as exc:  # never let one bad record kill the writer
             self.errors += 1

@@ -238,24 +238,45 @@ class Scheduler:
                 while mono() < due_ns:
                     pass
                 continue
-            for item in batch:
-                try:
-                    self.publish(item, mono() - t0_ns)
-                except Exception:  # pragma: no cover - never let the scheduler die
-                    _log.exception("netem scheduler: cannot forward a packet")
+            try:
+                self.publish_batch(batch)
+            except Exception:  # pragma: no cover - never let the scheduler die
+                _log.exception("netem scheduler: cannot forward a packet")
+
+    def publish_batch(self, batch: list[Item]) -> None:
+        """Put every item of ``batch`` (in order, each stamped just before its ``put``), then
+        count and log them all: the bookkeeping of one item never delays the next one's
+        ``put``."""
+        t0_ns, mono = self.t0_ns, time.monotonic_ns
+        stamps = []
+        for item in batch:
+            t_ns = mono() - t0_ns
+            self._put(item[2], item[3])
+            stamps.append(t_ns)
+        self._account(batch, stamps)
 
     def publish(self, item: Item, t_ns: int) -> None:
         """Put ``item``'s payload on its channel's ``in`` key at netem time ``t_ns`` [ns],
         count the error actual − scheduled and log ``/netem/out``."""
-        t_due, _, c, data, n, copy, t_in_ns = item
-        actual = t_ns * 1e-9
+        self._put(item[2], item[3])
+        self._account([item], [t_ns])
+
+    @staticmethod
+    def _put(c: ChanState, data: bytes) -> None:
         if c.publisher is not None:
             try:
                 c.publisher.put(data)
             except Exception as exc:  # a closing session; never kill the scheduler
                 _log.warning("publish on %s failed: %s", c.in_key, exc)
+
+    def _account(self, batch: list[Item], stamps: list[int]) -> None:
+        """Count the errors actual − scheduled of items put at ``stamps`` [ns] and log
+        ``/netem/out``."""
         with self.stats_lock:
-            c.n_out += 1
-            c.errors.add(actual - t_due)
-        if self.layout is not None:
-            self.layout.forwarded(t_ns, c.src, c.dst, n, copy, t_in_ns, t_due, actual)
+            for (t_due, _, c, _d, _n, _k, _t), t_ns in zip(batch, stamps):
+                c.n_out += 1
+                c.errors.add(t_ns * 1e-9 - t_due)
+        layout = self.layout
+        if layout is not None:
+            for (t_due, _, c, _d, n, copy, t_in_ns), t_ns in zip(batch, stamps):
+                layout.forwarded(t_ns, c.src, c.dst, n, copy, t_in_ns, t_due, t_ns * 1e-9)

@@ -360,10 +360,10 @@ def test_a_failing_library_stops_the_writer_without_a_corrupt_file(tmp_path: Pat
         log.log("/x", {"i": i}, i)
     assert log.flush()
 
-    def broken(**_kw: Any) -> None:
+    def broken(*_a: Any, **_kw: Any) -> None:
         raise OSError("disk full")
 
-    log._writer.add_message = broken  # type: ignore[method-assign]
+    log._add_message = broken  # the library's add_message (or its fast twin) fails
     log.log("/x", {"i": 100}, 100)
     assert log.close(timeout_s=10)
     assert log.log("/x", {"i": 101}, 101) is False  # counted as dropped

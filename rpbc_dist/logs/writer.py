@@ -55,6 +55,7 @@ from mcap.writer import CompressionType, Writer
 
 from rpbc_dist.logs.chunkindex import pack_chunk_indices
 from rpbc_dist.logs.encoding import Deferred, to_json
+from rpbc_dist.logs.fastmsg import FastMessages
 from rpbc_dist.logs.jsonschema import flatten_schema, infer_schema
 from rpbc_dist.logs.sampled import SampledTopic
 
@@ -128,6 +129,7 @@ class McapLog:
             self._file, chunk_size=chunk_size, compression=COMPRESSION[compression]
         )
         pack_chunk_indices(self._writer)  # bounded memory for files open for hours
+        self._add_message = FastMessages(self._writer).add  # same bytes, less Python
         self._writer.start(profile=profile, library="rpbc_dist.logs.writer")
         for name, data in (metadata or {}).items():
             self._writer.add_metadata(str(name), {str(k): str(v) for k, v in data.items()})
@@ -347,9 +349,7 @@ class McapLog:
             self.errors += 1
             self._warn("cannot log a record on %r: %s", self.errors, topic, exc)
             return False
-        self._writer.add_message(
-            channel_id=cid, log_time=t_log, data=data, publish_time=t_pub, sequence=seq
-        )
+        self._add_message(cid, t_log, data, t_pub, seq)
         self.records_written += 1
         return True
 

@@ -2,8 +2,10 @@
 
 Items are pushed (by the packet callback, under the router's lock) with their due time on the
 netem clock [s].  One thread sleeps on a condition variable that is notified only when a new
-item becomes the earliest, wakes ``SPIN_S`` early and finishes with short sleeps and a spin, so
-that ``actual − scheduled`` is a fraction of a millisecond (``bench/bench_netem.py``).  The
+item becomes the earliest, wakes ``SPIN_S`` early and finishes with a short sleep (its timer
+slack lowered to 1 µs, :func:`precise_timers`) and a spin, so that ``actual − scheduled`` is a
+fraction of a millisecond (``bench/bench_netem.py``).  A due batch is put first and counted and
+logged afterwards.  The
 heap key is (due time, push counter): the items of one channel leave in the order of their
 scheduled times, ties in arrival order.  Publication errors are counted per channel in an
 :class:`ErrorHistogram` behind the status percentiles.
@@ -12,6 +14,7 @@ scheduled times, ties in arrival order.  Publication errors are counted per chan
 from __future__ import annotations
 
 import bisect
+import ctypes
 import heapq
 import itertools
 import logging
@@ -26,8 +29,10 @@ from rpbc_dist.netem.channel import Channel
 
 SPIN_S = 0.0005
 """The scheduler wakes from its condition wait this long before a due time [s]."""
-FINE_SLACK_S = 0.00008
-"""Kernel wake-up latency of a short ``time.sleep`` (timer slack ≈ 50 µs) [s]."""
+FINE_SLACK_S = 0.00005
+"""The fine sleep ends this long before a due time [s]: the kernel wake-up latency of a short
+``time.sleep`` with a 1 µs timer slack (≈ 35 µs here; 50 µs more with the default slack)."""
+_PR_SET_TIMERSLACK = 29
 HIST_BIN_S = 1e-5
 """Bin width of the delay-error histogram behind the status percentiles [s]."""
 HIST_BINS = 2000
@@ -96,6 +101,16 @@ class ErrorHistogram:
             "p99_s": _quantile(cum, 0.99, self.vmax),
             "bin_s": HIST_BIN_S,
         }
+
+
+def precise_timers(slack_ns: int = 1000) -> bool:
+    """Lower the calling thread's timer slack to ``slack_ns`` [ns] (Linux ``prctl``; the
+    default 50 µs is added to every sleep).  Returns whether it worked (False elsewhere)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, slack_ns, 0, 0, 0) == 0
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return False
 
 
 def _quantile(cum: list[int], q: float, vmax: float) -> float | None:
@@ -220,6 +235,7 @@ class Scheduler:
     def _run(self) -> None:
         """Publish heap items at their due times (runs in its own thread)."""
         t0_ns, mono, sleep = self.t0_ns, time.monotonic_ns, time.sleep
+        precise_timers()
         while True:
             got = self._wait_due()
             if got is None:

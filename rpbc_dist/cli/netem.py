@@ -71,6 +71,7 @@ def cmd_netem(args: argparse.Namespace) -> int:
             out,
             open_deadline_s=args.open_deadline,
             express=args.express,
+            rt_priority=args.rt_priority,
             congestion=args.congestion,
             limits=SetLimits(max_delay_s=args.max_delay),
             credentials=creds,
@@ -147,6 +148,14 @@ def _add_netem(sub: Any) -> None:
         type=float,
         default=0.5,
         help="Python GIL switch interval in ms (default 0.5; Python's own is 5)",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the publishing thread under SCHED_FIFO at priority N (1-99; needs "
+        "CAP_SYS_NICE, else a warning): punctual on a loaded host (default 0: off)",
     )
     p.add_argument(
         "--max-delay",

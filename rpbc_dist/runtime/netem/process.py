@@ -67,6 +67,8 @@ class NetemRouter:
         limits: bounds of run-time reconfiguration (``netem/set``).
         credentials: the netem's router login and the run's control public key: ``control``
             and ``netem/set`` messages must then be signed by a launcher (None: unsigned).
+        rt_priority: ``SCHED_FIFO`` priority of the publishing thread (0: a normal thread;
+            :class:`~rpbc_dist.runtime.netem.scheduler.Scheduler`).
 
     Use :meth:`start`, then :meth:`wait` / :meth:`request_stop`, then :meth:`close` (or just
     :meth:`run`).  Thread-safety: the Zenoh callbacks, the scheduler thread and the status
@@ -89,6 +91,7 @@ class NetemRouter:
         lease_ms: int | None = None,
         limits: SetLimits = DEFAULT_LIMITS,
         credentials: ProcessCredentials | None = None,
+        rt_priority: int = 0,
     ) -> None:
         self.scenario = scenario
         self.credentials = credentials
@@ -113,7 +116,7 @@ class NetemRouter:
         self.stop_event = threading.Event()
         self.lock = threading.Lock()
         self.cv = threading.Condition(self.lock)
-        self.scheduler = Scheduler(self.cv, self.t0_ns)
+        self.scheduler = Scheduler(self.cv, self.t0_ns, rt_priority)
         self.rejected: dict[str, int] = {}
         self.stop_reason = ""
         self.chans: dict[tuple[int, int], ChanState] = {

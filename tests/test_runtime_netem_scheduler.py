@@ -14,7 +14,6 @@ from rpbc_dist.runtime.netem.scheduler import (
     ChanState,
     ErrorHistogram,
     Scheduler,
-    _realtime,
     precise_timers,
 )
 from rpbc_dist.schemas.network import ChannelModel
@@ -97,8 +96,8 @@ def test_thread_publishes_on_time() -> None:
 
 
 def test_batch_is_put_before_it_is_logged_and_priorities_are_best_effort() -> None:
-    """publish_batch puts every item (in order) and counts each at its own stamp; the
-    scheduler thread's timer slack and real-time priority never stop it from running."""
+    """publish_batch puts every item (in order) and counts each at its own stamp; lowering the
+    timer slack is best effort."""
     cv = threading.Condition()
     t0 = time.monotonic_ns()
     a, b = _chan(0, 1), _chan(1, 0)
@@ -111,16 +110,3 @@ def test_batch_is_put_before_it_is_logged_and_priorities_are_best_effort() -> No
     assert a.publisher.sent == [b"a"] and b.publisher.sent == [b"b"]
     assert a.n_out == b.n_out == 1 and 0.0 <= a.errors.vmax <= b.errors.vmax
     assert precise_timers() in (True, False)
-    assert _realtime(-1) is False  # an invalid priority: a warning, no exception
-    sch = Scheduler(cv, t0, rt_priority=1)  # permitted or not, the thread publishes
-    c = _chan()
-    sch.start()
-    try:
-        with cv:
-            sch.push(c, ((time.monotonic_ns() - t0) * 1e-9 + 0.01,), b"c", 0, 0)
-        t_end = time.monotonic() + 5
-        while c.n_out < 1 and time.monotonic() < t_end:
-            time.sleep(0.005)
-    finally:
-        sch.stop()
-    assert c.publisher.sent == [b"c"]

@@ -19,7 +19,6 @@ import heapq
 import itertools
 import logging
 import math
-import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from typing import Any
 
 from rpbc_dist.logs.netem_layout import NetemLayout
 from rpbc_dist.netem.channel import Channel
+from rpbc_dist.runtime.realtime import realtime_loop
 
 SPIN_S = 0.0005
 """The scheduler wakes from its condition wait this long before a due time [s]."""
@@ -114,16 +114,6 @@ def precise_timers(slack_ns: int = 1000) -> bool:
         return False
 
 
-def _realtime(priority: int) -> bool:
-    """Put the calling thread under ``SCHED_FIFO`` at ``priority``; whether it worked."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # 0: this thread
-    except (OSError, AttributeError) as exc:
-        _log.warning("netem scheduler: SCHED_FIFO priority %d not set: %s", priority, exc)
-        return False
-    return True
-
-
 def _quantile(cum: list[int], q: float, vmax: float) -> float | None:
     """Upper edge of the bin where the cumulative count reaches ``q·n`` (≤ the exact max)."""
     n = cum[-1] if cum else 0
@@ -163,9 +153,10 @@ class Scheduler:
     ``cv`` is the router's condition variable (its lock guards the heap and the channel
     models together); ``t0_ns`` the netem clock's origin (``time.monotonic_ns``);
     :attr:`layout` the MCAP layout (None: no log); ``rt_priority`` > 0 runs the publishing
-    thread under ``SCHED_FIFO`` at that priority (needs ``CAP_SYS_NICE``; without it a warning is
-    logged and the thread stays a normal one): on a loaded host the kernel then wakes it on time
-    instead of after other processes' time slices.
+    thread under ``SCHED_FIFO`` at that priority and the process's other threads one level
+    lower (:func:`rpbc_dist.runtime.realtime.realtime_loop`; needs ``CAP_SYS_NICE``, else the
+    threads stay normal): on a loaded host the kernel then wakes it on time instead of after
+    other processes' time slices.
     """
 
     def __init__(self, cv: threading.Condition, t0_ns: int, rt_priority: int = 0) -> None:
@@ -252,7 +243,7 @@ class Scheduler:
         t0_ns, mono, sleep = self.t0_ns, time.monotonic_ns, time.sleep
         precise_timers()
         if self.rt_priority > 0:
-            _realtime(self.rt_priority)
+            _log.info("netem scheduler: %s", realtime_loop(self.rt_priority))
         while True:
             got = self._wait_due()
             if got is None:

@@ -274,33 +274,36 @@ class Scheduler:
         t0_ns, mono = self.t0_ns, time.monotonic_ns
         stamps = []
         for item in batch:
-            t_ns = mono() - t0_ns
-            self._put(item[2], item[3])
-            stamps.append(t_ns)
+            stamps.append(mono() - t0_ns)
+            pub = item[2].publisher
+            if pub is not None:
+                try:
+                    pub.put(item[3])
+                except Exception as exc:  # a closing session; never kill the scheduler
+                    _log.warning("publish on %s failed: %s", item[2].in_key, exc)
         self._account(batch, stamps)
 
     def publish(self, item: Item, t_ns: int) -> None:
         """Put ``item``'s payload on its channel's ``in`` key at netem time ``t_ns`` [ns],
         count the error actual − scheduled and log ``/netem/out``."""
-        self._put(item[2], item[3])
-        self._account([item], [t_ns])
-
-    @staticmethod
-    def _put(c: ChanState, data: bytes) -> None:
-        if c.publisher is not None:
+        pub = item[2].publisher
+        if pub is not None:
             try:
-                c.publisher.put(data)
+                pub.put(item[3])
             except Exception as exc:  # a closing session; never kill the scheduler
-                _log.warning("publish on %s failed: %s", c.in_key, exc)
+                _log.warning("publish on %s failed: %s", item[2].in_key, exc)
+        self._account([item], [t_ns])
 
     def _account(self, batch: list[Item], stamps: list[int]) -> None:
         """Count the errors actual − scheduled of items put at ``stamps`` [ns] and log
         ``/netem/out``."""
         with self.stats_lock:
-            for (t_due, _, c, _d, _n, _k, _t), t_ns in zip(batch, stamps):
+            for item, t_ns in zip(batch, stamps):
+                c = item[2]
                 c.n_out += 1
-                c.errors.add(t_ns * 1e-9 - t_due)
+                c.errors.add(t_ns * 1e-9 - item[0])
         layout = self.layout
         if layout is not None:
+            forwarded = layout.forwarded
             for (t_due, _, c, _d, n, copy, t_in_ns), t_ns in zip(batch, stamps):
-                layout.forwarded(t_ns, c.src, c.dst, n, copy, t_in_ns, t_due, t_ns * 1e-9)
+                forwarded(t_ns, c.src, c.dst, n, copy, t_in_ns, t_due, t_ns * 1e-9)

@@ -31,7 +31,6 @@ from rpbc_dist.runtime.credentials import read_credentials
 from rpbc_dist.runtime.netem.client import build_override, check_request, list_stacks, send_request
 from rpbc_dist.runtime.netem.process import NetemRouter, serve
 from rpbc_dist.runtime.parentwatch import watch_parent
-from rpbc_dist.runtime.realtime import realtime_process
 from rpbc_dist.runtime.session import SessionOpenError
 from rpbc_dist.schemas import keys
 
@@ -46,8 +45,6 @@ def cmd_netem(args: argparse.Namespace) -> int:
         format="%(asctime)s netem %(levelname)s %(message)s",
         stream=sys.stderr,
     )
-    if args.rt_priority > 0:  # first: every thread created later inherits it
-        print(f"rpbc-dist netem: scheduling {realtime_process(args.rt_priority)}", file=sys.stderr)
     try:
         run = keys.check_run_id(args.run)
     except ValueError as exc:
@@ -74,6 +71,7 @@ def cmd_netem(args: argparse.Namespace) -> int:
             out,
             open_deadline_s=args.open_deadline,
             express=args.express,
+            rt_priority=args.rt_priority,
             congestion=args.congestion,
             limits=SetLimits(max_delay_s=args.max_delay),
             credentials=creds,
@@ -128,13 +126,6 @@ def _add_netem(sub: Any) -> None:
         help="stop when this process (the launcher that started the netem) is gone",
     )
     p.add_argument(
-        "--rt-priority",
-        type=int,
-        default=0,
-        help="SCHED_FIFO priority of all the netem's threads (default 0: normal scheduling; "
-        "needs root or CAP_SYS_NICE, else falls back to normal and says so)",
-    )
-    p.add_argument(
         "--open-deadline",
         type=float,
         default=10.0,
@@ -157,6 +148,15 @@ def _add_netem(sub: Any) -> None:
         type=float,
         default=0.5,
         help="Python GIL switch interval in ms (default 0.5; Python's own is 5)",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="N",
+        help="run the publishing thread under SCHED_FIFO at priority N and the netem's other "
+        "threads at N-1 (1-99; needs CAP_SYS_NICE, else a warning): punctual on a loaded host "
+        "(default 0: off; `run --forwarder-priority` sets it)",
     )
     p.add_argument(
         "--max-delay",

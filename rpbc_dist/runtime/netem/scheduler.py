@@ -2,8 +2,10 @@
 
 Items are pushed (by the packet callback, under the router's lock) with their due time on the
 netem clock [s].  One thread sleeps on a condition variable that is notified only when a new
-item becomes the earliest, wakes ``SPIN_S`` early and finishes with short sleeps and a spin, so
-that ``actual − scheduled`` is a fraction of a millisecond (``bench/bench_netem.py``).  The
+item becomes the earliest, wakes ``SPIN_S`` early and finishes with a short sleep (its timer
+slack lowered to 1 µs, :func:`precise_timers`) and a spin, so that ``actual − scheduled`` is a
+fraction of a millisecond (``bench/bench_netem.py``).  A due batch is put first and counted and
+logged afterwards.  The
 heap key is (due time, push counter): the items of one channel leave in the order of their
 scheduled times, ties in arrival order.  Publication errors are counted per channel in an
 :class:`ErrorHistogram` behind the status percentiles.
@@ -12,6 +14,7 @@ scheduled times, ties in arrival order.  Publication errors are counted per chan
 from __future__ import annotations
 
 import bisect
+import ctypes
 import heapq
 import itertools
 import logging
@@ -23,11 +26,14 @@ from typing import Any
 
 from rpbc_dist.logs.netem_layout import NetemLayout
 from rpbc_dist.netem.channel import Channel
+from rpbc_dist.runtime.realtime import realtime_loop
 
 SPIN_S = 0.0005
 """The scheduler wakes from its condition wait this long before a due time [s]."""
-FINE_SLACK_S = 0.00008
-"""Kernel wake-up latency of a short ``time.sleep`` (timer slack ≈ 50 µs) [s]."""
+FINE_SLACK_S = 0.00005
+"""The fine sleep ends this long before a due time [s]: the kernel wake-up latency of a short
+``time.sleep`` with a 1 µs timer slack (≈ 35 µs here; 50 µs more with the default slack)."""
+_PR_SET_TIMERSLACK = 29
 HIST_BIN_S = 1e-5
 """Bin width of the delay-error histogram behind the status percentiles [s]."""
 HIST_BINS = 2000
@@ -98,6 +104,16 @@ class ErrorHistogram:
         }
 
 
+def precise_timers(slack_ns: int = 1000) -> bool:
+    """Lower the calling thread's timer slack to ``slack_ns`` [ns] (Linux ``prctl``; the
+    default 50 µs is added to every sleep).  Returns whether it worked (False elsewhere)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, slack_ns, 0, 0, 0) == 0
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return False
+
+
 def _quantile(cum: list[int], q: float, vmax: float) -> float | None:
     """Upper edge of the bin where the cumulative count reaches ``q·n`` (≤ the exact max)."""
     n = cum[-1] if cum else 0
@@ -136,12 +152,17 @@ class Scheduler:
 
     ``cv`` is the router's condition variable (its lock guards the heap and the channel
     models together); ``t0_ns`` the netem clock's origin (``time.monotonic_ns``);
-    :attr:`layout` the MCAP layout (None: no log).
+    :attr:`layout` the MCAP layout (None: no log); ``rt_priority`` > 0 runs the publishing
+    thread under ``SCHED_FIFO`` at that priority and the process's other threads one level
+    lower (:func:`rpbc_dist.runtime.realtime.realtime_loop`; needs ``CAP_SYS_NICE``, else the
+    threads stay normal): on a loaded host the kernel then wakes it on time instead of after
+    other processes' time slices.
     """
 
-    def __init__(self, cv: threading.Condition, t0_ns: int) -> None:
+    def __init__(self, cv: threading.Condition, t0_ns: int, rt_priority: int = 0) -> None:
         self.cv = cv
         self.t0_ns = t0_ns
+        self.rt_priority = rt_priority
         self.heap: list[Item] = []
         self.layout: NetemLayout | None = None
         self.stats_lock = threading.Lock()
@@ -220,6 +241,9 @@ class Scheduler:
     def _run(self) -> None:
         """Publish heap items at their due times (runs in its own thread)."""
         t0_ns, mono, sleep = self.t0_ns, time.monotonic_ns, time.sleep
+        precise_timers()
+        if self.rt_priority > 0:
+            _log.info("netem scheduler: %s", realtime_loop(self.rt_priority))
         while True:
             got = self._wait_due()
             if got is None:
@@ -238,24 +262,48 @@ class Scheduler:
                 while mono() < due_ns:
                     pass
                 continue
-            for item in batch:
+            try:
+                self.publish_batch(batch)
+            except Exception:  # pragma: no cover - never let the scheduler die
+                _log.exception("netem scheduler: cannot forward a packet")
+
+    def publish_batch(self, batch: list[Item]) -> None:
+        """Put every item of ``batch`` (in order, each stamped just before its ``put``), then
+        count and log them all: the bookkeeping of one item never delays the next one's
+        ``put``."""
+        t0_ns, mono = self.t0_ns, time.monotonic_ns
+        stamps = []
+        for item in batch:
+            stamps.append(mono() - t0_ns)
+            pub = item[2].publisher
+            if pub is not None:
                 try:
-                    self.publish(item, mono() - t0_ns)
-                except Exception:  # pragma: no cover - never let the scheduler die
-                    _log.exception("netem scheduler: cannot forward a packet")
+                    pub.put(item[3])
+                except Exception as exc:  # a closing session; never kill the scheduler
+                    _log.warning("publish on %s failed: %s", item[2].in_key, exc)
+        self._account(batch, stamps)
 
     def publish(self, item: Item, t_ns: int) -> None:
         """Put ``item``'s payload on its channel's ``in`` key at netem time ``t_ns`` [ns],
         count the error actual − scheduled and log ``/netem/out``."""
-        t_due, _, c, data, n, copy, t_in_ns = item
-        actual = t_ns * 1e-9
-        if c.publisher is not None:
+        pub = item[2].publisher
+        if pub is not None:
             try:
-                c.publisher.put(data)
+                pub.put(item[3])
             except Exception as exc:  # a closing session; never kill the scheduler
-                _log.warning("publish on %s failed: %s", c.in_key, exc)
+                _log.warning("publish on %s failed: %s", item[2].in_key, exc)
+        self._account([item], [t_ns])
+
+    def _account(self, batch: list[Item], stamps: list[int]) -> None:
+        """Count the errors actual − scheduled of items put at ``stamps`` [ns] and log
+        ``/netem/out``."""
         with self.stats_lock:
-            c.n_out += 1
-            c.errors.add(actual - t_due)
-        if self.layout is not None:
-            self.layout.forwarded(t_ns, c.src, c.dst, n, copy, t_in_ns, t_due, actual)
+            for item, t_ns in zip(batch, stamps):
+                c = item[2]
+                c.n_out += 1
+                c.errors.add(t_ns * 1e-9 - item[0])
+        layout = self.layout
+        if layout is not None:
+            forwarded = layout.forwarded
+            for (t_due, _, c, _d, n, copy, t_in_ns), t_ns in zip(batch, stamps):
+                forwarded(t_ns, c.src, c.dst, n, copy, t_in_ns, t_due, t_ns * 1e-9)

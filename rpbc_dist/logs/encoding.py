@@ -112,7 +112,8 @@ class Deferred:
 
     ``fn`` must be pure and return exactly what :func:`to_json` returns for the dict the record
     stands for (so that a file does not depend on which path wrote it); ``args`` are plain
-    immutable values (ints, floats, str, bytes).
+    immutable values (ints, floats, str, bytes).  :class:`~rpbc_dist.logs.writer.McapLog`
+    calls ``fn(*args)`` in its writer thread.
     """
 
     __slots__ = ("fn", "args")
@@ -120,10 +121,6 @@ class Deferred:
     def __init__(self, fn: Callable[..., bytes], args: tuple[Any, ...]) -> None:
         self.fn = fn
         self.args = args
-
-    def encode(self) -> bytes:
-        """The record's JSON bytes."""
-        return self.fn(*self.args)
 
 
 def b64_field(value: str) -> bytes:

@@ -154,6 +154,7 @@ class EdgeSide:
         # period only one of the two pairs is non-zero, so their sum is exact
         self._sum_f = [0.0] * self.dim
         self._sq_f = [0.0] * self.dim
+        self._in_floats = False  # the open period went through the float path
         self._sqrt_2b = math.sqrt(2.0 * self.b)
         self._m = 0
         self._port = 0.0  # Σ τᵀ r^s over the period's control ticks
@@ -326,11 +327,13 @@ class EdgeSide:
         m = self._m
         if m == 0:
             return None
-        s_send = compress_sums(self._sum + self._sum_f, self._sq + self._sq_f, m)
+        if self._in_floats:
+            s_send = compress_sums(self._sum + self._sum_f, self._sq + self._sq_f, m)
+            self._sum_f, self._sq_f, self._in_floats = [0.0] * self.dim, [0.0] * self.dim, False
+        else:  # array sums only (start-up, or the CMM's quadratic fast path)
+            s_send = compress_sums(self._sum, self._sq, m)
         self._sum = np.zeros(self.dim)
         self._sq = np.zeros(self.dim)
-        self._sum_f = [0.0] * self.dim
-        self._sq_f = [0.0] * self.dim
         self._m = 0
         lg = self.ledger
         e = packet_energy(s_send, self.period_s)
@@ -386,6 +389,7 @@ class EdgeSide:
                 port += t * rs
             self._port += port
             self._m += 1
+            self._in_floats = True
             return np.array(tau)
         # start-up rule: no pull, transmit the wave of r^s = x
         s_out = startup_wave(r_edge + self.r_hat, self.b, self.sigma)

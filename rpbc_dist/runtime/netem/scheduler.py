@@ -4,11 +4,10 @@ Items are pushed (by the packet callback, under the router's lock) with their du
 netem clock [s].  One thread sleeps on a condition variable that is notified only when a new
 item becomes the earliest, wakes ``SPIN_S`` early and finishes with a short sleep (its timer
 slack lowered to 1 µs, :func:`precise_timers`) and a spin, so that ``actual − scheduled`` is a
-fraction of a millisecond (``bench/bench_netem.py``).  A due batch is put first and counted and
-logged afterwards.  The
-heap key is (due time, push counter): the items of one channel leave in the order of their
-scheduled times, ties in arrival order.  Publication errors are counted per channel in an
-:class:`ErrorHistogram` behind the status percentiles.
+fraction of a millisecond (``bench/bench_netem.py``).  A due batch is put first and counted
+and logged afterwards.  The heap key is (due time, push counter): the items of one channel
+leave in the order of their scheduled times, ties in arrival order.  Publication errors are
+counted per channel in an :class:`ErrorHistogram` behind the status percentiles.
 """
 
 from __future__ import annotations
@@ -273,26 +272,28 @@ class Scheduler:
         ``put``."""
         t0_ns, mono = self.t0_ns, time.monotonic_ns
         stamps = []
+        put = self._put
         for item in batch:
             stamps.append(mono() - t0_ns)
-            pub = item[2].publisher
-            if pub is not None:
-                try:
-                    pub.put(item[3])
-                except Exception as exc:  # a closing session; never kill the scheduler
-                    _log.warning("publish on %s failed: %s", item[2].in_key, exc)
+            put(item)
         self._account(batch, stamps)
 
     def publish(self, item: Item, t_ns: int) -> None:
         """Put ``item``'s payload on its channel's ``in`` key at netem time ``t_ns`` [ns],
         count the error actual − scheduled and log ``/netem/out``."""
+        self._put(item)
+        self._account([item], [t_ns])
+
+    @staticmethod
+    def _put(item: Item) -> None:
+        """Put ``item``'s payload on its channel's ``in`` key (a failure is logged, never
+        raised: a closing session must not kill the scheduler)."""
         pub = item[2].publisher
         if pub is not None:
             try:
                 pub.put(item[3])
-            except Exception as exc:  # a closing session; never kill the scheduler
+            except Exception as exc:
                 _log.warning("publish on %s failed: %s", item[2].in_key, exc)
-        self._account([item], [t_ns])
 
     def _account(self, batch: list[Item], stamps: list[int]) -> None:
         """Count the errors actual − scheduled of items put at ``stamps`` [ns] and log

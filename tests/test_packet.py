@@ -258,6 +258,26 @@ def test_every_decode_reason() -> None:
     assert seen == set(REASONS) - NOT_DECODE
 
 
+def test_magnitude_bound_is_exact_on_both_paths() -> None:
+    """decode's one-reduction fast path (Σ s² < max_abs²) and its exact checks agree: a
+    component exactly at the bound passes, one ulp above fails, and finite waves whose squares
+    overflow are never ``nonfinite``."""
+    m = 0.75
+    at = encode(make(waves=[(m, 0.0, 0.0), (0.0, -m, 0.0)]))
+    assert dec(at, max_abs=m).waves[1, 1] == -m
+    above = encode(make(waves=[(0.0, math.nextafter(m, 1.0), 0.0)]))
+    assert _reason(above, max_abs=m) == "magnitude"
+    # many components just below the bound: Σ s² ≥ max_abs², so the exact path decides
+    below = math.nextafter(m, 0.0)
+    many = make(waves=[(below, below, below)] * 3)
+    assert dec(encode(many), max_abs=m).waves.max() == below
+    # finite waves whose squares overflow: above the bound a magnitude rejection, below it
+    # their energy is infinite, so any finite e_cum is too small
+    huge = encode(make(waves=[(1e200, 0.0, 0.0)], e_cum=1e300))
+    assert _reason(huge, max_abs=1e100) == "magnitude"
+    assert _reason(huge, max_abs=1e300) == "energy"
+
+
 def test_checks_apply_in_order() -> None:
     """Several faults: the reason is that of the first check (version, run, src, dst, dim,
     size, nonfinite, magnitude, energy)."""

@@ -326,7 +326,7 @@ def test_closed_form_gram_solve_and_min_eigenvalue_against_lapack() -> None:
         )
         before = ctrl.events["singularity_damping"]
         x = rng.normal(size=3)
-        y = ctrl._gram_solve(J, *x)
+        y = ctrl._gram_solve(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2], *x)
         eps2 = ctrl.sigma_min**2
         if lam[0] < eps2:
             assert ctrl.events["singularity_damping"] == before + 1

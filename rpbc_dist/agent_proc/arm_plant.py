@@ -107,6 +107,7 @@ class UrdfArmPlant(Plant):
         self._tlim = np.where(np.isfinite(self.tau_limit), self.tau_limit, 1e300).tolist()
         self._shape = (model.nv,)
         self._simple = model.nq == model.nv and all(j.nq == 1 for j in model.joints[1:])
+        self._dt_v = np.full(model.nv, self.dt)  # an array operand: same bits, cheaper
         self.events: dict[str, int] = {
             "torque_saturation": 0,
             "joint_limit": 0,
@@ -235,9 +236,9 @@ class UrdfArmPlant(Plant):
         if self._friction:
             dq = self._friction_velocity()
         else:
-            dq = self.dq + pin.aba(self.model, self.data, self.q, self.dq, self.tau) * self.dt
+            dq = self.dq + pin.aba(self.model, self.data, self.q, self.dq, self.tau) * self._dt_v
         if self._simple:  # revolute/prismatic joints only: q ⊕ v = q + v
-            q = self.q + dq * self.dt
+            q = self.q + dq * self._dt_v
         else:
             q = pin.integrate(self.model, self.q, dq * self.dt)
         qs = q.tolist()

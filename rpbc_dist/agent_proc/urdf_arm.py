@@ -117,6 +117,7 @@ class UrdfArmController(LocalController):
         self._world = not (np.array_equal(self.R, np.eye(3)) and not self.p.any())
         self.lam, self.eta, self.gamma = float(lam), float(eta), float(gamma)
         self.kappa = float(kappa)
+        self._kappa_v = np.full(arm.model.nv, self.kappa)  # same bits as the float, cheaper
         self.q_mid = mid_range(self.model) if q_mid is None else np.array(q_mid, dtype=float)
         # per-DoF stiffness of the mid-range potential: k_jl on limited joints, 0 elsewhere
         self.k_null = np.zeros(self.model.nv)
@@ -133,6 +134,9 @@ class UrdfArmController(LocalController):
         self._ps: PlantState | None = None
         self._zero_v = np.zeros(self.model.nv)
         self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        # per-tick buffer [J; a0] (4×n): one product gives J Jᵀ and J a0, one gives a0 + Jᵀy
+        self._JA = np.zeros((4, self.model.nv))
+        self._J3, self._a0, self._JA_T = self._JA[:3], self._JA[3], self._JA.T
 
     # ---------------------------------------------------------------- kinematics
     def kinematics(
@@ -153,6 +157,7 @@ class UrdfArmController(LocalController):
     def _kinematics_of(self, ps: PlantState) -> tuple:
         if ps is not self._ps:
             self._kin = self.kinematics(ps.q, ps.dq)
+            self._JA[:3] = self._kin[2]
             self._ps = ps
         return self._kin  # type: ignore[return-value]
 
@@ -160,43 +165,56 @@ class UrdfArmController(LocalController):
         """World translational Jacobian J(q) (3×n) [m/rad]."""
         return self.kinematics(np.asarray(q, float), np.zeros(self.model.nv))[2]
 
-    def _gram_adjugate(self, J: np.ndarray) -> tuple[list[float], float]:
-        """(adjugate of A = J Jᵀ + ρ² I as 9 floats, det A), ρ = 0 unless σ_min(J) <
-        ``sigma_min`` (variable damping; ``events["singularity_damping"]`` counts)."""
-        (a00, a01, a02), (_, a11, a12), (_, _, a22) = J.dot(J.T).tolist()
+    def _damping(
+        self, a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
+    ) -> float | None:
+        """ρ² of the variable damping of A = J Jᵀ (upper triangle given), or ``None`` when
+        σ_min² = λ_min(A) ≥ ``sigma_min``² (Nakamura; Chiaverini 1997)."""
+        s2 = _min_eigenvalue_sym3(a00, a01, a02, a11, a12, a22)
+        if s2 >= self._eps2:
+            return None
+        return (1.0 - max(s2, 0.0) / self._eps2) * self.damping_max**2
+
+    def _gram_solve(
+        self,
+        a00: float,
+        a01: float,
+        a02: float,
+        a11: float,
+        a12: float,
+        a22: float,
+        x0: float,
+        x1: float,
+        x2: float,
+    ) -> tuple[float, float, float]:
+        """The solution y = (A + ρ² I)⁻¹ x for A = J Jᵀ (upper triangle given), closed
+        form (adjugate); ρ = 0 unless σ_min(J) < ``sigma_min``
+        (``events["singularity_damping"]`` counts)."""
         c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
         det = a00 * c00 + a01 * c01 + a02 * c02
         tr = a00 + a11 + a22
-        eps2 = self._eps2
         # λ_min ≥ det / (λ_mid λ_max) ≥ 4 det / tr²: only near a singularity compute λ_min
-        if 4.0 * det < eps2 * tr * tr:
-            s2 = _min_eigenvalue_sym3(a00, a01, a02, a11, a12, a22)
-            if s2 < eps2:
+        if 4.0 * det < self._eps2 * tr * tr:
+            rho2 = self._damping(a00, a01, a02, a11, a12, a22)
+            if rho2 is not None:
                 self.events["singularity_damping"] += 1
-                rho2 = (1.0 - max(s2, 0.0) / eps2) * self.damping_max**2
                 a00, a11, a22 = a00 + rho2, a11 + rho2, a22 + rho2
                 c00, c01 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22
                 c02 = a01 * a12 - a02 * a11
                 det = a00 * c00 + a01 * c01 + a02 * c02
         c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
-        return [c00, c01, c02, c01, c11, c12, c02, c12, c22], det
-
-    def _gram_solve(self, J: np.ndarray, x0: float, x1: float, x2: float) -> np.ndarray:
-        """(J Jᵀ + ρ² I)⁻¹ x, closed form."""
-        c, det = self._gram_adjugate(J)
         inv = 1.0 / det
-        return np.array(
-            [
-                (c[0] * x0 + c[1] * x1 + c[2] * x2) * inv,
-                (c[3] * x0 + c[4] * x1 + c[5] * x2) * inv,
-                (c[6] * x0 + c[7] * x1 + c[8] * x2) * inv,
-            ]
+        return (
+            (c00 * x0 + c01 * x1 + c02 * x2) * inv,
+            (c01 * x0 + c11 * x1 + c12 * x2) * inv,
+            (c02 * x0 + c12 * x1 + c22 * x2) * inv,
         )
 
     def pinv(self, J: np.ndarray) -> np.ndarray:
-        """J⁺ (n×3) as used by :meth:`command`."""
-        c, det = self._gram_adjugate(J)
-        return J.T @ (np.array(c).reshape(3, 3) / det)
+        """J⁺ = Jᵀ (J Jᵀ + ρ² I)⁻¹ (n×3) as used by :meth:`command` (not counted)."""
+        A = J @ J.T
+        rho2 = self._damping(A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], A[2, 2])
+        return J.T @ np.linalg.inv(A + (rho2 or 0.0) * np.eye(3))
 
     def null_projector(self, q: np.ndarray) -> np.ndarray:
         """N = I − J⁺J (n×n) at q (eq. 30)."""
@@ -220,25 +238,34 @@ class UrdfArmController(LocalController):
     def desired_joint_acceleration(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
         """q̈_des = J⁺(z̈_des − J̇q̇) + (I − J⁺J) a_null [rad/s²] (eqs. 26a, 32, 36)."""
         q, dq = ps.q, ps.dq
-        _, zdot, J, dJdq = self._kinematics_of(ps)
-        if self._simple_q:  # a_null = −k_jl (q − q_mid) − κ q̇, as null_acceleration
-            a0 = self._neg_k * (q - self.q_mid) - self.kappa * dq
+        _, zdot, _, dJdq = self._kinematics_of(ps)  # J is in self._J3 (rows 0–2 of [J; a0])
+        a0 = self._a0
+        if self._simple_q:  # a_null = −k_jl (q − q_mid) − κ q̇, as null_acceleration, in place
+            np.subtract(q, self.q_mid, out=a0)
+            a0 *= self._neg_k
+            a0 -= self._kappa_v * dq
         else:
-            a0 = self.null_acceleration(q, dq)
+            a0[:] = self.null_acceleration(q, dq)
         t0, t1, t2 = tau_c.tolist() if type(tau_c) is np.ndarray else map(float, tau_c)
         v0, v1, v2 = zdot.tolist()
         d0, d1, d2 = dJdq.tolist()
-        j0, j1, j2 = J.dot(a0).tolist()  # ndarray.dot: half the cost of @ on 3×7
+        # J [Jᵀ a0] (3×4): the upper triangle of J Jᵀ and J a0 (ndarray.dot: cheaper than @)
+        (a00, a01, a02, j0), (_, a11, a12, j1), (_, _, a22, j2) = self._J3.dot(self._JA_T).tolist()
         g, e, lam = self.gamma, self.eta, self.lam
         # x = z̈_des − J̇q̇ − J a0 with z̈_des = (τ_c − γ ż)/η − λ ż (eq. 36), per component;
         # J⁺ x + (I − J⁺J) a0 = a0 + J⁺ (x − J a0): one 3×3 solve
-        y = self._gram_solve(
-            J,
+        y0, y1, y2 = self._gram_solve(
+            a00,
+            a01,
+            a02,
+            a11,
+            a12,
+            a22,
             (t0 - g * v0) / e - lam * v0 - d0 - j0,
             (t1 - g * v1) / e - lam * v1 - d1 - j1,
             (t2 - g * v2) / e - lam * v2 - d2 - j2,
         )
-        return a0 + y.dot(J)  # a0 + Jᵀ y
+        return np.array([y0, y1, y2, 1.0]).dot(self._JA)  # Jᵀ y + a0
 
     def command(self, ps: PlantState, tau_c: np.ndarray) -> np.ndarray:
         """Joint torques τ = M q̈_des + C q̇ + g [N m] (one RNEA call, eq. 29)."""

@@ -112,6 +112,7 @@ class AgentProcess:
         self.rate = float(opts.clock_rate_ppm) * 1e-6
         self.period_s = self.core.period_s
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
+        self.in_src = {keys.in_key(run, agent_id, j): j for j in self.dims}  # key → sender
         auth = self.creds is not None and opts.packet_auth
         self.tx_keys = self.creds.tx if auth else {}
         self.rx_keys = self.creds.rx if auth else {}
@@ -193,12 +194,12 @@ class AgentProcess:
             raw = b""
         key = str(sample.key_expr)
         try:
-            parsed = keys.parse_in_key(key)
-            if parsed is None or parsed[0] != self.run or parsed[1] != self.id:
-                raise PacketError("key", f"unexpected key {key[:120]}")
-            src = parsed[2]
-            if src not in self.dims:
-                raise PacketError("src", f"agent {src} is not a neighbour of {self.id}")
+            src = self.in_src.get(key)
+            if src is None:  # not one of this receiver's channels: say why
+                parsed = keys.parse_in_key(key)
+                if parsed is None or parsed[0] != self.run or parsed[1] != self.id:
+                    raise PacketError("key", f"unexpected key {key[:120]}")
+                raise PacketError("src", f"agent {parsed[2]} is not a neighbour of {self.id}")
             pkt = decode(
                 raw,
                 run_tag=self.tag,

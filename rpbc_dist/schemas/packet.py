@@ -302,7 +302,8 @@ def decode(
             the header's size, version and run tag, before any value is believed.
 
     Returns:
-        The decoded packet (its ``waves`` is a read-only view of ``buf``'s bytes, copied).
+        The decoded packet; its ``waves`` is read-only: a view of ``buf`` when that is
+        ``bytes`` (immutable), else of a copy of its bytes.
 
     Raises:
         PacketError: for any invalid input (never any other exception).
@@ -326,9 +327,23 @@ def decode(
         packet_tag(key, buf[: n - TAG_SIZE]), bytes(buf[n - TAG_SIZE : n])
     ):
         raise PacketError("auth", "authentication tag does not match (forged or altered)")
-    waves = np.frombuffer(bytes(buf[HEADER_SIZE : n - TAG_SIZE]), dtype="<f8").reshape(
-        1 + n_prev, p_dim
-    )
+    count = (n - TAG_SIZE - HEADER_SIZE) // 8
+    if type(buf) is bytes:  # immutable: the view keeps it alive and cannot change
+        flat = np.frombuffer(buf, dtype="<f8", count=count, offset=HEADER_SIZE)
+    else:
+        flat = np.frombuffer(bytes(buf[HEADER_SIZE : n - TAG_SIZE]), dtype="<f8")
+    waves = flat.reshape(1 + n_prev, p_dim)
+    # fast path, one reduction: sq = Σ s² over every carried component.  A rounded sum of
+    # non-negative terms is ≥ each rounded term, so sq < max_abs² ⇒ every |s| < max_abs (and
+    # finite); anything else (NaN, ±inf, overflow, a large component) takes the exact checks
+    sq = float(flat.dot(flat))
+    if sq < max_abs * max_abs and math.isfinite(e_cum):
+        carried = 0.5 * sq * period_s
+        if e_cum < 0.0 or e_cum < carried * (1.0 - ENERGY_REL_TOL):
+            raise PacketError("energy", f"e_cum {e_cum!r} below the carried waves' {carried!r} J")
+        return WavePacket(
+            tag, p_src, p_dst, inc, seq, t_send, period, e_cum, waves, bytes(buf[n - TAG_SIZE :])
+        )
     if not (math.isfinite(e_cum) and np.isfinite(waves).all()):
         raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
     peak = float(np.abs(waves).max()) if waves.size else 0.0

@@ -258,6 +258,7 @@ def test_every_decode_reason() -> None:
     assert seen == set(REASONS) - NOT_DECODE
 
 
+@pytest.mark.filterwarnings("error")  # a hostile packet is rejected, never a numpy warning
 def test_magnitude_bound_is_exact_on_both_paths() -> None:
     """decode's one-reduction fast path (Σ s² < max_abs²) and its exact checks agree: a
     component exactly at the bound passes, one ulp above fails, and finite waves whose squares

@@ -336,7 +336,7 @@ def decode(
     # fast path, one reduction: sq = Σ s² over every carried component.  A rounded sum of
     # non-negative terms is ≥ each rounded term, so sq < max_abs² ⇒ every |s| < max_abs (and
     # finite); anything else (NaN, ±inf, overflow, a large component) takes the exact checks
-    sq = float(flat.dot(flat))
+    sq = float(np.vdot(flat, flat))  # vdot: no overflow warning (a hostile packet is no error)
     if sq < max_abs * max_abs and math.isfinite(e_cum):
         carried = 0.5 * sq * period_s
         if e_cum < 0.0 or e_cum < carried * (1.0 - ENERGY_REL_TOL):

@@ -112,7 +112,7 @@ class AgentProcess:
         self.rate = float(opts.clock_rate_ppm) * 1e-6
         self.period_s = self.core.period_s
         self.dims = {j: e.dim for j, e in self.core.edges.items()}
-        self.in_src = {keys.in_key(run, agent_id, j): j for j in self.dims}  # key → sender
+        self.in_src = {keys.in_key(self.run, self.id, j): j for j in self.dims}  # key → sender
         auth = self.creds is not None and opts.packet_auth
         self.tx_keys = self.creds.tx if auth else {}
         self.rx_keys = self.creds.rx if auth else {}

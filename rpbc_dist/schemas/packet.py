@@ -323,9 +323,8 @@ def decode(
         raise PacketError(
             "size", f"{n} bytes, expected {expected} for dim={p_dim}, n_prev={n_prev}"
         )
-    if key is not None and not hmac.compare_digest(
-        packet_tag(key, buf[: n - TAG_SIZE]), bytes(buf[n - TAG_SIZE : n])
-    ):
+    auth_tag = bytes(buf[n - TAG_SIZE : n])
+    if key is not None and not hmac.compare_digest(packet_tag(key, buf[: n - TAG_SIZE]), auth_tag):
         raise PacketError("auth", "authentication tag does not match (forged or altered)")
     count = (n - TAG_SIZE - HEADER_SIZE) // 8
     if type(buf) is bytes:  # immutable: the view keeps it alive and cannot change
@@ -333,28 +332,23 @@ def decode(
     else:
         flat = np.frombuffer(bytes(buf[HEADER_SIZE : n - TAG_SIZE]), dtype="<f8")
     waves = flat.reshape(1 + n_prev, p_dim)
-    # fast path, one reduction: sq = Σ s² over every carried component.  A rounded sum of
-    # non-negative terms is ≥ each rounded term, so sq < max_abs² ⇒ every |s| < max_abs (and
-    # finite); anything else (NaN, ±inf, overflow, a large component) takes the exact checks
+    # one reduction: sq = Σ s² over every carried component.  A rounded sum of non-negative
+    # terms is ≥ each rounded term, so sq < max_abs² ⇒ every |s| < max_abs (and finite), and
+    # ½ sq T_N is the carried energy; anything else (NaN, ±inf, overflow, a large component)
+    # takes the exact per-component checks
     sq = float(np.vdot(flat, flat))  # vdot: no overflow warning (a hostile packet is no error)
     if sq < max_abs * max_abs and math.isfinite(e_cum):
         carried = 0.5 * sq * period_s
-        if e_cum < 0.0 or e_cum < carried * (1.0 - ENERGY_REL_TOL):
-            raise PacketError("energy", f"e_cum {e_cum!r} below the carried waves' {carried!r} J")
-        return WavePacket(
-            tag, p_src, p_dst, inc, seq, t_send, period, e_cum, waves, bytes(buf[n - TAG_SIZE :])
-        )
-    if not (math.isfinite(e_cum) and np.isfinite(waves).all()):
-        raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
-    peak = float(np.abs(waves).max()) if waves.size else 0.0
-    if peak > max_abs:
-        raise PacketError("magnitude", f"|s| component {peak:g} > {max_abs:g}")
-    carried = float(wave_energies(waves, period_s).sum())
+    else:
+        if not (math.isfinite(e_cum) and np.isfinite(waves).all()):
+            raise PacketError("nonfinite", "NaN or infinity in the waves or e_cum")
+        peak = float(np.abs(waves).max()) if waves.size else 0.0
+        if peak > max_abs:
+            raise PacketError("magnitude", f"|s| component {peak:g} > {max_abs:g}")
+        carried = float(wave_energies(waves, period_s).sum())
     if e_cum < 0.0 or e_cum < carried * (1.0 - ENERGY_REL_TOL):
         raise PacketError("energy", f"e_cum {e_cum!r} below the carried waves' {carried!r} J")
-    return WavePacket(
-        tag, p_src, p_dst, inc, seq, t_send, period, e_cum, waves, bytes(buf[n - TAG_SIZE : n])
-    )
+    return WavePacket(tag, p_src, p_dst, inc, seq, t_send, period, e_cum, waves, auth_tag)
 
 
 def body_and_tag(buf: bytes) -> tuple[bytes, bytes]:
